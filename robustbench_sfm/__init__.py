@@ -1,0 +1,14 @@
+"""robustbench-sfm: how robust is a self-supervised depth / SfM model?
+
+Public API (DESIGN.md): register_model, create_model, list_models, benchmark,
+and the submodules metrics, data, results.
+"""
+__version__ = "0.1.0"
+
+from .adapter import CallableAdapter, ModelAdapter, as_adapter  # noqa: E402
+from .registry import create_model, list_models, register_model  # noqa: E402
+
+__all__ = [
+    "__version__", "ModelAdapter", "CallableAdapter", "as_adapter",
+    "register_model", "create_model", "list_models",
+]

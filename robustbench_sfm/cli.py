@@ -1,0 +1,188 @@
+"""`rbsfm` command line. Exit codes: 0 ok, 1 regression / failed check,
+2 usage or input error (bad name, file, key or value), 130 interrupted."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Optional, Sequence
+
+from .errors import InputError, NotAvailableError
+
+EXIT_OK, EXIT_REGRESSION, EXIT_INPUT = 0, 1, 2
+
+
+def _add_run(sub) -> None:
+    p = sub.add_parser("run", help="benchmark a model on a suite, writing one card per perturbation",
+                       description="Benchmark a model on a suite of perturbations; writes result cards "
+                                   "and skips cards that already exist.")
+    p.add_argument("--model", required=True, help="registered name (see `rbsfm models`) or package.module:factory")
+    p.add_argument("--suite", default="clean", help="clean, corruptions, pgd, flip or all (see `rbsfm suites`)")
+    p.add_argument("--data", default="synthetic", help="dataset spec: synthetic (default), kitti:/path, "
+                                                      "kitti-odom:/path, ddad:/path, folder:/path")
+    p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
+    p.add_argument("--split-file", default=None, help="Monodepth2-format split file (kitti)")
+    p.add_argument("--checkpoint", default=None, help="weights to load (default: the cached demo checkpoint on synthetic)")
+    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N samples")
+    p.add_argument("--results", default="results", help="folder for result cards (default: ./results)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0, help="seeds every random draw (with the sample id)")
+    p.add_argument("--workers", type=int, default=0, help="processes for corrupting images")
+    p.set_defaults(func=_cmd_run)
+
+
+def _add_report(sub) -> None:
+    p = sub.add_parser("report", help="render tables, heatmaps and a leaderboard page from cards")
+    p.add_argument("--results", default="results", help="folder with result cards")
+    p.add_argument("--out", default="reports", help="output folder (default: ./reports)")
+    p.set_defaults(func=_cmd_report)
+
+
+def _add_check(sub) -> None:
+    p = sub.add_parser("check", help="compare cards with a baseline; exit 1 on regression")
+    p.add_argument("--baseline", required=True, help="baseline file (CSV or JSON of expected metrics)")
+    p.add_argument("--results", default="results", help="folder with result cards")
+    p.add_argument("--tolerance", type=float, default=0.05, help="allowed relative worsening (default 0.05)")
+    p.set_defaults(func=_cmd_check)
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="self-supervised training of a zoo model")
+    p.add_argument("--model", required=True)
+    p.add_argument("--data", default="synthetic")
+    p.add_argument("--split-file", default=None)
+    p.add_argument("--preset", default="demo", choices=["demo", "paper"])
+    p.add_argument("--out", default=None, help="checkpoint path (default: the demo zoo cache)")
+    p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
+    p.add_argument("--steps", type=int, default=None, help="stop after this many optimiser steps")
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
+    p.add_argument("--pretrained", default=None, help="local ImageNet weights file for the encoders")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_train)
+
+
+def _add_listing(sub) -> None:
+    sub.add_parser("models", help="list registered models").set_defaults(func=_cmd_models)
+    sub.add_parser("suites", help="list suites and their versions").set_defaults(func=_cmd_suites)
+    sub.add_parser("datasets", help="list dataset specs and what each needs on disk").set_defaults(
+        func=_cmd_datasets
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rbsfm",
+        description="robustbench-sfm: robustness benchmark for self-supervised depth / SfM models",
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"rbsfm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in (_add_run, _add_report, _add_check, _add_train, _add_listing):
+        add(sub)
+    return parser
+
+
+# ----------------------------------------------------------------- commands
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt.format(*header), fmt.format(*["-" * w for w in widths])]
+    lines += [fmt.format(*map(str, r)) for r in rows]
+    return "\n".join(lines)
+
+
+def _cmd_models(args) -> int:
+    from .registry import get_spec, list_models
+
+    rows = []
+    for name in list_models():
+        spec = get_spec(name)
+        info = spec.info
+        caps = "+".join(info.get("capabilities", ("depth",)))
+        sizes = info.get("sizes", {})
+        size_txt = "; ".join(
+            f"{s}: {d.get('input_size', ['?', '?'])[0]}x{d.get('input_size', ['?', '?'])[1]}"
+            f" {_fmt_params(d.get('params'))}"
+            for s, d in sizes.items()
+        ) or "-"
+        rows.append([name, ",".join(spec.aliases) or "-", caps, size_txt, spec.description or spec.source])
+    if not rows:
+        print("no models registered")
+        return EXIT_OK
+    print(_table(rows, ["model", "aliases", "capabilities", "sizes (HxW params)", "description"]))
+    return EXIT_OK
+
+
+def _fmt_params(n) -> str:
+    if n is None:
+        return ""
+    return f"{n / 1e6:.1f}M" if n >= 1e5 else f"{n / 1e3:.0f}k"
+
+
+def _cmd_suites(args) -> int:
+    from .suites import SUITES
+
+    rows = [[s.name, s.version, len(s.perturbations), s.description] for s in SUITES.values()]
+    print(_table(rows, ["suite", "version", "perturbations", "description"]))
+    return EXIT_OK
+
+
+def _cmd_datasets(args) -> int:
+    from .data.spec import DATASET_KINDS
+
+    for k in DATASET_KINDS.values():
+        spec = k.name if k.name == "synthetic" else f"{k.name}:/path"
+        print(f"{spec}\n  {k.description}\n  splits: {', '.join(k.splits)}; protocol: {k.protocol}\n"
+              f"  needs: {k.needs}\n")
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    from .data.spec import parse_spec
+    from .registry import get_spec
+    from .suites import get_suite
+
+    # Validate every name before anything heavy starts.
+    get_spec(args.model)
+    get_suite(args.suite)
+    parse_spec(args.data)
+    raise NotAvailableError("`rbsfm run` is not available yet: the benchmark runner has not landed")
+
+
+def _cmd_report(args) -> int:
+    raise NotAvailableError("`rbsfm report` is not available yet: the report renderer has not landed")
+
+
+def _cmd_check(args) -> int:
+    raise NotAvailableError("`rbsfm check` is not available yet: the regression checker has not landed")
+
+
+def _cmd_train(args) -> int:
+    from .registry import get_spec
+
+    get_spec(args.model)
+    raise NotAvailableError("`rbsfm train` is not available yet: the trainer has not landed")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)  # argparse exits 2 on usage errors
+    func: Optional[Callable] = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return EXIT_INPUT
+    try:
+        return int(func(args) or 0)
+    except InputError as exc:
+        print(f"rbsfm {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"rbsfm {args.command}: interrupted; finished cards are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

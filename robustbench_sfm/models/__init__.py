@@ -1,0 +1,1 @@
+"""Bundled networks (plain torch, timm/torchvision parameter names) and the zoo."""

@@ -1,0 +1,1 @@
+"""The bundled model zoo, registered through the same registry a plugin uses."""

@@ -1,0 +1,158 @@
+"""Model registry: ``register_model``, ``create_model``, ``list_models``.
+
+Three ways in, one mechanism:
+- ``@register_model`` on a factory (the bundled zoo uses this, like any plugin);
+- the entry-point group ``robustbench_sfm.models`` (``name = package.module:factory``),
+  discovered lazily the first time the registry is read;
+- ``create_model("package.module:factory")``, imported on the spot.
+
+A factory is called as ``factory(checkpoint=None, **kwargs)`` and returns a
+`ModelAdapter` (or any object with ``depth``; it is wrapped by `as_adapter`).
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+from .adapter import ModelAdapter, as_adapter
+from .errors import InputError, unknown_name
+
+ENTRY_POINT_GROUP = "robustbench_sfm.models"
+
+
+@dataclass
+class ModelSpec:
+    name: str
+    factory: Callable[..., Any]
+    aliases: tuple[str, ...] = ()
+    description: str = ""
+    source: str = "registered"  # registered | entry-point | path
+    #: static facts for `rbsfm models` (capabilities, sizes, parameter counts),
+    #: so listing never has to build a model
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+_REGISTRY: dict[str, ModelSpec] = {}
+_ALIASES: dict[str, str] = {}
+_discovered = False
+
+
+def register_model(
+    fn: Optional[Callable] = None,
+    *,
+    name: Optional[str] = None,
+    aliases: tuple[str, ...] = (),
+    description: str = "",
+    info: Optional[dict[str, Any]] = None,
+    overwrite: bool = False,
+    source: str = "registered",
+):
+    """Register a model factory; usable bare (``@register_model``) or with options."""
+
+    def deco(factory: Callable) -> Callable:
+        key = name or factory.__name__
+        if not overwrite and (key in _REGISTRY or key in _ALIASES):
+            raise ValueError(f"model {key!r} is already registered")
+        doc = description or (factory.__doc__ or "").strip().split("\n")[0]
+        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, dict(info or {}))
+        for alias in aliases:
+            _ALIASES[alias] = key
+        return factory
+
+    return deco(fn) if fn is not None else deco
+
+
+def unregister_model(name: str) -> None:
+    spec = _REGISTRY.pop(name, None)
+    if spec:
+        for alias in spec.aliases:
+            _ALIASES.pop(alias, None)
+
+
+def _discover() -> None:
+    """Load the bundled zoo and entry-point plugins once."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    importlib.import_module("robustbench_sfm.models.zoo")
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY or ep.name in _ALIASES:
+            continue
+        # Load lazily: a broken plugin must not break listing or other models.
+        register_model(
+            _lazy_entry_point(ep), name=ep.name, description=f"plugin {ep.value}", source="entry-point"
+        )
+
+
+def _lazy_entry_point(ep: importlib.metadata.EntryPoint) -> Callable:
+    def factory(checkpoint=None, **kwargs):
+        try:
+            target = ep.load()
+        except Exception as exc:  # noqa: BLE001 - report which plugin failed
+            raise InputError(f"model plugin {ep.name!r} ({ep.value}) failed to import: {exc}") from exc
+        return target(checkpoint=checkpoint, **kwargs)
+
+    factory.__name__ = ep.name
+    return factory
+
+
+def refresh() -> None:
+    """Re-scan entry points (after installing a plugin in a running process)."""
+    global _discovered
+    _discovered = False
+    _discover()
+
+
+def list_models() -> list[str]:
+    _discover()
+    return sorted(_REGISTRY)
+
+
+def get_spec(name: str) -> ModelSpec:
+    _discover()
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if name in _ALIASES:
+        return _REGISTRY[_ALIASES[name]]
+    if ":" in name:
+        return ModelSpec(name, _import_factory(name), source="path")
+    raise unknown_name("model", name, list(_REGISTRY) + list(_ALIASES))
+
+
+def _import_factory(path: str) -> Callable:
+    module_name, _, attr = path.partition(":")
+    if not module_name or not attr:
+        raise InputError(f"--model {path!r}: expected 'package.module:factory'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"--model {path!r}: cannot import module {module_name!r}: {exc}") from exc
+    target = module
+    for part in attr.split("."):
+        if not hasattr(target, part):
+            raise InputError(f"--model {path!r}: module {module_name!r} has no attribute {attr!r}")
+        target = getattr(target, part)
+    if not callable(target):
+        raise InputError(f"--model {path!r}: {attr!r} is not callable")
+    return target
+
+
+def create_model(name: str, checkpoint: Optional[str] = None, **kwargs) -> ModelAdapter:
+    """Build a registered model (or ``package.module:factory``) as an adapter."""
+    spec = get_spec(name)
+    try:
+        obj = spec.factory(checkpoint=checkpoint, **kwargs)
+    except TypeError as exc:
+        if "checkpoint" in str(exc) and "unexpected keyword" in str(exc):
+            raise InputError(
+                f"model factory {name!r} must accept a `checkpoint` keyword argument"
+            ) from exc
+        raise
+    adapter = as_adapter(obj, name=spec.name)
+    if adapter.name in ("model", None):
+        adapter.name = spec.name
+    return adapter

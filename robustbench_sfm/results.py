@@ -1,0 +1,284 @@
+"""Result cards: one JSON file per (model, checkpoint, dataset, split,
+perturbation, level, protocol, seed), written atomically.
+
+The card is the source of truth; tables, heatmaps, leaderboards and
+regression checks are all rendered from cards. A card's file name carries its
+job key (a hash of what was asked), so a re-run finds finished jobs and skips
+them, and a killed run leaves either a whole card or none.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Iterable, Optional
+
+SCHEMA_VERSION = 1
+CARD_SUFFIX = ".json"
+#: fields that define a job; anything else on a card is an outcome
+KEY_FIELDS = (
+    "model", "checkpoint_sha256", "dataset", "split", "perturbation", "level",
+    "protocol_version", "seed",
+)
+#: required top-level card fields and their types
+REQUIRED = {
+    "schema_version": int,
+    "key": str,
+    "model": dict,
+    "dataset": dict,
+    "perturbation": dict,
+    "protocol": dict,
+    "seed": int,
+    "metrics": dict,
+    "n_images": int,
+}
+
+
+class CardError(ValueError):
+    """A card file that is unreadable or breaks the schema (names the file)."""
+
+
+def job_key(
+    *,
+    model: str,
+    checkpoint_sha256: Optional[str],
+    dataset: str,
+    split: str,
+    perturbation: str,
+    level: Any,
+    protocol_version: str,
+    seed: int,
+) -> str:
+    """Stable hex key of a job: same question, same key, on any machine."""
+    payload = {
+        "model": model,
+        "checkpoint_sha256": checkpoint_sha256,
+        "dataset": dataset,
+        "split": split,
+        "perturbation": perturbation,
+        "level": None if level is None else float(level),
+        "protocol_version": str(protocol_version),
+        "seed": int(seed),
+    }
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def library_versions() -> dict[str, str]:
+    import numpy
+    import torch
+
+    from . import __version__
+
+    return {
+        "robustbench_sfm": __version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+    }
+
+
+def _floats(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars become floats/ints; NaN/inf become None
+    (JSON has no NaN, and a card must be readable by any JSON parser)."""
+    if isinstance(obj, dict):
+        return {str(k): _floats(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_floats(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def make_card(
+    *,
+    model: dict,
+    dataset: dict,
+    perturbation: dict,
+    protocol: dict,
+    seed: int,
+    metrics: dict,
+    n_images: int,
+    suite: Optional[dict] = None,
+    timings: Optional[dict] = None,
+    energy: Optional[dict] = None,
+    extra: Optional[dict] = None,
+) -> dict:
+    """Assemble a card. ``model`` needs 'name' and 'checkpoint_sha256';
+    ``dataset`` 'name' and 'split'; ``perturbation`` 'name' and 'level';
+    ``protocol`` 'name' and 'version'."""
+    key = job_key(
+        model=model["name"],
+        checkpoint_sha256=model.get("checkpoint_sha256"),
+        dataset=dataset["name"],
+        split=dataset["split"],
+        perturbation=perturbation["name"],
+        level=perturbation.get("level"),
+        protocol_version=protocol["version"],
+        seed=seed,
+    )
+    card = {
+        "schema_version": SCHEMA_VERSION,
+        "key": key,
+        "model": model,
+        "dataset": dataset,
+        "perturbation": perturbation,
+        "protocol": protocol,
+        "suite": suite or {},
+        "seed": int(seed),
+        "metrics": metrics,
+        "n_images": int(n_images),
+        "timings": timings or {},
+        "energy": energy or {"joules": None, "source": "unavailable", "reason": "not measured"},
+        "versions": library_versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    if extra:
+        card.update(extra)
+    return _floats(card)
+
+
+def validate_card(card: Any, source: str = "<card>") -> dict:
+    if not isinstance(card, dict):
+        raise CardError(f"{source}: a card must be a JSON object")
+    for name, typ in REQUIRED.items():
+        if name not in card:
+            raise CardError(f"{source}: missing field {name!r}")
+        if not isinstance(card[name], typ) or isinstance(card[name], bool):
+            raise CardError(f"{source}: field {name!r} must be {typ.__name__}, got {type(card[name]).__name__}")
+    if card["schema_version"] > SCHEMA_VERSION:
+        raise CardError(
+            f"{source}: schema_version {card['schema_version']} is newer than this rbsfm "
+            f"understands ({SCHEMA_VERSION}); upgrade robustbench-sfm"
+        )
+    for k, v in card["metrics"].items():
+        if v is not None and not isinstance(v, (int, float)):
+            raise CardError(f"{source}: metric {k!r} must be a number or null, got {v!r}")
+    return card
+
+
+def _safe(part: Any) -> str:
+    s = str(part)
+    return "".join(c if c.isalnum() or c in "-_.+" else "_" for c in s) or "_"
+
+
+def card_path(results_dir: str | os.PathLike, card: dict) -> Path:
+    """<results>/<model>/<dataset>-<split>/<perturbation>@<level>-<key>.json"""
+    pert = card["perturbation"]
+    level = pert.get("level")
+    lvl = "" if level is None else f"@{level:g}" if isinstance(level, float) else f"@{level}"
+    return (
+        Path(results_dir)
+        / _safe(card["model"]["name"])
+        / f"{_safe(card['dataset']['name'])}-{_safe(card['dataset']['split'])}"
+        / f"{_safe(pert['name'])}{_safe(lvl)}-{card['key']}{CARD_SUFFIX}"
+    )
+
+
+def write_card(card: dict, results_dir: str | os.PathLike) -> Path:
+    """Write atomically: a temp file in the target folder, fsync, rename.
+    A reader (or a crash) sees the old state or the whole new card, never half."""
+    validate_card(card)
+    path = card_path(results_dir, card)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = json.dumps(card, indent=2, sort_keys=True, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def iter_card_files(results_dir: str | os.PathLike) -> Iterable[Path]:
+    root = Path(results_dir)
+    if not root.exists():
+        return []
+    # temp files start with '.' and end in .tmp: never cards
+    return sorted(p for p in root.rglob(f"*{CARD_SUFFIX}") if not p.name.startswith("."))
+
+
+def read_card(path: str | os.PathLike) -> dict:
+    try:
+        with open(path) as f:
+            card = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise CardError(f"{path}: not valid JSON ({exc})") from exc
+    except OSError as exc:
+        raise CardError(f"{path}: cannot read ({exc})") from exc
+    return validate_card(card, str(path))
+
+
+def load_cards_list(results_dir: str | os.PathLike) -> list[dict]:
+    return [read_card(p) for p in iter_card_files(results_dir)]
+
+
+def find_card(results_dir: str | os.PathLike, key: str) -> Optional[Path]:
+    """The card with this job key, if a finished one exists."""
+    root = Path(results_dir)
+    if not root.exists():
+        return None
+    for p in root.rglob(f"*-{key}{CARD_SUFFIX}"):
+        if not p.name.startswith("."):
+            return p
+    return None
+
+
+def flatten_card(card: dict) -> dict:
+    row = {
+        "key": card["key"],
+        "model": card["model"].get("name"),
+        "checkpoint_sha256": card["model"].get("checkpoint_sha256"),
+        "dataset": card["dataset"].get("name"),
+        "split": card["dataset"].get("split"),
+        "perturbation": card["perturbation"].get("name"),
+        "kind": card["perturbation"].get("kind"),
+        "level": card["perturbation"].get("level"),
+        "protocol": card["protocol"].get("name"),
+        "protocol_version": card["protocol"].get("version"),
+        "suite": card.get("suite", {}).get("name"),
+        "suite_version": card.get("suite", {}).get("version"),
+        "seed": card["seed"],
+        "n_images": card["n_images"],
+    }
+    for k, v in card["metrics"].items():
+        row[k] = float("nan") if v is None else float(v)
+    for k, v in card.get("timings", {}).items():
+        if isinstance(v, (int, float)):
+            row[f"time_{k}"] = float(v)
+    energy = card.get("energy") or {}
+    row["energy_j"] = energy.get("joules")
+    row["energy_source"] = energy.get("source")
+    return row
+
+
+def load_cards(results_dir: str | os.PathLike):
+    """All cards under ``results_dir`` as a pandas DataFrame, one row per card,
+    metrics as float columns."""
+    import pandas as pd
+
+    rows = [flatten_card(c) for c in load_cards_list(results_dir)]
+    return pd.DataFrame(rows)

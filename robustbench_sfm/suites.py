@@ -1,0 +1,91 @@
+"""Versioned suite definitions: which perturbations a suite runs, at which levels.
+
+A suite's version goes on every card, so changing what a suite means (a level,
+a parameter, an attack setting) must bump its version: old cards then no
+longer count as results of the new suite.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from corruptions import NAMES as CORRUPTION_NAMES
+
+from .errors import unknown_name
+
+PGD_EPSILONS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+FLIP_EPSILONS = (1.0, 2.0, 4.0)
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """One column of a leaderboard: a corruption at a severity, an attack at an eps."""
+
+    kind: str  # clean | corruption | attack
+    name: str  # clean, gaussian_noise, ..., pgd, flip_h, flip_v
+    level: Optional[float] = None  # severity (corruption) or eps in 0-255 units (attack)
+    params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
+
+    @property
+    def label(self) -> str:
+        return self.name if self.level is None else f"{self.name}@{self.level:g}"
+
+    def as_card(self) -> dict:
+        return {"kind": self.kind, "name": self.name, "level": self.level, "params": dict(self.params)}
+
+
+CLEAN = Perturbation("clean", "clean")
+
+# attack settings the seed paper leaves open, recorded on every card (PROTOCOLS §8.1)
+PGD_PARAMS = {
+    "step": 1.0, "iterations": "kurakin", "random_start": False, "perturb_context": False,
+    "loss": "appearance (min reprojection SSIM+L1, automask, smoothness 1e-3)",
+}
+FLIP_PARAMS = {"step": 1.0, "iterations": "kurakin", "random_start": False, "loss": "rmse to flipped clean depth"}
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    version: str
+    description: str
+    perturbations: tuple[Perturbation, ...]
+
+    def as_card(self) -> dict:
+        return {"name": self.name, "version": self.version}
+
+
+def _corruptions(severity: int = 5) -> tuple[Perturbation, ...]:
+    return tuple(Perturbation("corruption", n, float(severity)) for n in CORRUPTION_NAMES)
+
+
+def _pgd() -> tuple[Perturbation, ...]:
+    return tuple(Perturbation("attack", "pgd", e, PGD_PARAMS) for e in PGD_EPSILONS)
+
+
+def _flip() -> tuple[Perturbation, ...]:
+    return tuple(
+        Perturbation("attack", name, e, FLIP_PARAMS) for name in ("flip_h", "flip_v") for e in FLIP_EPSILONS
+    )
+
+
+SUITES: dict[str, Suite] = {
+    s.name: s
+    for s in (
+        Suite("clean", "1", "clean images only", (CLEAN,)),
+        Suite("corruptions", "1", "clean + the 15 ImageNet-C corruptions at severity 5", (CLEAN, *_corruptions())),
+        Suite("pgd", "1", "clean + untargeted L-inf PGD on the appearance loss, eps 0.25..16", (CLEAN, *_pgd())),
+        Suite("flip", "1", "clean + targeted horizontal/vertical flip attacks, eps 1, 2, 4", (CLEAN, *_flip())),
+        Suite("all", "1", "clean, corruptions, pgd and flip", (CLEAN, *_corruptions(), *_pgd(), *_flip())),
+    )
+}
+
+
+def get_suite(name: str) -> Suite:
+    if name not in SUITES:
+        raise unknown_name("suite", name, SUITES)
+    return SUITES[name]
+
+
+def list_suites() -> list[str]:
+    return list(SUITES)

@@ -1,0 +1,57 @@
+"""CLI spine: help for every verb, listings, exit codes, did-you-mean."""
+import pytest
+
+from robustbench_sfm.cli import main
+
+from conftest import run_cli
+
+VERBS = ["run", "report", "check", "train", "models", "suites", "datasets"]
+
+
+@pytest.mark.parametrize("verb", VERBS)
+def test_every_verb_has_help(verb, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([verb, "--help"])
+    assert e.value.code == 0
+    assert "usage: rbsfm " + verb in capsys.readouterr().out
+
+
+def test_top_level_help_via_console_entry(rbsfm_env):
+    out = run_cli(["--help"], env=rbsfm_env)
+    assert out.returncode == 0
+    for verb in VERBS:
+        assert verb in out.stdout
+
+
+def test_listings(capsys):
+    assert main(["suites"]) == 0
+    out = capsys.readouterr().out
+    assert "corruptions" in out and "pgd" in out and "flip" in out
+    assert main(["datasets"]) == 0
+    out = capsys.readouterr().out
+    for spec in ("synthetic", "kitti:/path", "kitti-odom:/path", "ddad:/path", "folder:/path"):
+        assert spec in out
+
+
+def test_usage_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["run"])  # --model is required
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        main(["frobnicate"])
+    assert e.value.code == 2
+
+
+def test_unknown_suite_and_dataset_suggest(capsys):
+    assert main(["run", "--model", "no_such_model_zz", "--suite", "clean"]) == 2
+    assert "unknown model" in capsys.readouterr().err
+    from robustbench_sfm.data.spec import parse_spec
+    from robustbench_sfm.errors import InputError
+    from robustbench_sfm.suites import get_suite
+
+    with pytest.raises(InputError, match="Did you mean 'corruptions'"):
+        get_suite("corruption")
+    with pytest.raises(InputError, match="Did you mean 'kitti'"):
+        parse_spec("kiti:/data")
+    with pytest.raises(InputError, match="does not exist"):
+        parse_spec("kitti:/definitely/not/here")
