@@ -1,9 +1,14 @@
-"""The 15 ImageNet-C corruptions (bethgelab imagecorruptions 1.1.2) on uint8 RGB images."""
+"""The 15 ImageNet-C corruptions of bethgelab imagecorruptions 1.1.2, on uint8
+HxWx3 RGB images: the same algorithms and parameters, fixed for a current
+stack, seeded only through an explicit generator, and fast.
 
-#: imagecorruptions' canonical order
-NAMES = (
-    "gaussian_noise", "shot_noise", "impulse_noise",
-    "defocus_blur", "glass_blur", "motion_blur", "zoom_blur",
-    "snow", "frost", "fog", "brightness",
-    "contrast", "elastic_transform", "pixelate", "jpeg_compression",
-)
+    from corruptions import NAMES, corrupt
+    out = corrupt(image, "fog", severity=5, rng=1234)
+
+This package knows nothing of depth or datasets (it never imports robustbench_sfm).
+"""
+from .batch import corrupt_batch, image_rng
+from .core import GROUPS, NAMES, RANDOM, SEVERITIES, corrupt
+from .params import PARAMS, params_hash
+
+__all__ = ["NAMES", "GROUPS", "RANDOM", "SEVERITIES", "PARAMS", "corrupt", "corrupt_batch", "image_rng", "params_hash"]

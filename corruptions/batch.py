@@ -1,0 +1,71 @@
+"""Corrupt many images in parallel processes, with results that do not depend
+on the number of workers: image i always uses its own generator, derived from
+(seed, i) or given explicitly, whichever process runs it."""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .core import check_name, check_severity, corrupt
+
+
+def image_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of image ``index`` in a batch seeded with ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(index),)))
+
+
+def _init_worker() -> None:
+    # one thread per process: parallelism comes from the processes
+    import cv2
+
+    cv2.setNumThreads(1)
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def _work(args):
+    image, name, severity, seed_or_rng = args
+    return corrupt(image, name, severity, seed_or_rng)
+
+
+def corrupt_batch(
+    images: Sequence[np.ndarray] | np.ndarray,
+    name: str,
+    severity: int = 5,
+    *,
+    seed: int = 0,
+    rngs: Optional[Sequence] = None,
+    workers: int = 0,
+) -> list[np.ndarray] | np.ndarray:
+    """Corrupt every image with ``name`` at ``severity``.
+
+    rngs: one Generator / int seed per image; default: ``image_rng(seed, i)``.
+    workers: 0 runs in this process; N > 0 uses N processes (spawned, so it is
+    safe after torch or OpenMP have started threads).
+    Returns a list, or an NxHxWx3 array when given one.
+    """
+    check_name(name)
+    check_severity(severity)
+    stacked = isinstance(images, np.ndarray)
+    items = list(images)
+    if rngs is None:
+        rngs = [image_rng(seed, i) for i in range(len(items))]
+    elif len(rngs) != len(items):
+        raise ValueError(f"rngs: got {len(rngs)} generators for {len(items)} images")
+    jobs = [(img, name, severity, r) for img, r in zip(items, rngs)]
+    if workers and workers > 0 and len(items) > 1:
+        n = min(int(workers), len(items), os.cpu_count() or 1)
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker) as pool:
+            out = list(pool.map(_work, jobs, chunksize=max(1, len(jobs) // (4 * n))))
+    else:
+        out = [_work(j) for j in jobs]
+    return np.stack(out) if stacked else out

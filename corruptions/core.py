@@ -1,0 +1,92 @@
+"""`corrupt`: validate, dispatch to the corruption, cast back to uint8."""
+from __future__ import annotations
+
+import difflib
+from typing import Callable
+
+import numpy as np
+
+from . import blur, digital, noise, weather
+from ._rng import RngLike, as_rng
+
+#: imagecorruptions' canonical order
+NAMES: tuple[str, ...] = (
+    "gaussian_noise", "shot_noise", "impulse_noise",
+    "defocus_blur", "glass_blur", "motion_blur", "zoom_blur",
+    "snow", "frost", "fog", "brightness",
+    "contrast", "elastic_transform", "pixelate", "jpeg_compression",
+)
+GROUPS: dict[str, tuple[str, ...]] = {
+    "noise": NAMES[0:3], "blur": NAMES[3:7], "weather": NAMES[7:11], "digital": NAMES[11:15],
+}
+SEVERITIES = (1, 2, 3, 4, 5)
+#: corruptions whose output depends on `rng`
+RANDOM = frozenset({
+    "gaussian_noise", "shot_noise", "impulse_noise", "glass_blur", "motion_blur",
+    "snow", "frost", "fog", "elastic_transform",
+})
+MIN_SIZE = 32  # imagecorruptions' minimum height and width
+
+_FUNCS: dict[str, Callable] = {
+    "gaussian_noise": noise.gaussian_noise,
+    "shot_noise": noise.shot_noise,
+    "impulse_noise": noise.impulse_noise,
+    "defocus_blur": blur.defocus_blur,
+    "glass_blur": blur.glass_blur,
+    "motion_blur": blur.motion_blur,
+    "zoom_blur": blur.zoom_blur,
+    "snow": weather.snow,
+    "frost": weather.frost,
+    "fog": weather.fog,
+    "brightness": weather.brightness,
+    "contrast": digital.contrast,
+    "elastic_transform": digital.elastic_transform,
+    "pixelate": digital.pixelate,
+    "jpeg_compression": digital.jpeg_compression,
+}
+assert tuple(_FUNCS) == NAMES
+
+
+def check_name(name) -> str:
+    if name not in _FUNCS:
+        close = difflib.get_close_matches(str(name), NAMES, n=1)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        raise ValueError(f"name: unknown corruption {name!r}.{hint} Allowed: {', '.join(NAMES)}")
+    return name
+
+
+def check_severity(severity) -> int:
+    if isinstance(severity, bool) or not isinstance(severity, (int, np.integer)) or severity not in SEVERITIES:
+        raise ValueError(f"severity: expected an integer in 1..5, got {severity!r}")
+    return int(severity)
+
+
+def check_image(image) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image: expected a numpy.ndarray (uint8, HxWx3 RGB), got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"image: expected dtype uint8 (values 0-255), got {image.dtype}")
+    if image.size == 0:
+        raise ValueError(f"image: empty array of shape {image.shape}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(f"image: expected shape HxWx3 (RGB, channels last), got {image.shape}")
+    if image.shape[0] < MIN_SIZE or image.shape[1] < MIN_SIZE:
+        raise ValueError(
+            f"image: height and width must be at least {MIN_SIZE} pixels, got {image.shape[0]}x{image.shape[1]}"
+        )
+    return np.ascontiguousarray(image)
+
+
+def corrupt(image: np.ndarray, name: str, severity: int = 5, rng: RngLike = None) -> np.ndarray:
+    """Corrupt a uint8 HxWx3 RGB image; returns uint8 of the same shape.
+
+    Same algorithms and parameters as imagecorruptions 1.1.2. Every random
+    draw comes from ``rng`` (a numpy Generator or an int seed; None means seed
+    0), so the same seed gives byte-identical output. Float results are
+    truncated to uint8 like the reference's final ``np.uint8(...)``.
+    """
+    image = check_image(image)
+    name = check_name(name)
+    severity = check_severity(severity)
+    out = _FUNCS[name](image, severity, as_rng(rng))
+    return np.asarray(out).astype(np.uint8)
