@@ -57,7 +57,7 @@ def register_model(
         if not overwrite and (key in _REGISTRY or key in _ALIASES):
             raise ValueError(f"model {key!r} is already registered")
         doc = description or (factory.__doc__ or "").strip().split("\n")[0]
-        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, dict(info or {}))
+        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {})
         for alias in aliases:
             _ALIASES[alias] = key
         return factory

@@ -1,1 +1,173 @@
-"""The bundled model zoo, registered through the same registry a plugin uses."""
+"""The bundled model zoo, registered through the same registry a plugin uses.
+
+(depth, pose) pairs of the seed paper, C = Monodepth2 networks with
+ResNet-101, T = MT-SfMLearner transformer networks (DeiT-base, or PVT-v2-b4
+for tt_pvt); `monodepth2` is the standard ResNet-18 pair. Every name has a
+`_k` twin whose pose network also predicts the intrinsics.
+
+Sizes: 'paper' is the published architecture at 192x640; 'demo' keeps each
+architecture's structure (and parameter names) at reduced width and depth,
+at 96x320, so it trains on the synthetic world in minutes on a laptop CPU.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Optional, Sequence
+
+from ..registry import register_model
+from .sfm import SfMModel, count_parameters
+
+PAPER_SIZE, DEMO_SIZE = (192, 640), (96, 320)
+
+# ---------------------------------------------------------------- network configs
+C_DEPTH = {
+    "paper": {"type": "monodepth2", "resnet_depth": 101, "width": 64},
+    "demo": {"type": "monodepth2", "resnet_depth": 18, "width": 16, "num_ch_dec": [8, 16, 24, 32, 64]},
+}
+C_POSE = {
+    "paper": {"type": "monodepth2", "resnet_depth": 101, "width": 64},
+    "demo": {"type": "monodepth2", "resnet_depth": 18, "width": 16},
+}
+R18_DEPTH = {"paper": {"type": "monodepth2", "resnet_depth": 18, "width": 64}, "demo": C_DEPTH["demo"]}
+R18_POSE = {"paper": {"type": "monodepth2", "resnet_depth": 18, "width": 64}, "demo": C_POSE["demo"]}
+DEIT_DEMO = {"embed_dim": 96, "depth": 4, "num_heads": 2}
+DEIT_DEPTH = {
+    "paper": {"type": "mt", "backbone": "deit", "vit": {"embed_dim": 768, "depth": 12, "num_heads": 12},
+              "reassemble_channels": [96, 768, 1536, 3072], "features": 96},
+    "demo": {"type": "mt", "backbone": "deit", "vit": DEIT_DEMO, "reassemble_channels": [24, 48, 96, 192],
+             "features": 32, "head_channels": 16},
+}
+DEIT_POSE = {
+    "paper": {"type": "mt", "backbone": "deit", "vit": {"embed_dim": 768, "depth": 12, "num_heads": 12},
+              "reassemble_channels": [64, 256, 512, 1024, 2048]},
+    "demo": {"type": "mt", "backbone": "deit", "vit": DEIT_DEMO, "reassemble_channels": [16, 32, 64, 128, 256]},
+}
+PVT_DEMO = {"variant": "b0", "depths": [1, 1, 1, 1]}
+PVT_DEPTH = {
+    "paper": {"type": "mt", "backbone": "pvt", "pvt": {"variant": "b4"}, "features": 96},
+    "demo": {"type": "mt", "backbone": "pvt", "pvt": PVT_DEMO, "features": 32, "head_channels": 16},
+}
+PVT_POSE = {
+    "paper": {"type": "mt", "backbone": "pvt", "pvt": {"variant": "b4"}},
+    "demo": {"type": "mt", "backbone": "pvt", "pvt": PVT_DEMO},
+}
+
+FAMILIES = {
+    "monodepth2": (R18_DEPTH, R18_POSE, "Monodepth2 ResNet-18 depth + pose (Godard et al. 2019)"),
+    "cc": (C_DEPTH, C_POSE, "C,C: Monodepth2 ResNet-101 depth + ResNet-101 pose"),
+    "ct": (C_DEPTH, DEIT_POSE, "C,T: ResNet-101 depth + MT-SfMLearner DeiT-base pose"),
+    "tc": (DEIT_DEPTH, C_POSE, "T,C: MT-SfMLearner DeiT-base depth + ResNet-101 pose"),
+    "tt_deit": (DEIT_DEPTH, DEIT_POSE, "T,T: MT-SfMLearner DeiT-base depth + pose"),
+    "tt_pvt": (PVT_DEPTH, PVT_POSE, "T,T: MT-SfMLearner PVT-v2-b4 depth + pose"),
+}
+ALIASES = {"tt_deit": ("tt",), "tt_deit_k": ("tt_k",)}
+SIZES = ("paper", "demo")
+
+
+def zoo_config(name: str, size: str = "demo") -> dict:
+    """The architecture config of a zoo model at a size."""
+    base, learn_k = (name[:-2], True) if name.endswith("_k") else (name, False)
+    if base not in FAMILIES:
+        raise KeyError(name)
+    if size not in SIZES:
+        from ..errors import InputError
+
+        raise InputError(f"size: expected one of {', '.join(SIZES)}, got {size!r}")
+    depth, pose, _ = FAMILIES[base]
+    return {
+        "name": name, "family": base, "size": size,
+        "input_size": list(PAPER_SIZE if size == "paper" else DEMO_SIZE),
+        "learn_intrinsics": learn_k,
+        "depth": copy.deepcopy(depth[size]), "pose": copy.deepcopy(pose[size]),
+    }
+
+
+def _default_size(checkpoint: Optional[str]) -> str:
+    """Release checkpoints (Monodepth2 folders, .ckpt) are paper-size; a project
+    checkpoint says its own size; no checkpoint means the CPU-friendly demo size."""
+    if checkpoint is None:
+        return "demo"
+    from .checkpoints import detect_format, read_rbsfm
+
+    if detect_format(checkpoint) == "rbsfm":
+        return read_rbsfm(checkpoint)[1].get("size", "demo")
+    return "paper"
+
+
+def _monodepth2_config(checkpoint: str, size: str) -> dict:
+    """`monodepth2` follows the release folder's ResNet (18 or 50) and input size."""
+    from .checkpoints import detect_format, infer_resnet, read_monodepth2_folder
+
+    cfg = zoo_config("monodepth2", size)
+    if detect_format(checkpoint) == "monodepth2":
+        data = read_monodepth2_folder(checkpoint)
+        depth, width = infer_resnet(data["encoder.pth"])
+        cfg["depth"].update(resnet_depth=depth, width=width)
+        if "pose_encoder.pth" in data:
+            pdepth, pwidth = infer_resnet(data["pose_encoder.pth"])
+            cfg["pose"].update(resnet_depth=pdepth, width=pwidth)
+        cfg["input_size"] = list(data["input_size"])
+    return cfg
+
+
+def make_factory(name: str):
+    def factory(checkpoint: Optional[str] = None, *, size: Optional[str] = None,
+                pretrained: Sequence[str] = (), device: Optional[str] = None, **_ignored) -> SfMModel:
+        size = size or _default_size(checkpoint)
+        if name == "monodepth2" and checkpoint is not None:
+            cfg = _monodepth2_config(checkpoint, size)
+        else:
+            cfg = zoo_config(name, size)
+        model = SfMModel(cfg)
+        if pretrained:
+            model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
+        if checkpoint is not None:
+            model.load_checkpoint(checkpoint)
+        if device is not None:
+            model.to(device)
+        return model.eval()
+
+    factory.__name__ = name
+    factory.__doc__ = FAMILIES[name.removesuffix("_k")][2] + (" (+ learned intrinsics)" if name.endswith("_k") else "")
+    return factory
+
+
+def _info(name: str) -> dict:
+    """Static facts for `rbsfm models`; counts come from meta-device builds."""
+    sizes = {}
+    for size in SIZES:
+        cfg = zoo_config(name, size)
+        sizes[size] = {"input_size": cfg["input_size"], "params": count_parameters(cfg)["total"]}
+    caps = ("depth", "pose", "intrinsics") if name.endswith("_k") else ("depth", "pose")
+    return {"capabilities": caps, "sizes": sizes}
+
+
+class _LazyInfo(dict):
+    """Computed on first read, so importing the zoo stays cheap."""
+
+    def __init__(self, name: str):
+        super().__init__()
+        self._name, self._filled = name, False
+
+    def _fill(self):
+        if not self._filled:
+            self._filled = True
+            self.update(_info(self._name))
+
+    def __getitem__(self, k):
+        self._fill()
+        return super().__getitem__(k)
+
+    def get(self, k, default=None):
+        self._fill()
+        return super().get(k, default)
+
+    def items(self):
+        self._fill()
+        return super().items()
+
+
+for _family in FAMILIES:
+    for _name in (_family, f"{_family}_k"):
+        register_model(make_factory(_name), name=_name, aliases=ALIASES.get(_name, ()),
+                       info=_LazyInfo(_name), source="bundled")

@@ -1,0 +1,297 @@
+"""Reading and writing weights: Monodepth2 release folders, MT-SfMLearner
+`.ckpt` files, local ImageNet weights, and the project's own format.
+
+Nothing is ever unpickled with code execution: `.pth` / `.ckpt` files go
+through ``torch.load(weights_only=True)``; a `.ckpt`'s yacs config is read
+as plain data through a stand-in class. The project's own checkpoints are
+safetensors files (no pickle at all) with the model config as JSON metadata.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import torch
+from torch import nn
+
+from ..errors import InputError
+
+FORMAT_VERSION = "1"
+SHOW = 5  # keys listed per category in a mismatch error
+
+
+class CheckpointError(InputError):
+    """A checkpoint that cannot be read or does not match the architecture."""
+
+
+# ----------------------------------------------------------------- safe loading
+def _config_stand_ins():
+    """Stand-ins for yacs.config.CfgNode (the `config` entry of PackNet-style
+    .ckpt files) for torch's weights-only unpickler. A CfgNode pickles as
+    NEWOBJ + SETITEMS (its keys) + BUILD (its attributes); the stand-in's
+    __new__ returns a plain OrderedDict, the one dict type that unpickler lets
+    take both, so the config arrives as data and no yacs code ever runs."""
+    from collections import OrderedDict
+
+    stand_ins = []
+    for module, name in (("yacs.config", "CfgNode"), ("packnet_sfm.utils.config", "CfgNode")):
+        cls = type(name, (), {"__new__": staticmethod(lambda cls, *a, **k: OrderedDict()),
+                              "__module__": module, "__qualname__": name})
+        stand_ins.append(cls)
+    return stand_ins
+
+
+def safe_torch_load(path: str | os.PathLike) -> Any:
+    """torch.load with weights_only=True on CPU; configs stored as yacs
+    CfgNode objects are read as plain dicts."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
+    try:
+        with torch.serialization.safe_globals(_config_stand_ins()):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - every failure becomes a named, readable error
+        head = path.read_bytes()[:64]
+        hint = " (it looks like an HTML page: a failed download?)" if head.lstrip().startswith(b"<") else ""
+        raise CheckpointError(f"cannot read checkpoint {path}{hint}: {exc}") from exc
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def paths_sha256(paths: Iterable[str | os.PathLike]) -> str:
+    """One hash for a set of files (a release folder): hash of (name, hash) pairs."""
+    h = hashlib.sha256()
+    for p in sorted(Path(x) for x in paths):
+        h.update(p.name.encode())
+        h.update(file_sha256(p).encode())
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------- strict loading
+def _is_tensor_map(obj: Any) -> bool:
+    return isinstance(obj, Mapping) and all(torch.is_tensor(v) for v in obj.values())
+
+
+def load_strict(module: nn.Module, state: Mapping[str, Any], source: str, *, ignore: Iterable[str] = ()) -> None:
+    """Load ``state`` into ``module`` and fail with a readable list of missing,
+    unexpected and mis-shaped keys. Missing `num_batches_tracked` counters are
+    filled with 0 (released files may or may not contain them)."""
+    ignore = set(ignore)
+    own = module.state_dict()
+    state = {k: v for k, v in state.items() if k not in ignore}
+    non_tensor = [k for k, v in state.items() if not torch.is_tensor(v)]
+    state = {k: v for k, v in state.items() if torch.is_tensor(v)}
+    for k in own:
+        if k.endswith("num_batches_tracked") and k not in state:
+            state[k] = torch.zeros((), dtype=torch.long)
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    shapes = [f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
+              for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or shapes:
+        def part(label, items):
+            if not items:
+                return ""
+            more = f" (+{len(items) - SHOW} more)" if len(items) > SHOW else ""
+            return f"\n  {label} ({len(items)}): " + "; ".join(items[:SHOW]) + more
+
+        raise CheckpointError(
+            f"checkpoint {source} does not match the architecture {type(module).__name__}:"
+            + part("missing keys", missing) + part("unexpected keys", unexpected)
+            + part("mis-shaped keys", shapes)
+            + (f"\n  (non-tensor entries ignored: {', '.join(non_tensor[:SHOW])})" if non_tensor and unexpected else "")
+        )
+    module.load_state_dict(state, strict=True)
+
+
+# ----------------------------------------------------------------- Monodepth2 folders
+MONODEPTH2_FILES = ("encoder.pth", "depth.pth", "pose_encoder.pth", "pose.pth")
+ENCODER_EXTRAS = ("height", "width", "use_stereo")
+
+
+def infer_resnet(state: Mapping[str, torch.Tensor], prefix: str = "encoder.") -> tuple[int, int]:
+    """(depth, width) of a torchvision-named ResNet state dict."""
+    w = state.get(f"{prefix}conv1.weight")
+    if w is None:
+        raise CheckpointError(f"not a ResNet state dict: no {prefix}conv1.weight")
+    width = int(w.shape[0])
+    bottleneck = f"{prefix}layer1.0.conv3.weight" in state
+    blocks = [len({k[len(prefix):].split(".")[1] for k in state if k.startswith(f"{prefix}layer{i}.")})
+              for i in range(1, 5)]
+    table = {(False, (2, 2, 2, 2)): 18, (False, (3, 4, 6, 3)): 34, (True, (3, 4, 6, 3)): 50,
+             (True, (3, 4, 23, 3)): 101, (True, (3, 8, 36, 3)): 152}
+    depth = table.get((bottleneck, tuple(blocks)))
+    if depth is None:
+        raise CheckpointError(f"unrecognised ResNet layout (blocks per stage {blocks}, bottleneck {bottleneck})")
+    return depth, width
+
+
+def read_monodepth2_folder(folder: str | os.PathLike) -> dict:
+    """The tensors and metadata of a Monodepth2 `models/weights_N/` folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CheckpointError(f"Monodepth2 checkpoint {folder} is not a folder")
+    out: dict[str, Any] = {"paths": []}
+    for name in MONODEPTH2_FILES:
+        path = folder / name
+        if not path.exists():
+            if name in ("encoder.pth", "depth.pth"):
+                raise CheckpointError(f"Monodepth2 folder {folder} has no {name}")
+            continue  # stereo-only models have no pose network
+        state = safe_torch_load(path)
+        if not isinstance(state, Mapping):
+            raise CheckpointError(f"{path}: expected a state dict, got {type(state).__name__}")
+        out[name] = dict(state)
+        out["paths"].append(path)
+    enc = out["encoder.pth"]
+    for key in ("height", "width"):
+        if key not in enc:
+            raise CheckpointError(f"{folder / 'encoder.pth'}: missing the '{key}' entry Monodepth2 stores")
+    out["input_size"] = (int(enc["height"]), int(enc["width"]))
+    out["use_stereo"] = bool(enc.get("use_stereo", False))
+    out["sha256"] = paths_sha256(out["paths"])
+    return out
+
+
+def save_monodepth2_folder(folder: str | os.PathLike, depth_net, pose_net=None, *, height: int, width: int,
+                           use_stereo: bool = False) -> Path:
+    """Write a folder in the Monodepth2 release layout (for tests and export)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    enc = dict(depth_net.encoder.state_dict())
+    enc.update(height=height, width=width, use_stereo=use_stereo)
+    torch.save(enc, folder / "encoder.pth")
+    torch.save(depth_net.decoder.state_dict(), folder / "depth.pth")
+    if pose_net is not None:
+        torch.save(pose_net.encoder.state_dict(), folder / "pose_encoder.pth")
+        torch.save(pose_net.decoder.state_dict(), folder / "pose.pth")
+    return folder
+
+
+# ----------------------------------------------------------------- MT-SfMLearner .ckpt
+def _rename_packnet(key: str) -> str:
+    """PackNet's backwards_state_dict: old names, and keys without `model.`."""
+    key = key.replace("disp_network", "depth_net").replace("pose_network", "pose_net")
+    if not key.startswith("model.") and (key.startswith("depth_net.") or key.startswith("pose_net.")):
+        key = "model." + key
+    return key
+
+
+def read_mt_ckpt(path: str | os.PathLike) -> dict:
+    """depth / pose sub-state-dicts (prefixes stripped) and config of a `.ckpt`."""
+    ckpt = safe_torch_load(path)
+    if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:
+        raise CheckpointError(f"{path}: not an MT-SfMLearner / PackNet .ckpt (no 'state_dict' entry)")
+    state = {_rename_packnet(k): v for k, v in ckpt["state_dict"].items()}
+    depth = {k[len("model.depth_net."):]: v for k, v in state.items() if k.startswith("model.depth_net.")}
+    pose = {k[len("model.pose_net."):]: v for k, v in state.items() if k.startswith("model.pose_net.")}
+    if not depth:
+        raise CheckpointError(f"{path}: no model.depth_net.* keys in its state_dict")
+    return {"depth": depth, "pose": pose, "config": ckpt.get("config"), "epoch": ckpt.get("epoch"),
+            "sha256": file_sha256(path)}
+
+
+def infer_transformer(state: Mapping[str, torch.Tensor]) -> dict:
+    """Backbone description from an MT depth/pose sub-state-dict."""
+    if "encoder.encoder.pos_embed" in state:
+        dim = int(state["encoder.encoder.pos_embed"].shape[-1])
+        depth = len({k.split(".")[3] for k in state if k.startswith("encoder.encoder.blocks.")})
+        heads = {192: 3, 384: 6, 768: 12}.get(dim, max(1, dim // 64))
+        return {"backbone": "deit", "embed_dim": dim, "depth": depth, "num_heads": heads,
+                "tokens": int(state["encoder.encoder.pos_embed"].shape[1]) - 1}
+    if "encoder.encoder.patch_embed1.proj.weight" in state:
+        dims = tuple(int(state[f"encoder.encoder.patch_embed{i}.proj.weight"].shape[0]) for i in range(1, 5))
+        depths = tuple(len({k.split(".")[3] for k in state if k.startswith(f"encoder.encoder.block{i}.")})
+                       for i in range(1, 5))
+        return {"backbone": "pvt", "embed_dims": dims, "depths": depths}
+    raise CheckpointError("unrecognised transformer encoder (neither DeiT nor PVT-v2 keys)")
+
+
+# ----------------------------------------------------------------- ImageNet weights
+def read_imagenet_weights(path: str | os.PathLike) -> tuple[str, dict]:
+    """(kind, state) of a local ImageNet file: 'resnet' (torchvision),
+    'deit' (timm / DeiT, `model` entry) or 'pvt' (official PVT-v2)."""
+    obj = safe_torch_load(path)
+    if isinstance(obj, Mapping) and "model" in obj and isinstance(obj["model"], Mapping):
+        obj = obj["model"]
+    elif isinstance(obj, Mapping) and "state_dict" in obj and isinstance(obj["state_dict"], Mapping):
+        obj = obj["state_dict"]
+    if not isinstance(obj, Mapping):
+        raise CheckpointError(f"{path}: expected a state dict of ImageNet weights")
+    state = {k: v for k, v in obj.items() if torch.is_tensor(v)}
+    if "layer1.0.conv1.weight" in state:
+        return "resnet", state
+    if "pos_embed" in state and "patch_embed.proj.weight" in state:
+        return "deit", state
+    if "patch_embed1.proj.weight" in state:
+        return "pvt", state
+    raise CheckpointError(f"{path}: not a torchvision ResNet, timm DeiT or PVT-v2 state dict")
+
+
+# ----------------------------------------------------------------- our format
+def save_rbsfm(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor], config: dict) -> Path:
+    """safetensors file with the model config as JSON metadata; atomic."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+    save_file(flat, str(tmp), metadata={"rbsfm_format": FORMAT_VERSION, "config": json.dumps(config, sort_keys=True)})
+    os.replace(tmp, path)
+    return path
+
+
+def read_rbsfm(path: str | os.PathLike) -> tuple[dict, dict]:
+    """(tensors, config) of a project checkpoint."""
+    from safetensors import safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"cannot read {path} as a safetensors checkpoint: {exc}") from exc
+    if "config" not in meta:
+        raise CheckpointError(f"{path}: safetensors file without an rbsfm 'config' metadata entry")
+    try:
+        config = json.loads(meta["config"])
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: its 'config' metadata is not valid JSON ({exc})") from exc
+    return tensors, config
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """'monodepth2' (a folder with encoder.pth), 'mt-ckpt', or 'rbsfm'."""
+    p = Path(path)
+    if p.is_dir():
+        if (p / "encoder.pth").exists():
+            return "monodepth2"
+        raise CheckpointError(f"checkpoint folder {p} has no encoder.pth (not a Monodepth2 release folder)")
+    if not p.exists():
+        raise CheckpointError(f"checkpoint {p} does not exist")
+    if p.suffix == ".safetensors":
+        return "rbsfm"
+    if p.suffix in (".ckpt", ".pth", ".pt"):
+        return "mt-ckpt"
+    raise CheckpointError(f"checkpoint {p}: unknown format (expected a Monodepth2 folder, .ckpt or .safetensors)")
+
+
+def sub_state(state: Mapping[str, torch.Tensor], prefix: str) -> dict:
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+
+def prefixed(module: nn.Module, prefix: str) -> dict:
+    return {prefix + k: v for k, v in module.state_dict().items()}

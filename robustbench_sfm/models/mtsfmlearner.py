@@ -1,0 +1,99 @@
+"""MT-SfMLearner networks (NeurAI-Lab/MT-SfMLearner): transformer depth and
+pose networks with the `.ckpt` state-dict layout (model.depth_net.* /
+model.pose_net.*; PROTOCOLS.md §2)."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .. import geometry
+from .dpt import DPTDecoder, depth_reassembles, pose_reassembles
+from .monodepth2 import PoseDecoder
+from .pvt import PyramidVisionTransformerV2
+from .vit import VisionTransformer
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def vit_hooks(depth: int) -> tuple[int, ...]:
+    """Blocks whose outputs feed the decoder: [2, 5, 8, 11] for 12 blocks."""
+    return tuple(depth * k // 4 - 1 for k in (1, 2, 3, 4))
+
+
+class TransformerEncoder(nn.Module):
+    """`img_mean` / `img_std` buffers (ImageNet statistics, repeated for 6
+    channels), the backbone as `encoder`, and for DeiT the `reassemble` modules.
+
+    backbone 'deit': ViT features at the hooked blocks; 'pvt': the four stages."""
+
+    def __init__(self, backbone: str, in_images: int, img_size, vit: dict | None = None, pvt: dict | None = None,
+                 reassemble: str = "depth", reassemble_channels=(96, 768, 1536, 3072)):
+        super().__init__()
+        self.backbone = backbone
+        self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN * in_images).view(1, 3 * in_images, 1, 1))
+        self.register_buffer("img_std", torch.tensor(IMAGENET_STD * in_images).view(1, 3 * in_images, 1, 1))
+        if backbone == "deit":
+            vit = dict(vit or {})
+            self.encoder = VisionTransformer(img_size=img_size, in_chans=3 * in_images, **vit)
+            dim = self.encoder.embed_dim
+            self.hooks = vit_hooks(len(self.encoder.blocks))
+            self.reassemble = depth_reassembles(dim, reassemble_channels) if reassemble == "depth" \
+                else pose_reassembles(dim, reassemble_channels)
+            self.num_ch_enc = list(reassemble_channels)
+        elif backbone == "pvt":
+            self.encoder = PyramidVisionTransformerV2(in_chans=3 * in_images, **(pvt or {"variant": "b4"}))
+            self.num_ch_enc = list(self.encoder.embed_dims)
+        else:
+            raise ValueError(f"backbone must be 'deit' or 'pvt', got {backbone!r}")
+
+    def forward(self, x):
+        x = (x - self.img_mean) / self.img_std
+        if self.backbone == "pvt":
+            return self.encoder.features(x)
+        p = self.encoder.patch_size
+        grid = (x.shape[-2] // p, x.shape[-1] // p)
+        if len(self.reassemble) == 4:  # depth: hooked blocks
+            tokens = self.encoder.forward_hooks(x, self.hooks)
+            return [r(t, grid) for r, t in zip(self.reassemble, tokens)]
+        # pose: the original computes all five maps from the final tokens, but
+        # only the last feeds the decoder; the others are skipped (same result)
+        return [self.reassemble[-1](self.encoder(x), grid)]
+
+
+class MTDepthNet(nn.Module):
+    """`encoder` (TransformerEncoder) + `decoder` (DPTDecoder) -> sigmoid disparities [s0..s3]."""
+
+    def __init__(self, backbone: str = "deit", img_size=(192, 640), vit: dict | None = None, pvt: dict | None = None,
+                 reassemble_channels=(96, 768, 1536, 3072), features: int = 96, head_channels: int = 32):
+        super().__init__()
+        self.encoder = TransformerEncoder(backbone, 1, img_size, vit, pvt, "depth", reassemble_channels)
+        self.decoder = DPTDecoder(self.encoder.num_ch_enc, features, head_channels)
+
+    def forward(self, images):
+        return self.decoder(self.encoder(images))
+
+
+class MTPoseNet(nn.Module):
+    """`encoder` on [I_target, I_ref] (6 channels, target first, for both the
+    previous and the next frame) + `decoder` (PoseDecoder, keys decoder.net.*).
+
+    The 6 outputs of frame 0 are [t (3), Euler angles (3)], R = Rx Ry Rz, and
+    the matrix maps target points into the reference frame (T_src<-tgt)."""
+
+    uses_offset = False
+
+    def __init__(self, backbone: str = "deit", img_size=(192, 640), vit: dict | None = None, pvt: dict | None = None,
+                 reassemble_channels=(64, 256, 512, 1024, 2048), learn_intrinsics: bool = False):
+        super().__init__()
+        self.encoder = TransformerEncoder(backbone, 2, img_size, vit, pvt, "pose", reassemble_channels)
+        self.decoder = PoseDecoder(self.encoder.num_ch_enc[-1], 1, 2, learn_intrinsics)
+
+    def forward(self, target, source, offset: int = 1):
+        feats = self.encoder(torch.cat([target, source], 1))
+        out, focal, offset_k = self.decoder([feats[-1]])
+        result = {"T": geometry.pose_vec2mat(out[:, 0, 0])}
+        if focal is not None:
+            h, w = target.shape[-2:]
+            result["K"] = geometry.intrinsics_from_predictions(focal, offset_k, h, w)
+        return result

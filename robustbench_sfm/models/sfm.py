@@ -1,0 +1,196 @@
+"""`SfMModel`: a (depth net, pose net) pair built from a config, as an adapter.
+
+The config is plain JSON (it travels inside the project's checkpoints):
+
+    {"name": "tt_deit", "size": "demo", "input_size": [96, 320], "learn_intrinsics": false,
+     "depth": {"type": "monodepth2", "resnet_depth": 18, "width": 64, "num_ch_dec": [...]}
+            | {"type": "mt", "backbone": "deit", "vit": {...}, "reassemble_channels": [...],
+               "features": 96, "head_channels": 32}
+            | {"type": "mt", "backbone": "pvt", "pvt": {...}, "features": 96, "head_channels": 32},
+     "pose":  {"type": "monodepth2", "resnet_depth": 18, "width": 64}
+            | {"type": "mt", "backbone": "deit" | "pvt", ..., "reassemble_channels": [...]}}
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any, Iterable, Optional
+
+import torch
+from torch import nn
+
+from .. import geometry
+from ..adapter import ModelAdapter
+from . import checkpoints as ck
+from .monodepth2 import Monodepth2DepthNet, Monodepth2PoseNet
+from .mtsfmlearner import MTDepthNet, MTPoseNet
+
+
+def build_depth_net(cfg: dict, input_size) -> nn.Module:
+    if cfg["type"] == "monodepth2":
+        return Monodepth2DepthNet(cfg["resnet_depth"], cfg.get("width", 64), tuple(cfg.get("num_ch_dec", (16, 32, 64, 128, 256))))
+    if cfg["type"] == "mt":
+        return MTDepthNet(cfg["backbone"], tuple(input_size), cfg.get("vit"), cfg.get("pvt"),
+                          tuple(cfg.get("reassemble_channels", (96, 768, 1536, 3072))), cfg.get("features", 96),
+                          cfg.get("head_channels", 32))
+    raise ValueError(f"unknown depth network type {cfg['type']!r}")
+
+
+def build_pose_net(cfg: dict, input_size, learn_intrinsics: bool) -> nn.Module:
+    if cfg["type"] == "monodepth2":
+        return Monodepth2PoseNet(cfg["resnet_depth"], cfg.get("width", 64), learn_intrinsics)
+    if cfg["type"] == "mt":
+        return MTPoseNet(cfg["backbone"], tuple(input_size), cfg.get("vit"), cfg.get("pvt"),
+                         tuple(cfg.get("reassemble_channels", (64, 256, 512, 1024, 2048))), learn_intrinsics)
+    raise ValueError(f"unknown pose network type {cfg['type']!r}")
+
+
+def count_parameters(config: dict) -> dict[str, int]:
+    """Parameter counts of a config, built on the meta device (no memory, no init cost)."""
+    with torch.device("meta"):
+        d = build_depth_net(config["depth"], config["input_size"])
+        p = build_pose_net(config["pose"], config["input_size"], config.get("learn_intrinsics", False))
+    nd, npose = sum(x.numel() for x in d.parameters()), sum(x.numel() for x in p.parameters())
+    return {"depth": nd, "pose": npose, "total": nd + npose}
+
+
+MIM_KEYS = ("encoder.encoder.mask_token",)
+
+
+class SfMModel(ModelAdapter):
+    """A bundled model: depth in metres from the depth net's full-resolution
+    sigmoid output (disp_to_depth with 0.1..100 m), pose T_src<-tgt from the
+    pose net (with its own frame-order convention), K when it learns intrinsics."""
+
+    pose_uses_offset = True  # pose(target, source, offset=...) accepts the frame offset
+
+    def __init__(self, config: dict):
+        self._config = copy.deepcopy(config)
+        self.name = config["name"]
+        self.input_size = tuple(config["input_size"])
+        self.learn_intrinsics = bool(config.get("learn_intrinsics", False))
+        self.depth_net = build_depth_net(config["depth"], self.input_size)
+        self.pose_net = build_pose_net(config["pose"], self.input_size, self.learn_intrinsics)
+        self.checkpoint_sha256: Optional[str] = None
+        self.checkpoint_path: Optional[str] = None
+
+    # ------------------------------------------------------------ adapter
+    def disparities(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Sigmoid disparities at H, H/2, H/4, H/8."""
+        return self.depth_net(images)
+
+    def depth(self, images: torch.Tensor) -> torch.Tensor:
+        return geometry.disp_to_depth(self.depth_net(images)[0])[1]
+
+    def depth_scales(self, images: torch.Tensor) -> list[torch.Tensor]:
+        return [geometry.disp_to_depth(d)[1] for d in self.depth_net(images)]
+
+    def pose_outputs(self, target: torch.Tensor, source: torch.Tensor, offset: int = 1) -> dict:
+        return self.pose_net(target, source, offset)
+
+    def pose(self, target: torch.Tensor, source: torch.Tensor, offset: int = 1) -> torch.Tensor:
+        return self.pose_net(target, source, offset)["T"]
+
+    def intrinsics(self, target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
+        if not self.learn_intrinsics:
+            return super().intrinsics(target, source)
+        return self.pose_net(target, source, 1)["K"]
+
+    @property
+    def capabilities(self) -> frozenset[str]:
+        return frozenset({"depth", "pose"} | ({"intrinsics"} if self.learn_intrinsics else set()))
+
+    def modules(self) -> list[nn.Module]:
+        return [self.depth_net, self.pose_net]
+
+    def config(self) -> dict[str, Any]:
+        return copy.deepcopy(self._config)
+
+    # ------------------------------------------------------------ weights
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {**ck.prefixed(self.depth_net, "depth_net."), **ck.prefixed(self.pose_net, "pose_net.")}
+
+    def load_state_dict(self, state: dict, source: str = "<state>") -> None:
+        ck.load_strict(self.depth_net, ck.sub_state(state, "depth_net."), source)
+        ck.load_strict(self.pose_net, ck.sub_state(state, "pose_net."), source)
+
+    def save(self, path, extra_config: Optional[dict] = None) -> str:
+        cfg = self.config()
+        if extra_config:
+            cfg.update(extra_config)
+        ck.save_rbsfm(path, self.state_dict(), cfg)
+        return str(path)
+
+    def load_checkpoint(self, path) -> "SfMModel":
+        """Load a project checkpoint, a Monodepth2 release folder or an
+        MT-SfMLearner .ckpt, strictly; records the checkpoint hash."""
+        fmt = ck.detect_format(path)
+        if fmt == "rbsfm":
+            tensors, cfg = ck.read_rbsfm(path)
+            for key in ("depth", "pose", "learn_intrinsics", "input_size"):
+                if cfg.get(key) != self._config.get(key):
+                    raise ck.CheckpointError(
+                        f"checkpoint {path} was made for a different architecture ({cfg.get('name')}, "
+                        f"size {cfg.get('size')}): its {key!r} differs from {self.name}'s"
+                    )
+            self.load_state_dict(tensors, str(path))
+            sha = ck.file_sha256(path)
+        elif fmt == "monodepth2":
+            self._load_monodepth2(path)
+            sha = ck.read_monodepth2_folder(path)["sha256"]
+        else:
+            sha = self._load_mt_ckpt(path)
+        self.checkpoint_sha256, self.checkpoint_path = sha, str(path)
+        return self
+
+    def _load_monodepth2(self, folder) -> None:
+        if self._config["depth"]["type"] != "monodepth2":
+            raise ck.CheckpointError(f"{folder} is a Monodepth2 folder, but {self.name}'s depth network is not Monodepth2")
+        data = ck.read_monodepth2_folder(folder)
+        enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
+        ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth")
+        ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth")
+        if "pose_encoder.pth" in data and "pose.pth" in data:
+            if self._config["pose"]["type"] != "monodepth2":
+                raise ck.CheckpointError(f"{folder} holds a Monodepth2 pose network, but {self.name}'s is not one")
+            ck.load_strict(self.pose_net.encoder, data["pose_encoder.pth"], f"{folder}/pose_encoder.pth")
+            ck.load_strict(self.pose_net.decoder, data["pose.pth"], f"{folder}/pose.pth")
+        else:
+            import warnings
+
+            warnings.warn(f"{folder} has no pose network (a stereo model?): pose stays untrained", stacklevel=3)
+
+    def _load_mt_ckpt(self, path) -> str:
+        data = ck.read_mt_ckpt(path)
+        if self._config["depth"]["type"] != "mt" or self._config["pose"]["type"] != "mt":
+            raise ck.CheckpointError(f"{path} is an MT-SfMLearner .ckpt; {self.name} is not a transformer pair")
+        if not data["pose"]:
+            raise ck.CheckpointError(f"{path}: no model.pose_net.* keys in its state_dict")
+        has_k = "decoder.net.4.weight" in data["pose"]
+        if has_k != self.learn_intrinsics:
+            other = f"{self.name}_k" if has_k else self.name.removesuffix("_k")
+            raise ck.CheckpointError(
+                f"{path} {'has' if has_k else 'lacks'} the learned-intrinsics head (decoder.net.4/5); "
+                f"load it with --model {other}"
+            )
+        # MIMDepth checkpoints add a masked-image-modelling token, unused at inference
+        ck.load_strict(self.depth_net, data["depth"], f"{path} (model.depth_net)", ignore=MIM_KEYS)
+        ck.load_strict(self.pose_net, data["pose"], f"{path} (model.pose_net)")
+        return data["sha256"]
+
+    def load_imagenet(self, paths: Iterable[str]) -> dict[str, list[str]]:
+        """Initialise every matching encoder backbone from local ImageNet files."""
+        from .checkpoints import read_imagenet_weights
+        from .imagenet import BACKBONES, load_imagenet
+
+        report: dict[str, list[str]] = {}
+        for path in paths:
+            kind, _ = read_imagenet_weights(path)
+            used = False
+            for role, net in (("depth", self.depth_net), ("pose", self.pose_net)):
+                backbone = net.encoder.encoder
+                if isinstance(backbone, BACKBONES[kind]):
+                    report[f"{role}:{path}"] = load_imagenet(backbone, path)
+                    used = True
+            if not used:
+                raise ck.CheckpointError(f"{path} holds {kind} weights, but {self.name} has no {kind} encoder")
+        return report
