@@ -1,4 +1,8 @@
-"""Datasets: the embedded synthetic world and loaders for KITTI, DDAD and folders."""
-from .spec import DATASET_KINDS, parse_spec
+"""Datasets: the embedded synthetic world and loaders for KITTI, DDAD and folders.
 
-__all__ = ["DATASET_KINDS", "parse_spec"]
+All return `Sample`s (sample.py); `open_dataset(spec, split)` picks the loader.
+"""
+from .sample import Sample, collate_samples, make_loader, relative_pose
+from .spec import DATASET_KINDS, open_dataset, parse_spec
+
+__all__ = ["DATASET_KINDS", "Sample", "collate_samples", "make_loader", "open_dataset", "parse_spec", "relative_pose"]

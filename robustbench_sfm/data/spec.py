@@ -22,8 +22,9 @@ DATASET_KINDS: dict[str, DatasetKind] = {
     for k in (
         DatasetKind(
             "synthetic",
-            "embedded procedural driving world with exact depth, pose and K (the default)",
-            "nothing: generated deterministically and cached in the user cache folder",
+            "embedded procedural driving world with exact depth, pose and K (the default); "
+            "synthetic:192x640 picks the resolution (default 96x320)",
+            "nothing: rendered deterministically on first use and cached in $RBSFM_CACHE or ~/.cache/rbsfm",
             ("train", "val", "test", "odom"),
             "kitti_eigen",
         ),
@@ -64,15 +65,72 @@ DATASET_KINDS: dict[str, DatasetKind] = {
 
 
 def parse_spec(spec: str) -> tuple[str, Optional[Path]]:
-    """'synthetic' -> ('synthetic', None); 'kitti:/data/kitti' -> ('kitti', Path)."""
+    """'synthetic' -> ('synthetic', None); 'kitti:/data/kitti' -> ('kitti', Path).
+    'synthetic:192x640' selects the synthetic resolution (see open_dataset)."""
     kind, sep, path = spec.partition(":")
     if kind not in DATASET_KINDS:
         raise unknown_name("dataset", kind, DATASET_KINDS)
     if kind == "synthetic":
-        return kind, Path(path) if path else None
+        return kind, None
     if not sep or not path:
         raise InputError(f"dataset spec {spec!r}: {kind} needs a path, e.g. {kind}:/data/{kind}")
     p = Path(path).expanduser()
     if not p.exists():
         raise InputError(f"dataset spec {spec!r}: path {p} does not exist")
     return kind, p
+
+
+def synthetic_size(spec: str) -> Optional[tuple[int, int]]:
+    """The HxW of 'synthetic:HxW', or None."""
+    _, _, arg = spec.partition(":")
+    if not arg:
+        return None
+    try:
+        h, w = (int(v) for v in arg.lower().split("x"))
+    except ValueError:
+        raise InputError(f"dataset spec {spec!r}: expected synthetic or synthetic:HxW (e.g. synthetic:192x640)") from None
+    return h, w
+
+
+def default_split(spec: str) -> str:
+    kind, _ = parse_spec(spec)
+    return {"synthetic": "test", "kitti": "test", "kitti-odom": "test", "ddad": "val", "folder": "test"}[kind]
+
+
+def open_dataset(spec: str, split: Optional[str] = None, *, size: Optional[tuple[int, int]] = None,
+                 split_file: Optional[str] = None, **kwargs):
+    """A sequence of `Sample`s (a torch Dataset) for a data spec.
+
+    synthetic: split train/val/test/odom; size (H, W) picks the render
+      resolution (default 96x320, or the one in 'synthetic:HxW').
+    kitti: split_file is a Monodepth2 split file (required); split
+      'test'/'eigen' use velodyne GT, 'eigen_benchmark' the annotated depth PNGs.
+    kitti-odom: split '09', '10', 'test' (09 + 10), 'train' (00-08).
+    ddad: split 'val' (= 'test'), 'train', 'robust11' (the paper's 11 scenes).
+    folder: one split.
+    """
+    kind, path = parse_spec(spec)
+    split = split or default_split(spec)
+    if kind == "synthetic":
+        from .synthetic import DEMO_SIZE, SyntheticDataset
+
+        return SyntheticDataset(split, size or synthetic_size(spec) or DEMO_SIZE, **kwargs)
+    if kind == "kitti":
+        from .kitti import KittiRawDataset
+
+        if split_file is None:
+            raise InputError("kitti needs a Monodepth2-format split file (--split-file), e.g. "
+                             "splits/eigen/test_files.txt from nianticlabs/monodepth2")
+        gt = kwargs.pop("gt", "annotated" if split == "eigen_benchmark" else "velodyne")
+        return KittiRawDataset(path, split_file, gt=gt, split=split, **kwargs)
+    if kind == "kitti-odom":
+        from .kitti_odom import KittiOdomDataset
+
+        return KittiOdomDataset(path, split, **kwargs)
+    if kind == "ddad":
+        from .ddad import DDADDataset
+
+        return DDADDataset(path, split, **kwargs)
+    from .folder import FolderDataset
+
+    return FolderDataset(path, split, **kwargs)

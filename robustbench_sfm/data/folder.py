@@ -1,0 +1,112 @@
+"""`folder`: your own images, with optional depth, intrinsics and poses.
+
+    <root>/images/*.png|jpg            frames, a sequence in file-name order
+    <root>/depth/<stem>.npy            depth in metres (HxW), or
+    <root>/depth/<stem>.png            16-bit depth, value / depth_scale metres
+    <root>/K.txt                       3x3 (or fx fy cx cy) in pixels of the images
+    <root>/poses.txt                   optional, 12 numbers per image (3x4 camera-to-world)
+    <root>/config.json                 optional: {"depth_scale": 256, "sequence": true}
+
+Without K.txt the KITTI average (fx = 0.58 W, fy = 1.92 H, centred) is used,
+with a warning. With "sequence": false frames get no neighbours.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import InputError
+from .images import read_depth_npy, read_depth_png, read_pose_rows, read_rgb
+from .sample import Sample, to_tensor_image
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+KITTI_NORMALISED_K = (0.58, 1.92, 0.5, 0.5)
+
+
+def read_K(path: Path) -> np.ndarray:
+    try:
+        values = [float(v) for v in path.read_text().split()]
+    except ValueError:
+        raise InputError(f"{path}: intrinsics must be numbers") from None
+    if len(values) == 9:
+        return np.array(values).reshape(3, 3)
+    if len(values) == 4:
+        fx, fy, cx, cy = values
+        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    raise InputError(f"{path}: expected 9 numbers (3x3 K) or 4 (fx fy cx cy), got {len(values)}")
+
+
+class FolderDataset(torch.utils.data.Dataset):
+    name = "folder"
+    protocol = "kitti_eigen"
+
+    def __init__(self, root: str | Path, split: str = "test"):
+        self.root, self.split = Path(root), split
+        img_dir = self.root / "images"
+        if not img_dir.is_dir():
+            raise InputError(f"folder dataset {self.root}: no images/ folder")
+        self.images = sorted(p for p in img_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not self.images:
+            raise InputError(f"folder dataset {self.root}: images/ holds no .png or .jpg files")
+        cfg_path = self.root / "config.json"
+        try:
+            self.config = json.loads(cfg_path.read_text()) if cfg_path.exists() else {}
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{cfg_path}: malformed JSON at line {exc.lineno}: {exc.msg}") from None
+        self.depth_scale = float(self.config.get("depth_scale", 256.0))
+        self.sequence = bool(self.config.get("sequence", True))
+        k_path = self.root / "K.txt"
+        self.K = read_K(k_path) if k_path.exists() else None
+        if self.K is None:
+            warnings.warn(f"{self.root}: no K.txt, using KITTI's average intrinsics", stacklevel=2)
+        pose_path = self.root / "poses.txt"
+        self.poses = read_pose_rows(pose_path) if pose_path.exists() else None
+        if self.poses is not None and len(self.poses) != len(self.images):
+            raise InputError(f"{pose_path}: {len(self.poses)} poses for {len(self.images)} images")
+
+    def _K(self, h: int, w: int) -> np.ndarray:
+        if self.K is not None:
+            return self.K
+        fx, fy, cx, cy = KITTI_NORMALISED_K
+        return np.array([[fx * w, 0, cx * w], [0, fy * h, cy * h], [0, 0, 1.0]])
+
+    def depth(self, stem: str):
+        d = self.root / "depth"
+        if (d / f"{stem}.npy").exists():
+            return read_depth_npy(d / f"{stem}.npy")
+        if (d / f"{stem}.png").exists():
+            return read_depth_png(d / f"{stem}.png", self.depth_scale)
+        return None
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, idx: int) -> Sample:
+        path = self.images[idx]
+        image = read_rgb(path)
+        context, context_pose = {}, {}
+        if self.sequence:
+            for off in (-1, 1):
+                j = idx + off
+                if 0 <= j < len(self.images):
+                    context[off] = to_tensor_image(read_rgb(self.images[j]))
+                    if self.poses is not None:
+                        context_pose[off] = torch.from_numpy(self.poses[j].copy())
+        depth = self.depth(path.stem)
+        if depth is not None and depth.shape != image.shape[:2]:
+            raise InputError(f"depth for {path.name} is {depth.shape[1]}x{depth.shape[0]}, "
+                             f"the image {image.shape[1]}x{image.shape[0]}")
+        return Sample(
+            id=f"folder/{self.root.name}/{path.stem}",
+            image=to_tensor_image(image),
+            K=torch.tensor(self._K(*image.shape[:2]), dtype=torch.float32),
+            context=context,
+            depth_gt=None if depth is None else torch.from_numpy(depth)[None],
+            pose_gt=None if self.poses is None else torch.from_numpy(self.poses[idx].copy()),
+            context_pose_gt=context_pose,
+            sequence=self.root.name, frame=idx,
+        )
