@@ -1,0 +1,61 @@
+"""Depth evaluation of an adapter on a dataset: resize to the model's input,
+predict, bring the prediction to GT size with the protocol's rule, score."""
+from __future__ import annotations
+
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+import torch
+
+from .adapter import ModelAdapter
+from .data.sample import Sample, resize_sample
+from .metrics import METRIC_NAMES, DepthProtocol, get_protocol, per_image_depth_errors, resize_depth
+
+
+def protocol_of(dataset, override: Optional[str] = None) -> DepthProtocol:
+    return get_protocol(override or getattr(dataset, "protocol", "kitti_eigen"))
+
+
+def predict_depth(model: ModelAdapter, images: torch.Tensor) -> torch.Tensor:
+    with torch.no_grad():
+        return model.depth(images.to(model.device)).float().cpu()
+
+
+def batches(samples: Sequence[Sample], size: int) -> Iterable[list[Sample]]:
+    for i in range(0, len(samples), size):
+        yield list(samples[i : i + size])
+
+
+def score_depth(preds: torch.Tensor, samples: Sequence[Sample], protocol: DepthProtocol) -> np.ndarray:
+    """Per-image metric rows for predictions at network resolution."""
+    rows = []
+    for pred, s in zip(preds, samples):
+        if s.depth_gt is None:
+            raise ValueError(f"sample {s.id} has no GT depth")
+        gt = s.depth_gt[0]
+        p = resize_depth(pred[None], gt.shape, protocol.resize)[0, 0]
+        rows.append(protocol.per_image(gt.numpy(), p.numpy())[0])
+    return np.array(rows).reshape(-1, len(METRIC_NAMES))
+
+
+def evaluate_depth(model: ModelAdapter, dataset, *, protocol: Optional[str] = None, limit: Optional[int] = None,
+                   batch_size: int = 4) -> dict[str, float]:
+    """Mean of per-image Eigen metrics over (the first ``limit``) samples."""
+    proto = protocol_of(dataset, protocol)
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    rows = []
+    was_training = [m.training for m in model.modules()]
+    model.eval()
+    try:
+        for chunk in batches(range(n), batch_size):
+            samples = [resize_sample(dataset[i], model.input_size) for i in chunk]
+            preds = predict_depth(model, torch.stack([s.image for s in samples]))
+            rows.append(score_depth(preds, samples, proto))
+    finally:
+        for m, mode in zip(model.modules(), was_training):
+            m.train(mode)
+    rows = np.concatenate(rows)
+    valid = ~np.isnan(rows[:, 0])
+    out = dict(zip(METRIC_NAMES, map(float, rows[valid].mean(axis=0))))
+    out["n_images"] = int(valid.sum())
+    return out
