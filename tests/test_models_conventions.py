@@ -84,9 +84,18 @@ def test_monodepth2_axis_angle_and_inversion_for_previous_frames():
     assert torch.equal(seen[1], torch.cat([y, x], 1))  # temporal order [I_f, I_0] for f < 0
 
 
+def mt_model(name, pose_order):
+    from robustbench_sfm.models.sfm import SfMModel
+    from robustbench_sfm.models.zoo import zoo_config
+
+    cfg = zoo_config(name, "demo")
+    cfg["pose"]["pose_order"] = pose_order
+    return SfMModel(cfg).eval()
+
+
 @pytest.mark.parametrize("name", ["tt_deit", "tt_pvt"])
 def test_mtsfmlearner_euler_translation_first_no_inversion(name):
-    m = rb.create_model(name)
+    m = mt_model(name, "target_first")  # the released checkpoints' convention
     a, b, c = 0.1, -0.2, 0.3
     set_pose_output(m.pose_net.decoder, [1.0, 2.0, 3.0, a, b, c])  # translation first, then Euler
     seen = []
@@ -101,6 +110,22 @@ def test_mtsfmlearner_euler_translation_first_no_inversion(name):
     assert torch.allclose(nxt[:3, 3], torch.tensor([1.0, 2.0, 3.0]))
     assert torch.equal(nxt, prev)  # target first for both neighbours, no inversion
     assert torch.equal(seen[0], torch.cat([x, y], 1)) and torch.equal(seen[1], torch.cat([x, y], 1))
+
+
+def test_mt_pose_in_temporal_order_inverts_for_previous_frames():
+    m = mt_model("tt_deit", "temporal")  # the demo models' convention
+    set_pose_output(m.pose_net.decoder, [0.5, 0.0, -1.0, 0.0, 0.1, 0.0])
+    seen = []
+    m.pose_net.encoder.register_forward_pre_hook(lambda mod, args: seen.append(args[0]))
+    x, y = imgs(1), imgs(1, seed=1)
+    with torch.no_grad():
+        nxt, prev = m.pose(x, y, offset=1)[0], m.pose(x, y, offset=-1)[0]
+    assert torch.allclose(prev, torch.inverse(nxt), atol=1e-5)
+    assert torch.equal(seen[0], torch.cat([x, y], 1)) and torch.equal(seen[1], torch.cat([y, x], 1))
+    assert rb.create_model("tt_deit").pose_net.pose_order == "temporal"
+    from robustbench_sfm.models.zoo import zoo_config
+
+    assert zoo_config("tt_deit", "paper")["pose"].get("pose_order", "target_first") == "target_first"
 
 
 @pytest.mark.parametrize("name", ["tt_deit_k", "cc_k"])

@@ -75,24 +75,39 @@ class MTDepthNet(nn.Module):
 
 
 class MTPoseNet(nn.Module):
-    """`encoder` on [I_target, I_ref] (6 channels, target first, for both the
-    previous and the next frame) + `decoder` (PoseDecoder, keys decoder.net.*).
+    """`encoder` on [I_target, I_ref] (6 channels) + `decoder` (PoseDecoder,
+    keys decoder.net.*). The 6 outputs of frame 0 are [t (3), Euler angles (3)],
+    R = Rx Ry Rz, and the matrix maps target points into the reference frame.
 
-    The 6 outputs of frame 0 are [t (3), Euler angles (3)], R = Rx Ry Rz, and
-    the matrix maps target points into the reference frame (T_src<-tgt)."""
-
-    uses_offset = False
+    pose_order 'target_first' (MT-SfMLearner, and every released checkpoint):
+    the target goes first for both neighbours, no inversion. 'temporal' (the
+    CPU demo models): frames go in temporal order and the result is inverted
+    for a previous frame, as in Monodepth2; the network's meaning is the same
+    (T_B<-A for [A, B]), it only ever sees forward motion, which a transformer
+    trained from scratch learns in minutes while the direction-agnostic task
+    takes it far longer."""
 
     def __init__(self, backbone: str = "deit", img_size=(192, 640), vit: dict | None = None, pvt: dict | None = None,
-                 reassemble_channels=(64, 256, 512, 1024, 2048), learn_intrinsics: bool = False):
+                 reassemble_channels=(64, 256, 512, 1024, 2048), learn_intrinsics: bool = False,
+                 pose_order: str = "target_first"):
         super().__init__()
+        if pose_order not in ("target_first", "temporal"):
+            raise ValueError(f"pose_order must be 'target_first' or 'temporal', got {pose_order!r}")
+        self.pose_order = pose_order
         self.encoder = TransformerEncoder(backbone, 2, img_size, vit, pvt, "pose", reassemble_channels)
         self.decoder = PoseDecoder(self.encoder.num_ch_enc[-1], 1, 2, learn_intrinsics)
 
+    def _predict(self, first, second):
+        out, focal, offset_k = self.decoder([self.encoder(torch.cat([first, second], 1))[-1]])
+        return geometry.pose_vec2mat(out[:, 0, 0]), focal, offset_k
+
     def forward(self, target, source, offset: int = 1):
-        feats = self.encoder(torch.cat([target, source], 1))
-        out, focal, offset_k = self.decoder([feats[-1]])
-        result = {"T": geometry.pose_vec2mat(out[:, 0, 0])}
+        if self.pose_order == "temporal" and offset < 0:
+            T, focal, offset_k = self._predict(source, target)
+            T = torch.linalg.inv(T)  # the network gave T_target<-source
+        else:
+            T, focal, offset_k = self._predict(target, source)
+        result = {"T": T}
         if focal is not None:
             h, w = target.shape[-2:]
             result["K"] = geometry.intrinsics_from_predictions(focal, offset_k, h, w)

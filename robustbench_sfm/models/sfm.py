@@ -40,7 +40,8 @@ def build_pose_net(cfg: dict, input_size, learn_intrinsics: bool) -> nn.Module:
         return Monodepth2PoseNet(cfg["resnet_depth"], cfg.get("width", 64), learn_intrinsics)
     if cfg["type"] == "mt":
         return MTPoseNet(cfg["backbone"], tuple(input_size), cfg.get("vit"), cfg.get("pvt"),
-                         tuple(cfg.get("reassemble_channels", (64, 256, 512, 1024, 2048))), learn_intrinsics)
+                         tuple(cfg.get("reassemble_channels", (64, 256, 512, 1024, 2048))), learn_intrinsics,
+                         cfg.get("pose_order", "target_first"))
     raise ValueError(f"unknown pose network type {cfg['type']!r}")
 
 

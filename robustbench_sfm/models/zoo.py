@@ -40,16 +40,17 @@ DEIT_DEPTH = {
 DEIT_POSE = {
     "paper": {"type": "mt", "backbone": "deit", "vit": {"embed_dim": 768, "depth": 12, "num_heads": 12},
               "reassemble_channels": [64, 256, 512, 1024, 2048]},
-    "demo": {"type": "mt", "backbone": "deit", "vit": DEIT_DEMO, "reassemble_channels": [16, 32, 64, 128, 256]},
+    "demo": {"type": "mt", "backbone": "deit", "vit": DEIT_DEMO, "reassemble_channels": [16, 32, 64, 128, 256],
+             "pose_order": "temporal"},
 }
-PVT_DEMO = {"variant": "b0", "depths": [1, 1, 1, 1]}
+PVT_DEMO = {"variant": "b0", "embed_dims": [16, 32, 80, 128], "depths": [1, 1, 1, 1], "mlp_ratios": [4, 4, 4, 4]}
 PVT_DEPTH = {
     "paper": {"type": "mt", "backbone": "pvt", "pvt": {"variant": "b4"}, "features": 96},
     "demo": {"type": "mt", "backbone": "pvt", "pvt": PVT_DEMO, "features": 32, "head_channels": 16},
 }
 PVT_POSE = {
     "paper": {"type": "mt", "backbone": "pvt", "pvt": {"variant": "b4"}},
-    "demo": {"type": "mt", "backbone": "pvt", "pvt": PVT_DEMO},
+    "demo": {"type": "mt", "backbone": "pvt", "pvt": PVT_DEMO, "pose_order": "temporal"},
 }
 
 FAMILIES = {
