@@ -1,0 +1,102 @@
+"""Training recipes: the papers' (`paper`) and the CPU demo (`demo`).
+
+paper (PROTOCOLS.md §3): 640x192; Adam 1e-4 for CNN (Monodepth2) networks,
+AdamW 1e-5 (weight decay 0) for transformer networks, betas (0.9, 0.999),
+each network with its own optimiser; x0.1 after 15 of 20 epochs; batch 12
+(8 with PVT); colour jitter on network inputs (p 0.5, or 1.0 with a
+transformer depth net, as MT-SfMLearner); horizontal flip of the depth-net
+input with the output flipped back. The loss follows the depth network's
+paper: Monodepth2 (bilinear upsampling, tie-break noise) or MT-SfMLearner
+(nearest upsampling, no noise).
+
+demo: the demo-size models at 96x320 on `synthetic`, a fixed number of steps
+sized to finish in a few minutes on two CPU cores, with larger learning rates
+(no ImageNet initialisation is available offline).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+from ..errors import InputError
+from ..losses import LossConfig
+
+RECIPE_VERSION = "3"
+DEMO_STEPS = 500
+DEMO_STEPS_TT = 700  # both networks transformers: they leave the early plateau later
+
+
+@dataclass(frozen=True)
+class Optim:
+    name: str  # adam | adamw
+    lr: float
+    betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.0
+
+
+@dataclass(frozen=True)
+class Recipe:
+    preset: str
+    size: str
+    data: str
+    batch_size: int
+    depth_optim: Optim
+    pose_optim: Optim
+    epochs: Optional[int] = None
+    steps: Optional[int] = None
+    decay_at: float = 0.75  # fraction of the run after which the LR drops
+    decay: float = 0.1
+    warmup_steps: int = 0  # learning rates ramp linearly from 0 over these first steps
+    jitter_p: float = 0.5
+    jitter: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.1)
+    flip_p: float = 0.5
+    loss: LossConfig = field(default_factory=LossConfig)
+    tie_break_noise: bool = True
+    val_every: int = 500
+    val_limit: Optional[int] = 100
+    save_every: int = 500
+    workers: int = 0
+
+    def with_(self, **kw) -> "Recipe":
+        return replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+def _is_transformer(net_cfg: dict) -> bool:
+    return net_cfg["type"] == "mt"
+
+
+def recipe_for(config: dict, preset: str) -> Recipe:
+    """The recipe of a model config (see models/sfm.py) for a preset."""
+    t_depth, t_pose = _is_transformer(config["depth"]), _is_transformer(config["pose"])
+    pvt = "pvt" in (config["depth"].get("backbone"), config["pose"].get("backbone"))
+    loss = LossConfig(upsample="nearest" if t_depth else "bilinear")
+    if preset == "paper":
+        opt = lambda t: Optim("adamw", 1e-5) if t else Optim("adam", 1e-4)  # noqa: E731
+        return Recipe(
+            preset="paper", size="paper", data="synthetic:192x640", batch_size=8 if pvt else 12,
+            depth_optim=opt(t_depth), pose_optim=opt(t_pose), epochs=20, decay_at=15 / 20,
+            jitter_p=1.0 if t_depth else 0.5, loss=loss, tie_break_noise=not t_depth, val_every=2000,
+        )
+    if preset == "demo":
+        # From scratch in a few hundred steps: larger learning rates than the
+        # papers' fine-tuning-from-ImageNet ones. Early on, a fast pose net
+        # jumps to motions worse than "no motion" and the auto-mask then hides
+        # most pixels (80% after 5 steps at 1e-3 vs 55% at 1e-4): a CNN pose
+        # net recovers within ~100 steps and gains from 1e-3 overall (abs rel
+        # 0.22 vs 0.29 at 2e-4), a transformer one stays stuck far longer, so
+        # it gets 2e-4 (ct: 0.28 vs 0.31). PVT pairs also need a warm-up (0.27
+        # vs 0.37 without). Each scale is scored at its own resolution (3x
+        # cheaper on a CPU).
+        depth_lr = 1e-3 if t_depth else 5e-4
+        opt = lambda t, lr: Optim("adamw", lr) if t else Optim("adam", lr)  # noqa: E731
+        return Recipe(
+            preset="demo", size="demo", data="synthetic", batch_size=4,
+            depth_optim=opt(t_depth, depth_lr), pose_optim=opt(t_pose, 2e-4 if t_pose else 1e-3),
+            steps=DEMO_STEPS_TT if (t_depth and t_pose) else DEMO_STEPS, decay_at=0.8, warmup_steps=100 if pvt else 0,
+            jitter_p=1.0 if t_depth else 0.5, loss=replace(loss, scales_at="native"), tie_break_noise=not t_depth,
+            val_every=250, val_limit=60, save_every=250,
+        )
+    raise InputError(f"preset: expected 'demo' or 'paper', got {preset!r}")
+
+
+PRESETS = ("demo", "paper")

@@ -1,0 +1,286 @@
+"""`rbsfm train`: self-supervised SfM training of any zoo (depth, pose) pair.
+
+One step: colour-jittered network inputs (the loss sees the originals), the
+depth network on the (randomly mirrored, then un-mirrored) target, the pose
+network on (target, neighbour) pairs with its own frame-order convention,
+the predicted intrinsics when the model learns them (else the dataset's K),
+and the appearance loss of losses.py. Each network has its own optimiser and
+step-decay schedule. Sampling order and augmentation draws are functions of
+(seed, step), so a run is deterministic on CPU and resumes exactly.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import torch
+
+from ..data.sample import collate_samples, resize_sample
+from ..errors import InputError
+from ..evaluation import evaluate_depth
+from ..losses import appearance_loss
+from ..models.checkpoints import CheckpointError, safe_torch_load
+from ..models.sfm import SfMModel
+from .augment import color_jitter
+from .recipes import RECIPE_VERSION, Optim, Recipe, recipe_for
+
+
+@dataclass
+class TrainResult:
+    checkpoint: str
+    steps: int
+    seconds: float
+    samples_per_second: float
+    final_loss: float
+    validation: dict = field(default_factory=dict)
+    history: list = field(default_factory=list)
+
+
+class _Resized(torch.utils.data.Dataset):
+    """A dataset's samples at the model's input resolution (K scaled)."""
+
+    def __init__(self, dataset, size):
+        self.dataset, self.size = dataset, tuple(size)
+
+    def __len__(self):
+        return len(self.dataset)
+
+    def __getitem__(self, i):
+        return resize_sample(self.dataset[i], self.size)
+
+
+def _optimizer(params, opt: Optim):
+    cls = torch.optim.AdamW if opt.name == "adamw" else torch.optim.Adam
+    return cls(params, lr=opt.lr, betas=opt.betas, weight_decay=opt.weight_decay)
+
+
+def _check_training_data(dataset, name: str) -> None:
+    if len(dataset) == 0:
+        raise InputError(f"training data {name} is empty")
+    sample = dataset[0]
+    if not sample.context:
+        raise InputError(
+            f"training data {name} gives no neighbouring frames (sample {sample.id}): self-supervised SfM "
+            "training needs sequences (for folder data, keep \"sequence\": true)"
+        )
+
+
+class Progress:
+    """A one-line progress bar on stderr: step, loss, throughput, ETA."""
+
+    def __init__(self, total: int, label: str, stream=sys.stderr, every: float = 1.0):
+        self.total, self.label, self.stream, self.every = total, label, stream, every
+        self.start = time.perf_counter()
+        self.last = 0.0
+
+    def update(self, step: int, loss: float, samples: int, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self.last < self.every:
+            return
+        self.last = now
+        elapsed = now - self.start
+        rate = samples / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - step) * elapsed / max(step, 1)
+        bar = "#" * int(20 * step / max(self.total, 1))
+        self.stream.write(f"\r{self.label} [{bar:<20}] step {step}/{self.total} loss {loss:.4f} "
+                          f"{rate:.1f} samples/s ETA {int(eta // 60)}:{int(eta % 60):02d} ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _steps_per_epoch(n: int, batch: int) -> int:
+    return max(1, n // batch)
+
+
+def _epoch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
+    return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 100003 + epoch))
+
+
+def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Generator, learn_intrinsics: bool):
+    """Forward pass of one batch; returns the per-sample loss and diagnostics."""
+    target, sources = batch["image"], batch["context"]
+    offsets = sorted(sources)
+    jittered = color_jitter([target] + [sources[o] for o in offsets], generator, p=recipe.jitter_p,
+                            brightness=recipe.jitter[0], contrast=recipe.jitter[1], saturation=recipe.jitter[2],
+                            hue=recipe.jitter[3])
+    j_target, j_sources = jittered[0], dict(zip(offsets, jittered[1:]))
+    flip = (torch.rand(target.shape[0], generator=generator) < recipe.flip_p).view(-1, 1, 1, 1)
+    depth_in = torch.where(flip, j_target.flip(-1), j_target)
+    disps = [torch.where(flip, d.flip(-1), d) for d in model.disparities(depth_in)]
+    poses, K = {}, batch["K"]
+    for o in offsets:
+        out = model.pose_outputs(j_target, j_sources[o], o)
+        poses[o] = out["T"]
+        if learn_intrinsics and (o == max(offsets)):
+            K = out["K"]  # MT-SfMLearner: K from the (target, next) pair
+    noise = generator if recipe.tie_break_noise else None
+    loss, info = appearance_loss(target, sources, disps, poses, K, config=recipe.loss, identity_noise=noise)
+    return loss, info
+
+
+def train(
+    model_name: str,
+    *,
+    data: Optional[str] = None,
+    preset: str = "demo",
+    out: Optional[str] = None,
+    epochs: Optional[int] = None,
+    steps: Optional[int] = None,
+    batch_size: Optional[int] = None,
+    resume: bool = False,
+    init: Optional[str] = None,
+    pretrained: Sequence[str] = (),
+    intrinsics: Optional[str] = None,
+    split_file: Optional[str] = None,
+    device: str = "cpu",
+    seed: int = 0,
+    dataset=None,
+    val_dataset=None,
+    progress: bool = True,
+    on_step: Optional[Callable[[int, float], None]] = None,
+) -> TrainResult:
+    """Train a zoo model; writes ``out`` (safetensors) and ``out.train.pt``
+    (optimiser state, for ``resume``). Everything that can be wrong with the
+    input is checked before the first step."""
+    from ..data.spec import open_dataset
+    from ..models.zoo import zoo_config
+    from ..registry import get_spec
+
+    name = get_spec(model_name).name
+    try:
+        recipe = recipe_for(zoo_config(name, "demo"), preset).with_(batch_size=batch_size)
+    except KeyError:
+        raise InputError(f"rbsfm train works on the bundled zoo models; {model_name!r} is not one") from None
+    config = zoo_config(name, recipe.size)
+    has_head = config["learn_intrinsics"]
+    if intrinsics not in (None, "given", "learned"):
+        raise InputError(f"intrinsics: expected 'given' or 'learned', got {intrinsics!r}")
+    if intrinsics == "learned" and not has_head:
+        raise InputError(f"{name} has no intrinsics head, so it cannot learn K; train {name}_k instead")
+    learn_k = has_head if intrinsics is None else intrinsics == "learned"
+
+    torch.manual_seed(seed)
+    model = SfMModel(config)
+    if pretrained:
+        model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
+    if init:
+        model.load_checkpoint(init)  # raises CheckpointError for another architecture
+    data = data or recipe.data
+    if dataset is None:
+        size = tuple(config["input_size"]) if data.startswith("synthetic") else None
+        kw = {"size": size} if size else {}
+        if split_file:
+            kw["split_file"] = split_file
+        dataset = open_dataset(data, "train", **kw)
+    _check_training_data(dataset, data)
+    if val_dataset is None and data.startswith("synthetic"):
+        val_dataset = open_dataset(data, "val", size=tuple(config["input_size"]))
+    train_set = _Resized(dataset, model.input_size)
+
+    if out is None:
+        out = str(Path("checkpoints") / f"{name}-{recipe.preset}.safetensors")
+    out_path = Path(out)
+    state_path = out_path.with_name(out_path.name + ".train.pt")
+    model.to(device)
+    optims = [_optimizer(model.depth_net.parameters(), recipe.depth_optim),
+              _optimizer(model.pose_net.parameters(), recipe.pose_optim)]
+    spe = _steps_per_epoch(len(train_set), recipe.batch_size)
+    if steps is not None:  # an explicit budget wins over the preset's
+        total = int(steps)
+    elif epochs is not None:
+        total = spe * int(epochs)
+    else:
+        total = recipe.steps if recipe.steps is not None else spe * (recipe.epochs or 1)
+    decay_step = int(round(recipe.decay_at * total))
+    start_step, history = 0, []
+    if resume and out_path.exists():
+        if not state_path.exists():
+            raise InputError(f"--resume: {out_path} exists but its training state {state_path} does not")
+        model.load_checkpoint(out_path)
+        state = safe_torch_load(state_path)
+        if state.get("model") != name or state.get("recipe_version") != RECIPE_VERSION:
+            raise CheckpointError(f"{state_path}: training state of {state.get('model')!r}, not {name!r}")
+        for opt, st in zip(optims, state["optimizers"]):
+            opt.load_state_dict(st)
+        start_step, history = int(state["step"]), list(state.get("history", []))
+
+    label = f"train {name} [{recipe.preset}]"
+    bar = Progress(total, label) if progress else None
+    model.train()
+    t0, done_samples, loss_value = time.perf_counter(), 0, float("nan")
+    step = start_step
+    try:
+        while step < total:
+            epoch, pos = divmod(step, spe)
+            order = _epoch_order(len(train_set), seed, epoch)
+            idx = order[pos * recipe.batch_size : (pos + 1) * recipe.batch_size].tolist()
+            batch = collate_samples([train_set[i] for i in idx])
+            batch = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
+            batch["context"] = {o: v.to(device) for o, v in batch["context"].items()}
+            g = torch.Generator().manual_seed(seed * 1_000_003 + step)
+            _set_lr(optims, recipe, _lr_factor(recipe, step, decay_step))
+            loss, info = train_step(model, batch, recipe, g, learn_k)
+            for opt in optims:
+                opt.zero_grad(set_to_none=True)
+            loss.mean().backward()
+            for opt in optims:
+                opt.step()
+            step += 1
+            done_samples += len(idx)
+            loss_value = float(loss.detach().mean())
+            if not math.isfinite(loss_value):
+                raise RuntimeError(f"training diverged at step {step}: loss {loss_value}")
+            history.append((step, loss_value))
+            if bar:
+                bar.update(step, loss_value, done_samples)
+            if on_step:
+                on_step(step, loss_value)
+            if step % recipe.save_every == 0 or step == total:
+                _save(model, out_path, state_path, optims, step, history, name, recipe, seed)
+            if val_dataset is not None and (step % recipe.val_every == 0) and step < total and progress:
+                m = evaluate_depth(model, val_dataset, limit=recipe.val_limit)
+                sys.stderr.write(f"\n{label} step {step}: val abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}\n")
+                model.train()
+    finally:
+        if bar:
+            bar.update(step, loss_value, done_samples, force=True)
+            bar.close()
+    seconds = time.perf_counter() - t0
+    if start_step == total:
+        _save(model, out_path, state_path, optims, step, history, name, recipe, seed)
+    val = evaluate_depth(model, val_dataset, limit=recipe.val_limit) if val_dataset is not None else {}
+    model.eval()
+    return TrainResult(str(out_path), step, seconds, done_samples / seconds if seconds else 0.0, loss_value, val,
+                       history)
+
+
+def _lr_factor(recipe: Recipe, step: int, decay_step: int) -> float:
+    """The schedule at optimiser step ``step`` (0-based): linear warm-up, then
+    the step decay. A function of the step alone, so a resumed run matches."""
+    warm = min(1.0, (step + 1) / recipe.warmup_steps) if recipe.warmup_steps else 1.0
+    return warm * (recipe.decay if step >= decay_step else 1.0)
+
+
+def _set_lr(optims, recipe: Recipe, factor: float) -> None:
+    for opt, o in zip(optims, (recipe.depth_optim, recipe.pose_optim)):
+        for group in opt.param_groups:
+            group["lr"] = o.lr * factor
+
+
+def _save(model, out_path: Path, state_path: Path, optims, step, history, name, recipe: Recipe, seed) -> None:
+    model.save(out_path, extra_config={})
+    state = {"model": name, "recipe_version": RECIPE_VERSION, "step": step, "seed": seed,
+             "recipe": json.dumps(asdict(recipe), default=str), "optimizers": [o.state_dict() for o in optims],
+             "history": history[-2000:]}
+    tmp = state_path.with_name(f".{state_path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, state_path)

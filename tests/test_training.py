@@ -1,0 +1,192 @@
+"""The trainer: it learns, is deterministic, resumes exactly, and rejects bad
+input before any compute. Tiny synthetic data and a few steps keep it fast."""
+import pytest
+import torch
+
+import robustbench_sfm as rb
+from robustbench_sfm.data import synthetic as S
+from robustbench_sfm.data.folder import FolderDataset
+from robustbench_sfm.data.sample import collate_samples
+from robustbench_sfm.errors import InputError
+from robustbench_sfm.models.checkpoints import CheckpointError
+from robustbench_sfm.training import recipe_for, train
+from robustbench_sfm.training.trainer import _lr_factor, train_step
+from robustbench_sfm.models.zoo import zoo_config
+
+from conftest import run_cli
+
+TINY = S.SyntheticConfig(train_sequences=1, train_frames=14, val_sequences=1, val_frames=5, test_sequences=1,
+                         test_samples=2, test_stride=2)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("syn")
+    return (S.SyntheticDataset("train", (96, 320), TINY, root=root, progress=False),
+            S.SyntheticDataset("val", (96, 320), TINY, root=root, progress=False))
+
+
+def run(data, out, steps=3, **kw):
+    train_set, val_set = data
+    kw.setdefault("batch_size", 2)
+    return train(kw.pop("model", "monodepth2"), out=str(out), steps=steps, dataset=train_set, val_dataset=val_set,
+                 progress=False, **kw)
+
+
+def weights(path):
+    return rb.create_model("monodepth2", checkpoint=str(path)).state_dict()
+
+
+def test_training_writes_a_loadable_checkpoint_and_validates(data, tmp_path):
+    r = run(data, tmp_path / "m.safetensors")
+    assert r.steps == 3 and torch.isfinite(torch.tensor(r.final_loss))
+    assert set(r.validation) >= {"abs_rel", "rmse"} and r.samples_per_second > 0
+    model = rb.create_model("monodepth2", checkpoint=r.checkpoint)
+    assert model.config()["size"] == "demo"
+    assert (tmp_path / "m.safetensors.train.pt").exists()
+
+
+def test_the_training_step_fits_a_fixed_batch(data):
+    """The loss, geometry and both networks form a descent path: a few Adam
+    steps on one batch (augmentation off) lower that batch's loss clearly."""
+    torch.manual_seed(0)
+    model = rb.create_model("monodepth2")
+    recipe = recipe_for(model.config(), "demo").with_(jitter_p=0.0, flip_p=0.0, tie_break_noise=False)
+    batch = collate_samples([data[0][i] for i in (3, 9)])
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    model.train()
+    losses = []
+    for _ in range(12):
+        loss, _ = train_step(model, batch, recipe, torch.Generator().manual_seed(0), learn_intrinsics=False)
+        opt.zero_grad()
+        loss.mean().backward()
+        opt.step()
+        losses.append(loss.mean().item())
+    assert losses[-1] < 0.8 * losses[0]
+
+
+def test_training_changes_the_weights(data, tmp_path):
+    before = weights(run(data, tmp_path / "init.safetensors", steps=0).checkpoint)  # the seed's initial weights
+    r = run(data, tmp_path / "m.safetensors", steps=3, batch_size=2)
+    after = weights(r.checkpoint)
+    changed = [k for k, v in before.items() if v.is_floating_point() and not torch.equal(after[k], v)]
+    assert any(k.startswith("depth_net.") for k in changed) and any(k.startswith("pose_net.") for k in changed)
+
+
+def test_same_seed_same_weights(data, tmp_path):
+    a = run(data, tmp_path / "a.safetensors", seed=5)
+    b = run(data, tmp_path / "b.safetensors", seed=5)
+    wa, wb = weights(a.checkpoint), weights(b.checkpoint)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_resume_continues_exactly(data, tmp_path):
+    straight = run(data, tmp_path / "s.safetensors", steps=4, seed=2)
+    run(data, tmp_path / "r.safetensors", steps=2, seed=2)
+    resumed = run(data, tmp_path / "r.safetensors", steps=4, seed=2, resume=True)
+    assert resumed.steps == 4
+    ws, wr = weights(straight.checkpoint), weights(resumed.checkpoint)
+    assert all(torch.allclose(ws[k], wr[k], atol=1e-6) for k in ws)
+
+
+def test_learned_intrinsics_are_trained(data, tmp_path):
+    r = run(data, tmp_path / "k.safetensors", model="cc_k", steps=2)
+    model = rb.create_model("cc_k", checkpoint=r.checkpoint)
+    fresh = rb.create_model("cc_k")
+    assert not torch.equal(model.pose_net.decoder.net[4].weight, fresh.pose_net.decoder.net[4].weight)
+
+
+def test_every_family_takes_a_step(data, tmp_path):
+    for name in ("tt_deit_k", "tt_pvt", "ct", "tc"):
+        r = run(data, tmp_path / f"{name}.safetensors", model=name, steps=1)
+        assert torch.isfinite(torch.tensor(r.final_loss)), name
+
+
+def test_bad_input_fails_before_training(data, tmp_path):
+    with pytest.raises(InputError, match="no intrinsics head.*cc_k"):
+        run(data, tmp_path / "x.safetensors", model="cc", intrinsics="learned")
+    other = rb.create_model("tt_deit").save(tmp_path / "other.safetensors")
+    with pytest.raises(CheckpointError, match="different architecture"):
+        run(data, tmp_path / "x.safetensors", init=other)
+    # a folder of unrelated images: no neighbours
+    import numpy as np
+    from PIL import Image
+
+    (tmp_path / "f" / "images").mkdir(parents=True)
+    for i in range(2):
+        Image.fromarray(np.zeros((96, 320, 3), np.uint8)).save(tmp_path / "f" / "images" / f"{i}.png")
+    (tmp_path / "f" / "config.json").write_text('{"sequence": false}')
+    (tmp_path / "f" / "K.txt").write_text("100 100 160 48")
+    with pytest.raises(InputError, match="no neighbouring frames"):
+        train("monodepth2", out=str(tmp_path / "x.safetensors"), steps=1, dataset=FolderDataset(tmp_path / "f"),
+              progress=False)
+    assert not (tmp_path / "x.safetensors").exists()
+
+
+def test_paper_recipes_follow_the_papers():
+    cc = recipe_for(zoo_config("cc", "paper"), "paper")
+    tt = recipe_for(zoo_config("tt_deit", "paper"), "paper")
+    pvt = recipe_for(zoo_config("tt_pvt", "paper"), "paper")
+    ct = recipe_for(zoo_config("ct", "paper"), "paper")
+    assert (cc.depth_optim.name, cc.depth_optim.lr, cc.batch_size, cc.epochs) == ("adam", 1e-4, 12, 20)
+    assert (tt.depth_optim.name, tt.depth_optim.lr, tt.depth_optim.betas) == ("adamw", 1e-5, (0.9, 0.999))
+    assert pvt.batch_size == 8 and tt.decay_at == 15 / 20 and tt.decay == 0.1
+    assert (ct.depth_optim.name, ct.pose_optim.name) == ("adam", "adamw")  # each network its own recipe
+    assert tt.loss.upsample == "nearest" and not tt.tie_break_noise and cc.tie_break_noise
+
+
+def test_learning_rate_schedule_warms_up_then_decays():
+    recipe = recipe_for(zoo_config("cc", "demo"), "demo").with_(warmup_steps=4)
+    factors = [_lr_factor(recipe, step, decay_step=6) for step in range(8)]
+    assert factors == pytest.approx([0.25, 0.5, 0.75, 1.0, 1.0, 1.0, 0.1, 0.1])
+    assert _lr_factor(recipe.with_(warmup_steps=0), 0, decay_step=6) == 1.0
+
+
+@pytest.mark.slow
+def test_paper_preset_runs_a_few_steps_at_640x192(tmp_path):
+    root = tmp_path / "syn"
+    cfg = S.SyntheticConfig(train_sequences=1, train_frames=6, val_sequences=1, val_frames=3)
+    train_set = S.SyntheticDataset("train", (192, 640), cfg, root=root, progress=False)
+    for name in ("cc", "tt_deit", "tt_pvt_k"):
+        r = train(name, preset="paper", out=str(tmp_path / f"{name}.safetensors"), steps=2, batch_size=2,
+                  dataset=train_set, val_dataset=None, progress=False)
+        assert r.steps == 2 and torch.isfinite(torch.tensor(r.final_loss))
+
+
+def test_cli_train(tmp_path, rbsfm_env):
+    out = run_cli(["train", "--model", "monodepth2", "--steps", "1", "--batch-size", "1",
+                   "--out", str(tmp_path / "cli.safetensors"), "--data", "synthetic"], env=rbsfm_env, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert (tmp_path / "cli.safetensors").exists()
+    bad = run_cli(["train", "--model", "cc", "--intrinsics", "learned", "--out", str(tmp_path / "b.safetensors")],
+                  env=rbsfm_env)
+    assert bad.returncode == 2 and "no intrinsics head" in bad.stderr
+
+
+def test_demo_cache_key_follows_the_recipe_and_seed(monkeypatch):
+    from robustbench_sfm.training import demo_zoo, recipes
+
+    key = demo_zoo.demo_key("monodepth2")
+    assert demo_zoo.demo_key("monodepth2", seed=1) != key and demo_zoo.demo_key("cc_k") != key
+    monkeypatch.setattr(recipes, "DEMO_STEPS", 7)
+    assert demo_zoo.demo_key("monodepth2") != key
+
+
+def test_trains_on_kitti_ddad_and_folder_specs(tmp_path):
+    """The real-data loaders feed the trainer through their --data specs."""
+    import json
+
+    import test_data_ddad_folder as DD
+    import test_data_kitti as KT
+
+    kitti = KT.write_kitti(tmp_path / "kitti", KT.POINTS)
+    split = tmp_path / "train_files.txt"
+    split.write_text(f"{KT.DATE}/{KT.DRIVE} 1 l\n{KT.DATE}/{KT.DRIVE} 1 r\n")
+    ddad = tmp_path / "ddad"
+    files = [DD.write_scene(ddad, "000001", DD.POINTS)]
+    (ddad / "ddad.json").write_text(json.dumps({"scene_splits": {"0": {"filenames": files}, "1": {"filenames": []}}}))
+    folder = DD.write_folder(tmp_path / "folder")
+    for spec, kw in ((f"kitti:{kitti}", {"split_file": str(split)}), (f"ddad:{ddad}", {}), (f"folder:{folder}", {})):
+        r = train("monodepth2", data=spec, out=str(tmp_path / "m.safetensors"), steps=1, batch_size=1,
+                  progress=False, **kw)
+        assert r.steps == 1 and torch.isfinite(torch.tensor(r.final_loss)), spec
