@@ -8,7 +8,16 @@ __version__ = "0.1.0"
 from .adapter import CallableAdapter, ModelAdapter, as_adapter  # noqa: E402
 from .registry import create_model, list_models, register_model  # noqa: E402
 
+
+def benchmark(model, suite="clean", data="synthetic", **kwargs):
+    """Run a suite on a model over a dataset; one result card per perturbation.
+    Returns a pandas DataFrame of the cards (see robustbench_sfm.runner)."""
+    from .runner import benchmark as _benchmark
+
+    return _benchmark(model, suite, data, **kwargs)
+
+
 __all__ = [
     "__version__", "ModelAdapter", "CallableAdapter", "as_adapter",
-    "register_model", "create_model", "list_models",
+    "register_model", "create_model", "list_models", "benchmark",
 ]

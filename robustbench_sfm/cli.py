@@ -57,7 +57,11 @@ def _add_train(sub) -> None:
     p.add_argument("--steps", type=int, default=None, help="stop after this many optimiser steps")
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
-    p.add_argument("--pretrained", default=None, help="local ImageNet weights file for the encoders")
+    p.add_argument("--init", default=None, help="initialise from a checkpoint of the same architecture")
+    p.add_argument("--pretrained", action="append", default=None,
+                   help="local ImageNet weights (torchvision ResNet, DeiT or PVT-v2 file); repeatable")
+    p.add_argument("--intrinsics", choices=["given", "learned"], default=None,
+                   help="learned needs a model with the intrinsics head (the _k models)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_train)
@@ -143,28 +147,72 @@ def _cmd_datasets(args) -> int:
 def _cmd_run(args) -> int:
     from .data.spec import parse_spec
     from .registry import get_spec
+    from .runner import benchmark
     from .suites import get_suite
 
     # Validate every name before anything heavy starts.
     get_spec(args.model)
     get_suite(args.suite)
     parse_spec(args.data)
-    raise NotAvailableError("`rbsfm run` is not available yet: the benchmark runner has not landed")
+    df = benchmark(args.model, args.suite, args.data, split=args.split, split_file=args.split_file,
+                   checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
+                   batch_size=args.batch_size, seed=args.seed, workers=args.workers)
+    cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "n_images") if c in df.columns]
+    rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
+    print(_table(rows, cols))
+    print(f"{len(df)} cards in {args.results}/ (render them with `rbsfm report --results {args.results}`)")
+    return EXIT_OK
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        if v != v:
+            return "-"
+        return f"{v:g}" if v.is_integer() else f"{v:.4f}" if abs(v) < 100 else f"{v:.1f}"
+    return "-" if v is None else str(v)
 
 
 def _cmd_report(args) -> int:
-    raise NotAvailableError("`rbsfm report` is not available yet: the report renderer has not landed")
+    from .report import render_report
+
+    written = render_report(args.results, args.out)
+    print(f"wrote {len(written)} files to {args.out}/ (open {args.out}/index.html; {args.out}/leaderboard.md)")
+    return EXIT_OK
 
 
 def _cmd_check(args) -> int:
-    raise NotAvailableError("`rbsfm check` is not available yet: the regression checker has not landed")
+    from .check import run_check
+
+    ok, findings = run_check(args.baseline, args.results, args.tolerance)
+    for f in findings:
+        if f.status != "ok":
+            print(f.line())
+    n_bad = sum(f.status != "ok" for f in findings)
+    print(f"{len(findings) - n_bad} of {len(findings)} baseline values within {args.tolerance:.0%}"
+          + ("" if ok else f"; {n_bad} regression(s) or missing result(s)"))
+    return EXIT_OK if ok else EXIT_REGRESSION
 
 
 def _cmd_train(args) -> int:
     from .registry import get_spec
+    from .training import train
+    from .training.demo_zoo import demo_path
 
-    get_spec(args.model)
-    raise NotAvailableError("`rbsfm train` is not available yet: the trainer has not landed")
+    name = get_spec(args.model).name
+    out = args.out
+    if out is None:
+        default_run = args.preset == "demo" and args.data == "synthetic" and args.steps is None \
+            and args.epochs is None and args.batch_size is None
+        # the default demo run fills the cache `rbsfm run` reads its checkpoints from
+        out = str(demo_path(name, args.seed)) if default_run else f"checkpoints/{name}-{args.preset}.safetensors"
+    result = train(name, data=args.data, preset=args.preset, out=out, epochs=args.epochs, steps=args.steps,
+                   batch_size=args.batch_size, resume=args.resume, init=args.init, pretrained=args.pretrained or (),
+                   intrinsics=args.intrinsics, split_file=args.split_file, device=args.device, seed=args.seed)
+    val = result.validation
+    summary = f", val abs_rel {val['abs_rel']:.4f}, rmse {val['rmse']:.3f}" if val else ""
+    print(f"trained {name}: {result.steps} steps in {result.seconds:.0f} s "
+          f"({result.samples_per_second:.1f} samples/s){summary}; checkpoint {result.checkpoint}")
+    return EXIT_OK
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -1,0 +1,277 @@
+"""`benchmark()`: one model, one suite, one dataset -> one result card per perturbation.
+
+For every perturbation of the suite (clean, a corruption at a severity, an
+attack at an eps) the samples are resized to the model's input size (before
+corrupting, as RoboDepth does), perturbed, predicted, brought to GT size by
+the dataset's protocol and scored per image. Cards are written as each
+perturbation finishes and skipped when they exist, so a killed run resumes.
+
+Randomness: every corruption draw uses a generator derived from (seed,
+sample id, corruption, severity); attacks are deterministic (no random start).
+Attack losses: `pgd` ascends the appearance loss of losses.py with the
+model's pose and K when it has them and the dataset's GT otherwise (the
+neighbours stay clean); `flip_h` / `flip_v` descend the RMSE to the mirrored
+clean depth. Sanity checks (non-zero gradients, determinism, PGD vs noise)
+are recorded on each attack card.
+"""
+from __future__ import annotations
+
+import hashlib
+import sys
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+import attacks
+import corruptions
+
+from .adapter import ModelAdapter, as_adapter
+from .data.sample import Sample, relative_pose, resize_sample
+from .errors import InputError
+from .evaluation import predict_depth, score_depth
+from .losses import LossConfig, appearance_loss
+from .metrics import METRIC_NAMES, get_protocol, intrinsics_errors
+from .results import find_card, load_cards, make_card, write_card
+from .suites import Perturbation, Suite, get_suite
+
+HARNESS_VERSION = "1"
+
+
+# ----------------------------------------------------------------- set-up
+def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str, progress: bool) -> ModelAdapter:
+    """An adapter from a name (demo checkpoint on synthetic when none is given) or an object."""
+    if isinstance(model, str):
+        from .registry import create_model, get_spec
+
+        spec = get_spec(model)
+        if checkpoint is None and data_kind == "synthetic" and spec.source == "bundled":
+            from .training.demo_zoo import demo_checkpoint
+
+            checkpoint = str(demo_checkpoint(spec.name, progress=progress))
+        adapter = create_model(model, checkpoint=checkpoint)
+    else:
+        adapter = as_adapter(model)
+    if checkpoint is not None and getattr(adapter, "checkpoint_sha256", None) is None:
+        from pathlib import Path
+
+        from .models.checkpoints import file_sha256, paths_sha256
+
+        p = Path(checkpoint)
+        adapter.checkpoint_sha256 = paths_sha256(sorted(p.iterdir())) if p.is_dir() else file_sha256(p)
+        adapter.checkpoint_path = str(p)
+    return adapter.to(device).eval()
+
+
+def dataset_identity(dataset, data: str, split: str, split_file: Optional[str]) -> dict:
+    """What the card says about the data, and the key string that separates
+    different data under the same name (generator version, split file)."""
+    kind = data.partition(":")[0]
+    ident = {"name": kind, "split": split, "spec": data}
+    key = kind
+    if hasattr(dataset, "version"):
+        ident["version"] = dataset.version()
+        ident["size"] = list(dataset.size)
+        key += f"@{ident['version']}@{dataset.size[0]}x{dataset.size[1]}"
+    if split_file:
+        with open(split_file, "rb") as f:
+            ident["split_file_sha256"] = hashlib.sha256(f.read()).hexdigest()
+        key += "@" + ident["split_file_sha256"][:12]
+    ident["key"] = key
+    return ident
+
+
+def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.random.Generator:
+    """The generator of one sample under one perturbation (independent of order and workers)."""
+    digest = hashlib.sha256(f"{seed}|{sample_id}|{perturbation.name}|{perturbation.level}".encode()).digest()
+    return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
+
+
+def call_pose(model: ModelAdapter, target, source, offset: int):
+    if getattr(model, "pose_uses_offset", False):
+        return model.pose(target, source, offset=offset)
+    return model.pose(target, source)
+
+
+# ----------------------------------------------------------------- perturbations
+@dataclass
+class Batch:
+    samples: list[Sample]
+    images: torch.Tensor  # Bx3xHxW at the model input size
+    offsets: tuple[int, ...]
+
+
+def load_batch(dataset, idx: list[int], size) -> list[Batch]:
+    """Samples at the model's input size, grouped so that all samples of a
+    group have the same neighbours (the attack loss needs one shape)."""
+    samples = [resize_sample(dataset[i], size) for i in idx]
+    groups: dict[tuple, list[Sample]] = {}
+    for s in samples:
+        groups.setdefault(tuple(sorted(s.context)), []).append(s)
+    return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
+
+
+def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int) -> torch.Tensor:
+    imgs = [s.image_uint8() for s in batch.samples]
+    rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
+    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers)
+    return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
+
+
+def appearance_closure(model: ModelAdapter, batch: Batch, device, loss_config: LossConfig):
+    """loss_fn(x) for PGD: the appearance loss of the (perturbed) target x
+    against its clean neighbours, with the model's pose/K or the GT ones."""
+    if not batch.offsets:
+        raise InputError(f"pgd needs neighbouring frames; sample {batch.samples[0].id} has none")
+    caps = model.capabilities
+    sources = {o: torch.stack([s.context[o] for s in batch.samples]).to(device) for o in batch.offsets}
+    K_data = torch.stack([s.K for s in batch.samples]).to(device)
+    gt_poses = None
+    if "pose" not in caps:
+        if any(s.pose_gt is None or set(s.context_pose_gt) != set(batch.offsets) for s in batch.samples):
+            raise InputError("pgd on a depth-only model needs GT poses in the dataset (this one has none)")
+        gt_poses = {o: torch.stack([relative_pose(s.context_pose_gt[o], s.pose_gt) for s in batch.samples])
+                    .float().to(device) for o in batch.offsets}
+    multiscale = hasattr(model, "disparities")
+
+    def loss_fn(x):
+        poses = gt_poses or {o: call_pose(model, x, sources[o], o) for o in batch.offsets}
+        K = model.intrinsics(x, sources[max(batch.offsets)]) if "intrinsics" in caps else K_data
+        if multiscale:
+            loss, _ = appearance_loss(x, sources, model.disparities(x), poses, K, config=loss_config)
+        else:
+            loss, _ = appearance_loss(x, sources, None, poses, K, depths=[model.depth(x)], config=loss_config)
+        return loss
+
+    return loss_fn
+
+
+def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
+                  checks: Optional[dict]) -> tuple[torch.Tensor, dict]:
+    x = batch.images.to(device)
+    if p.name == "pgd":
+        loss_fn, targeted = appearance_closure(model, batch, device, loss_config), False
+    else:
+        loss_fn, targeted = attacks.flip_target_loss(model.depth, x, p.name[-1]), True
+    adv, record = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
+                              models=model.modules())
+    if checks is not None and not checks:  # once per card, on its first batch
+        checks["nonzero_gradients"] = attacks.check_nonzero_gradients(loss_fn, x)
+        checks["deterministic"] = attacks.check_deterministic(model.depth, x)
+        checks["beats_random_noise"] = attacks.check_beats_random_noise(
+            loss_fn, x, adv, p.level, targeted=targeted, generator=torch.Generator().manual_seed(0))
+        for c in checks.values():
+            c.pop("pgd_loss", None), c.pop("random_loss", None)
+    return adv.cpu(), record.as_dict()
+
+
+# ----------------------------------------------------------------- one card
+def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
+                     workers, loss_config) -> dict:
+    rows, iterations, checks, k_rows = [], [], {}, []
+    t0 = time.perf_counter()
+    for start in range(0, len(indices), batch_size):
+        for batch in load_batch(dataset, indices[start : start + batch_size], model.input_size):
+            if p.kind == "clean":
+                x = batch.images
+            elif p.kind == "corruption":
+                x = corrupt_images(batch, p, seed, workers)
+            else:
+                x, rec = attack_images(model, batch, p, device, loss_config, checks)
+                iterations.append(rec["iterations"])
+            preds = predict_depth(model, x)
+            if all(s.depth_gt is not None for s in batch.samples):
+                rows.append(score_depth(preds, batch.samples, protocol))
+            if p.kind == "clean" and "intrinsics" in model.capabilities and batch.offsets:
+                with torch.no_grad():
+                    src = torch.stack([s.context[max(batch.offsets)] for s in batch.samples]).to(model.device)
+                    pred_K = model.intrinsics(x.to(model.device), src).cpu()
+                k_rows.append((torch.stack([s.K for s in batch.samples]), pred_K))
+    seconds = time.perf_counter() - t0
+    metrics: dict = {}
+    n = 0
+    if rows:
+        arr = np.concatenate(rows)
+        valid = ~np.isnan(arr[:, 0])
+        n = int(valid.sum())
+        if n:
+            metrics.update(dict(zip(METRIC_NAMES, map(float, arr[valid].mean(axis=0)))))
+    if k_rows:
+        metrics.update(intrinsics_errors(torch.cat([a for a, _ in k_rows]), torch.cat([b for _, b in k_rows])))
+    out = {"metrics": metrics, "n_images": n or len(indices), "seconds": seconds}
+    if iterations:
+        out["attack"] = {"iterations": int(max(iterations)), "step": p.params.get("step", 1.0),
+                         "eps_01": p.level / 255.0}
+    if checks:
+        out["checks"] = checks
+    return out
+
+
+def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
+              split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
+              results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
+              protocol: Optional[str] = None, progress: bool = True):
+    """Run ``suite`` on ``model`` (a name, an adapter, or any object with
+    ``depth``) over ``data``; returns a DataFrame of the suite's cards."""
+    from .data.spec import default_split, open_dataset, parse_spec
+    from .energy import energy_meter
+
+    suite = get_suite(suite) if isinstance(suite, str) else suite
+    kind, _ = parse_spec(data)
+    split = split or default_split(data)
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
+    adapter = resolve_model(model, checkpoint, kind, device, progress)
+    kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
+    if split_file:
+        kw["split_file"] = split_file
+    dataset = open_dataset(data, split, **kw)
+    proto = get_protocol(protocol or getattr(dataset, "protocol", "kitti_eigen"))
+    n = len(dataset) if limit is None else min(int(limit), len(dataset))
+    if n == 0:
+        raise InputError(f"{data} split {split!r} has no samples")
+    indices = list(range(n))
+    ident = dataset_identity(dataset, data, split, split_file)
+    model_card = {"name": adapter.name, "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
+                  "checkpoint": getattr(adapter, "checkpoint_path", None), "config": adapter.config(),
+                  "capabilities": sorted(adapter.capabilities)}
+    loss_config = LossConfig(upsample="nearest" if adapter.config().get("depth", {}).get("type") == "mt" else "bilinear")
+    protocol_card = {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite.version};"
+                     f"harness:{HARNESS_VERSION}", "params": proto.metric_kwargs(), "resize": proto.resize}
+    keys = []
+    for i, p in enumerate(suite.perturbations, 1):
+        stub = make_card(model=model_card, dataset={"name": ident["key"], "split": split},
+                         perturbation=p.as_card(), protocol=protocol_card, seed=seed, metrics={}, n_images=0)
+        keys.append(stub["key"])
+        if find_card(results, stub["key"]) is not None:
+            if progress:
+                print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: card exists, skipped", file=sys.stderr)
+            continue
+        meter = energy_meter(device)
+        meter.start()
+        out = run_perturbation(adapter, dataset, indices, p, protocol=proto, batch_size=batch_size, seed=seed,
+                               device=device, workers=workers, loss_config=loss_config)
+        energy = meter.stop()
+        extra = {k: out[k] for k in ("attack", "checks") if k in out}
+        pert = p.as_card()
+        if "attack" in out:
+            pert["params"] = {**pert["params"], **out["attack"]}
+        card = make_card(
+            model=model_card, dataset={**ident, "name": ident["key"], "kind": ident["name"]},
+            perturbation=pert, protocol=protocol_card, seed=seed, metrics=out["metrics"], n_images=out["n_images"],
+            suite=suite.as_card(),
+            timings={"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(len(indices), 1),
+                     "device": str(device), "threads": torch.get_num_threads()},
+            energy={**energy, "n_frames": len(indices)}, extra=extra,
+        )
+        card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == "corruption" else None
+        write_card(card, results)
+        if progress:
+            m = out["metrics"]
+            summary = f"abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}" if "abs_rel" in m else "no depth GT"
+            print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: {summary} ({out['seconds']:.1f} s)",
+                  file=sys.stderr, flush=True)
+    df = load_cards(results)
+    return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df

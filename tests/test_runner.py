@@ -1,0 +1,133 @@
+"""The benchmark runner: cards per perturbation, resumable, reproducible, and
+every suite runs end to end (few samples keep it fast)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import robustbench_sfm as rb
+from robustbench_sfm import results as R
+from robustbench_sfm.errors import InputError
+from robustbench_sfm.runner import benchmark
+
+from conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    return rb.create_model("monodepth2").save(tmp_path_factory.mktemp("ck") / "md2.safetensors")
+
+
+class DepthOnly(rb.ModelAdapter):
+    """A tiny third-party model: depth only, so attacks must use GT poses and K."""
+
+    name = "plugin_depth"
+    input_size = (96, 320)
+
+    def __init__(self):
+        torch.manual_seed(1)
+        self.net = torch.nn.Sequential(torch.nn.Conv2d(3, 8, 3, padding=1), torch.nn.ReLU(),
+                                       torch.nn.Conv2d(8, 1, 3, padding=1))
+
+    def depth(self, images):
+        return 1.0 + 30.0 * torch.sigmoid(self.net(images))
+
+    def modules(self):
+        return [self.net]
+
+
+def test_clean_card_then_skip_on_rerun(ckpt, tmp_path, capsys):
+    df = benchmark("monodepth2", "clean", checkpoint=ckpt, limit=3, results=str(tmp_path), progress=True)
+    assert len(df) == 1 and df.loc[0, "n_images"] == 3 and df.loc[0, "perturbation"] == "clean"
+    assert 0 < df.loc[0, "abs_rel"] < 10 and df.loc[0, "rmse"] > 0
+    card = R.read_card(R.iter_card_files(tmp_path)[0])
+    assert card["model"]["checkpoint_sha256"] == R.file_sha256(ckpt)
+    assert card["dataset"]["kind"] == "synthetic" and card["dataset"]["split"] == "test"
+    assert card["energy"]["joules"] is None and card["energy"]["reason"]
+    assert isinstance(card["metrics"]["rmse"], float) and card["timings"]["seconds"] > 0
+    capsys.readouterr()
+    again = benchmark("monodepth2", "clean", checkpoint=ckpt, limit=3, results=str(tmp_path), progress=True)
+    assert "card exists, skipped" in capsys.readouterr().err
+    assert again.loc[0, "abs_rel"] == df.loc[0, "abs_rel"]
+
+
+def test_corruption_suite_is_reproducible(ckpt, tmp_path):
+    a = benchmark("monodepth2", "corruptions", checkpoint=ckpt, limit=2, results=str(tmp_path / "a"), progress=False)
+    b = benchmark("monodepth2", "corruptions", checkpoint=ckpt, limit=2, results=str(tmp_path / "b"), progress=False,
+                  workers=2)
+    assert len(a) == 16 and set(a["perturbation"]) >= {"clean", "fog", "glass_blur", "jpeg_compression"}
+    cols = ["perturbation", "abs_rel", "rmse"]
+    pd_a = a[cols].sort_values("perturbation").reset_index(drop=True)
+    pd_b = b[cols].sort_values("perturbation").reset_index(drop=True)
+    assert pd_a.equals(pd_b)
+    noise = a[a.perturbation == "gaussian_noise"].iloc[0]
+    clean = a[a.perturbation == "clean"].iloc[0]
+    assert noise["abs_rel"] != clean["abs_rel"]
+    assert (a[a.perturbation != "clean"]["level"] == 5).all()
+
+
+def test_pgd_on_a_depth_only_model_uses_gt_poses(tmp_path):
+    from robustbench_sfm.suites import CLEAN, Suite, get_suite
+
+    suite = Suite("pgd_small", "1", "test", (CLEAN,) + tuple(
+        p for p in get_suite("pgd").perturbations if p.level in (1.0, 4.0)))
+    df = benchmark(DepthOnly(), suite, limit=2, results=str(tmp_path), progress=False)
+    assert len(df) == 3
+    cards = {c["perturbation"]["level"]: c for c in R.load_cards_list(tmp_path)}
+    assert cards[4.0]["perturbation"]["params"]["iterations"] == 5
+    checks = cards[4.0]["checks"]
+    assert checks["nonzero_gradients"]["ok"] and checks["deterministic"]["ok"]
+    assert set(checks) == {"nonzero_gradients", "deterministic", "beats_random_noise"}
+
+
+def test_flip_suite_on_a_bundled_model(ckpt, tmp_path):
+    df = benchmark("monodepth2", "flip", checkpoint=ckpt, limit=1, results=str(tmp_path), progress=False)
+    assert len(df) == 7 and set(df["perturbation"]) == {"clean", "flip_h", "flip_v"}
+    card = [c for c in R.load_cards_list(tmp_path) if c["perturbation"]["name"] == "flip_h"][0]
+    assert card["checks"]["beats_random_noise"]["check"] == "beats_random_noise"
+
+
+def test_learned_intrinsics_errors_on_the_clean_card(tmp_path):
+    path = rb.create_model("cc_k").save(tmp_path / "cck.safetensors")
+    df = benchmark("cc_k", "clean", checkpoint=str(path), limit=2, results=str(tmp_path / "r"), progress=False)
+    assert {"fx_err", "cx_err", "fy_err", "cy_err"} <= set(df.columns)
+
+
+def test_unknown_and_impossible_requests(ckpt, tmp_path):
+    with pytest.raises(InputError, match="Did you mean 'clean'"):
+        benchmark("monodepth2", "claen", checkpoint=ckpt, results=str(tmp_path))
+    with pytest.raises(InputError, match="CUDA"):
+        if torch.cuda.is_available():
+            pytest.skip("a GPU is present")
+        benchmark("monodepth2", "clean", checkpoint=ckpt, results=str(tmp_path), device="cuda")
+
+
+def test_run_uses_the_cached_demo_checkpoint(tmp_path, rbsfm_env):
+    from robustbench_sfm.training.demo_zoo import demo_path
+
+    import os
+
+    os.environ["RBSFM_CACHE"] = rbsfm_env["RBSFM_CACHE"]
+    path = rb.create_model("tt_deit").save(demo_path("tt_deit"))
+    out = run_cli(["run", "--model", "tt", "--suite", "clean", "--limit", "2", "--results", str(tmp_path / "r")],
+                  env=rbsfm_env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "training it" not in out.stderr
+    card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
+    assert card["model"]["checkpoint_sha256"] == R.file_sha256(path)
+    assert "abs_rel" in out.stdout and "1 cards" in out.stdout
+
+
+def test_missing_demo_checkpoint_is_trained_first(tmp_path, monkeypatch):
+    from robustbench_sfm.training import demo_zoo, recipes
+
+    monkeypatch.setattr(recipes, "DEMO_STEPS", 2)
+    monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(recipes.Recipe, "val_limit", 2)
+    df = benchmark("monodepth2", "clean", limit=1, results=str(tmp_path / "r"), progress=False)
+    assert demo_zoo.demo_path("monodepth2").exists()
+    card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
+    assert card["model"]["checkpoint_sha256"] == R.file_sha256(demo_zoo.demo_path("monodepth2"))
+    assert len(df) == 1
