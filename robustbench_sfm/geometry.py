@@ -152,7 +152,12 @@ def warp(source: torch.Tensor, depth: torch.Tensor, T: torch.Tensor, K: torch.Te
     K4 = _as4(K)
     points = backproject(depth, torch.inverse(K4))
     grid, z = project(points, K_source, T, h, w)
-    image = F.grid_sample(source, grid, mode="bilinear", padding_mode=padding, align_corners=True)
+    # grid_sample's CPU kernel reads out of bounds (segfaults) on NaN or huge
+    # coordinates, which a point at z ~ 0 or a degenerate learned K produces.
+    # Beyond +-2 every coordinate samples the same border (or zero) value with
+    # zero gradient, so clamping there changes nothing for those paddings.
+    safe = torch.nan_to_num(grid, nan=2.0, posinf=2.0, neginf=-2.0).clamp(-2.0, 2.0)
+    image = F.grid_sample(source, safe, mode="bilinear", padding_mode=padding, align_corners=True)
     inside = (grid.abs() <= 1).all(dim=-1, keepdim=True).permute(0, 3, 1, 2) & (z > 0)
     return image, inside
 

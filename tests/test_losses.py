@@ -93,3 +93,21 @@ def test_smoothness_is_edge_aware():
     edge_img = torch.zeros(1, 3, 8, 8)
     edge_img[..., 4:] = 1.0
     assert float(smoothness(disp + 0.5, edge_img)) < float(smoothness(disp + 0.5, flat_img))
+
+
+def test_degenerate_projections_do_not_crash_the_warp():
+    """Points at z ~ 0 and NaN depth give huge / NaN sampling coordinates, on
+    which torch's CPU grid_sample reads out of bounds; the warp must survive
+    them, keep finite output there and mark those pixels invalid."""
+    from robustbench_sfm import geometry
+
+    src = torch.rand(1, 3, 8, 10)
+    depth = torch.full((1, 1, 8, 10), 5.0)
+    depth[0, 0, 2, 3] = float("nan")
+    K = torch.tensor([[[10.0, 0, 5], [0, 10.0, 4], [0, 0, 1]]])
+    T = torch.eye(4)[None].clone()
+    T[0, 2, 3] = -5.0  # moves the plane z = 5 onto the source camera centre: z = 0 everywhere
+    for padding in ("border", "zeros"):
+        out, valid = geometry.warp(src, depth, T, K, padding=padding)
+        assert out.shape == src.shape and torch.isfinite(out).all()
+        assert not valid.any()
