@@ -84,14 +84,16 @@ def recipe_for(config: dict, preset: str) -> Recipe:
         # most pixels (80% after 5 steps at 1e-3 vs 55% at 1e-4): a CNN pose
         # net recovers within ~100 steps and gains from 1e-3 overall (abs rel
         # 0.22 vs 0.29 at 2e-4), a transformer one stays stuck far longer, so
-        # it gets 2e-4 (ct: 0.28 vs 0.31). PVT pairs also need a warm-up (0.27
-        # vs 0.37 without). Each scale is scored at its own resolution (3x
-        # cheaper on a CPU).
+        # it gets 2e-4 (ct: 0.28 vs 0.31), and so does a CNN pose net with the
+        # intrinsics head (monodepth2_k diverged to NaN at step 18 with 1e-3).
+        # PVT pairs also need a warm-up (0.27 vs 0.37 without). Each scale is
+        # scored at its own resolution (3x cheaper on a CPU).
         depth_lr = 1e-3 if t_depth else 5e-4
+        pose_lr = 2e-4 if (t_pose or config["learn_intrinsics"]) else 1e-3
         opt = lambda t, lr: Optim("adamw", lr) if t else Optim("adam", lr)  # noqa: E731
         return Recipe(
             preset="demo", size="demo", data="synthetic", batch_size=4,
-            depth_optim=opt(t_depth, depth_lr), pose_optim=opt(t_pose, 2e-4 if t_pose else 1e-3),
+            depth_optim=opt(t_depth, depth_lr), pose_optim=opt(t_pose, pose_lr),
             steps=DEMO_STEPS_TT if (t_depth and t_pose) else DEMO_STEPS, decay_at=0.8, warmup_steps=100 if pvt else 0,
             jitter_p=1.0 if t_depth else 0.5, loss=replace(loss, scales_at="native"), tie_break_noise=not t_depth,
             val_every=250, val_limit=60, save_every=250,
