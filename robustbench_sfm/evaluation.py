@@ -54,8 +54,16 @@ def evaluate_depth(model: ModelAdapter, dataset, *, protocol: Optional[str] = No
     finally:
         for m, mode in zip(model.modules(), was_training):
             m.train(mode)
-    rows = np.concatenate(rows)
-    valid = ~np.isnan(rows[:, 0])
-    out = dict(zip(METRIC_NAMES, map(float, rows[valid].mean(axis=0))))
-    out["n_images"] = int(valid.sum())
+    out, n = mean_metrics(rows)
+    out["n_images"] = n
     return out
+
+
+def mean_metrics(rows: Sequence[np.ndarray]) -> tuple[dict[str, float], int]:
+    """Mean of per-image metric rows, skipping images without valid GT (NaN rows)."""
+    if not rows:
+        return {}, 0
+    arr = np.concatenate(rows)
+    valid = ~np.isnan(arr[:, 0])
+    n = int(valid.sum())
+    return (dict(zip(METRIC_NAMES, map(float, arr[valid].mean(axis=0)))) if n else {}), n

@@ -31,9 +31,9 @@ import corruptions
 from .adapter import ModelAdapter, as_adapter
 from .data.sample import Sample, relative_pose, resize_sample
 from .errors import InputError
-from .evaluation import predict_depth, score_depth
+from .evaluation import mean_metrics, predict_depth, protocol_of, score_depth
 from .losses import LossConfig, appearance_loss
-from .metrics import METRIC_NAMES, get_protocol, intrinsics_errors
+from .metrics import intrinsics_errors
 from .results import find_card, load_cards, make_card, write_card
 from .suites import Perturbation, Suite, get_suite
 
@@ -190,14 +190,7 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
                     pred_K = model.intrinsics(x.to(model.device), src).cpu()
                 k_rows.append((torch.stack([s.K for s in batch.samples]), pred_K))
     seconds = time.perf_counter() - t0
-    metrics: dict = {}
-    n = 0
-    if rows:
-        arr = np.concatenate(rows)
-        valid = ~np.isnan(arr[:, 0])
-        n = int(valid.sum())
-        if n:
-            metrics.update(dict(zip(METRIC_NAMES, map(float, arr[valid].mean(axis=0)))))
+    metrics, n = mean_metrics(rows)
     if k_rows:
         metrics.update(intrinsics_errors(torch.cat([a for a, _ in k_rows]), torch.cat([b for _, b in k_rows])))
     out = {"metrics": metrics, "n_images": n or len(indices), "seconds": seconds}
@@ -228,7 +221,7 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
     if split_file:
         kw["split_file"] = split_file
     dataset = open_dataset(data, split, **kw)
-    proto = get_protocol(protocol or getattr(dataset, "protocol", "kitti_eigen"))
+    proto = protocol_of(dataset, protocol)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     if n == 0:
         raise InputError(f"{data} split {split!r} has no samples")
