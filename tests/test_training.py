@@ -11,6 +11,7 @@ from robustbench_sfm.errors import InputError
 from robustbench_sfm.models.checkpoints import CheckpointError
 from robustbench_sfm.training import recipe_for, train
 from robustbench_sfm.training.trainer import _lr_factor, train_step
+from robustbench_sfm.models.sfm import SfMModel
 from robustbench_sfm.models.zoo import zoo_config
 
 from conftest import run_cli
@@ -89,11 +90,59 @@ def test_resume_continues_exactly(data, tmp_path):
     assert all(torch.allclose(ws[k], wr[k], atol=1e-6) for k in ws)
 
 
-def test_learned_intrinsics_are_trained(data, tmp_path):
-    r = run(data, tmp_path / "k.safetensors", model="cc_k", steps=2)
-    model = rb.create_model("cc_k", checkpoint=r.checkpoint)
-    fresh = rb.create_model("cc_k")
-    assert not torch.equal(model.pose_net.decoder.net[4].weight, fresh.pose_net.decoder.net[4].weight)
+def test_learned_intrinsics_start_at_the_prior_are_held_then_trained(data, tmp_path, monkeypatch):
+    import robustbench_sfm.training.trainer as trainer
+
+    demo = recipe_for(zoo_config("cc_k", "demo"), "demo")
+    assert demo.k_init_focal == 0.6 and demo.k_learn_steps == 200 < demo.steps
+
+    def learn_k_over_last(n):
+        monkeypatch.setattr(trainer, "recipe_for", lambda cfg, preset: demo.with_(k_learn_steps=n))
+
+    prior = rb.create_model("cc_k")
+    prior.start_intrinsics_at_prior(0.6)
+    head = lambda m: [p.detach().clone() for p in m.pose_net.decoder.net[4:6].parameters()]  # noqa: E731
+    learn_k_over_last(0)
+    held = rb.create_model("cc_k", checkpoint=run(data, tmp_path / "held.safetensors", model="cc_k",
+                                                  steps=2).checkpoint)
+    assert all(torch.equal(a, b) for a, b in zip(head(held), head(prior)))
+    assert not torch.equal(held.pose_net.decoder.net[3].weight, prior.pose_net.decoder.net[3].weight)
+    learn_k_over_last(2)  # of 3
+    learnt = rb.create_model("cc_k", checkpoint=run(data, tmp_path / "k.safetensors", model="cc_k",
+                                                    steps=3).checkpoint)
+    assert not all(torch.equal(a, b) for a, b in zip(head(learnt), head(prior)))
+
+
+def test_intrinsics_head_can_start_at_a_generic_camera():
+    for name in ("cc_k", "tt_deit_k"):
+        model = rb.create_model(name)
+        h, w = model.input_size
+        model.start_intrinsics_at_prior(0.6)
+        images = torch.rand(2, 3, h, w)
+        with torch.no_grad():
+            K = model.intrinsics(images, images.flip(0))
+        expected = torch.tensor([[0.6 * w, 0, w / 2], [0, 0.6 * w, h / 2], [0, 0, 1]])
+        assert torch.allclose(K, expected.expand(2, 3, 3), atol=1e-4), name
+    with pytest.raises(InputError, match="no intrinsics head"):
+        rb.create_model("cc").start_intrinsics_at_prior(0.6)
+
+
+def test_pose_net_can_start_at_forward_motion():
+    # T maps target points into the source camera, so the later frame sees
+    # them 1 cm closer and the earlier one 1 cm farther, whatever the input
+    for name in ("monodepth2", "tt_deit_k"):
+        model = rb.create_model(name)
+        model.start_pose_at_forward_motion(0.01)
+        h, w = model.input_size
+        a, b = torch.rand(1, 3, h, w), torch.rand(1, 3, h, w)
+        with torch.no_grad():
+            later, earlier = model.pose(a, b, 1)[0, :3, 3], model.pose(a, b, -1)[0, :3, 3]
+        assert later[2].item() == pytest.approx(-0.01, abs=2e-3), name
+        assert earlier[2].item() == pytest.approx(0.01, abs=2e-3), name
+    cfg = zoo_config("tt_deit", "demo")
+    cfg["pose"]["pose_order"] = "target_first"
+    with pytest.raises(InputError, match="temporal"):
+        SfMModel(cfg).start_pose_at_forward_motion(0.01)
 
 
 def test_every_family_takes_a_step(data, tmp_path):

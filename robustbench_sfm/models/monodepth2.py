@@ -135,6 +135,8 @@ class Monodepth2PoseNet(nn.Module):
     + translation output becomes T(0 -> f), inverted for f < 0. The result
     maps target-frame points into the source frame (T_src<-tgt)."""
 
+    translation_channels = slice(3, 6)  # decoder output: [axisangle, translation]
+
     def __init__(self, depth: int = 18, width: int = 64, learn_intrinsics: bool = False):
         super().__init__()
         self.encoder = ResnetEncoder(depth, 2, width)

@@ -87,6 +87,8 @@ class MTPoseNet(nn.Module):
     trained from scratch learns in minutes while the direction-agnostic task
     takes it far longer."""
 
+    translation_channels = slice(0, 3)  # decoder output: [t, euler] (pose_vec2mat)
+
     def __init__(self, backbone: str = "deit", img_size=(192, 640), vit: dict | None = None, pvt: dict | None = None,
                  reassemble_channels=(64, 256, 512, 1024, 2048), learn_intrinsics: bool = False,
                  pose_order: str = "target_first"):

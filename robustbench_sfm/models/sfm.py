@@ -13,6 +13,7 @@ The config is plain JSON (it travels inside the project's checkpoints):
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any, Iterable, Optional
 
 import torch
@@ -20,6 +21,7 @@ from torch import nn
 
 from .. import geometry
 from ..adapter import ModelAdapter
+from ..errors import InputError
 from . import checkpoints as ck
 from .monodepth2 import Monodepth2DepthNet, Monodepth2PoseNet
 from .mtsfmlearner import MTDepthNet, MTPoseNet
@@ -95,6 +97,41 @@ class SfMModel(ModelAdapter):
         if not self.learn_intrinsics:
             return super().intrinsics(target, source)
         return self.pose_net(target, source, 1)["K"]
+
+    def start_pose_at_forward_motion(self, metres: float) -> None:
+        """Bias the untrained pose net towards the camera moving forward
+        `metres` per frame (in the depth net's units), the same for every
+        input: a pose net trained from scratch starts knowing the direction
+        of travel. Needs a pose net whose input order is temporal, so that
+        forward motion has one sign for both neighbours. Training-time
+        initialisation only: loaded checkpoints overwrite it."""
+        if getattr(self.pose_net, "pose_order", "temporal") != "temporal":
+            raise InputError(f"{self.name}: a forward-motion prior needs pose_order 'temporal', "
+                             f"not {self.pose_net.pose_order!r}")
+        z = self.pose_net.translation_channels.start + 2  # frame 0's t_z in the decoder's last conv
+        with torch.no_grad():
+            # T maps the earlier camera's points into the later one: z shrinks;
+            # the decoder scales its output by 0.01
+            self.pose_net.decoder.net[3].bias[z] = -metres / 0.01
+
+    def start_intrinsics_at_prior(self, focal_over_width: float) -> None:
+        """Make the untrained intrinsics head predict a generic camera for
+        every input: principal point at the image centre, fx = fy =
+        focal_over_width * W (zero weights, biases set).
+
+        The head's parametrisation puts cx at (o0 + 0.5) * H, so a default
+        init (o ~ 0) starts cx at 0.5 H, 30% of the centre at 96x320, and an
+        Adam-trained bias moves only ~lr per step. Training-time
+        initialisation only: loaded checkpoints overwrite it."""
+        if not self.learn_intrinsics:
+            raise InputError(f"{self.name} has no intrinsics head")
+        h, w = self.input_size
+        focal_head, offset_head = self.pose_net.decoder.net[4], self.pose_net.decoder.net[5]
+        with torch.no_grad():
+            for head in (focal_head, offset_head):
+                head.weight.zero_()
+            focal_head.bias.fill_(math.log(math.expm1(focal_over_width)))  # softplus^-1
+            offset_head.bias.copy_(torch.tensor([w / (2.0 * h) - 0.5, 0.0]))
 
     @property
     def capabilities(self) -> frozenset[str]:

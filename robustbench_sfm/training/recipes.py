@@ -21,9 +21,12 @@ from typing import Optional
 from ..errors import InputError
 from ..losses import LossConfig
 
-RECIPE_VERSION = "3"
+RECIPE_VERSION = "4"
 DEMO_STEPS = 500
 DEMO_STEPS_TT = 700  # both networks transformers: they leave the early plateau later
+DEMO_FOCAL_PRIOR = 0.6  # learned-K demo models start at fx = fy = 0.6 W ...
+DEMO_K_LEARN_STEPS = 200  # ... and learn K over the last 200 steps
+DEMO_FORWARD_PRIOR = 0.01  # their pose nets start at 1 cm forward per frame (depth-net units)
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,13 @@ class Recipe:
     decay_at: float = 0.75  # fraction of the run after which the LR drops
     decay: float = 0.1
     warmup_steps: int = 0  # learning rates ramp linearly from 0 over these first steps
+    # Starting points for training from scratch (demo): the pose net's forward
+    # motion per frame, and for learned-K models the initial K (principal
+    # point at the centre, fx = fy = k_init_focal * W), held until only the
+    # last k_learn_steps of the run are left (None: K learns throughout).
+    pose_init_forward: Optional[float] = None
+    k_init_focal: Optional[float] = None
+    k_learn_steps: Optional[int] = None
     jitter_p: float = 0.5
     jitter: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.1)
     flip_p: float = 0.5
@@ -88,15 +98,30 @@ def recipe_for(config: dict, preset: str) -> Recipe:
         # intrinsics head (monodepth2_k diverged to NaN at step 18 with 1e-3).
         # PVT pairs also need a warm-up (0.27 vs 0.37 without). Each scale is
         # scored at its own resolution (3x cheaper on a CPU).
+        #
+        # Learned-K models start from a generic camera (principal point at the
+        # centre, fx = fy = 0.6 W, a ~80 degree horizontal field of view) held
+        # for all but the last DEMO_K_LEARN_STEPS: learning K from the first
+        # step let the focal length collapse (to ~25% of the truth for the T,T
+        # pairs, abs rel 0.40-0.45). With K held at the prior, a T,T pair
+        # still collapsed to constant depth (disparity saturated at 1) unless
+        # its pose net also starts at a small forward motion, consistent with
+        # the depth net's initial ~0.2 m depths; that also removed the
+        # T,T pairs' early plateau.
+        learn_k = config["learn_intrinsics"]
         depth_lr = 1e-3 if t_depth else 5e-4
-        pose_lr = 2e-4 if (t_pose or config["learn_intrinsics"]) else 1e-3
+        pose_lr = 2e-4 if (t_pose or learn_k) else 1e-3
+        steps = DEMO_STEPS_TT if (t_depth and t_pose) else DEMO_STEPS
         opt = lambda t, lr: Optim("adamw", lr) if t else Optim("adam", lr)  # noqa: E731
         return Recipe(
             preset="demo", size="demo", data="synthetic", batch_size=4,
             depth_optim=opt(t_depth, depth_lr), pose_optim=opt(t_pose, pose_lr),
-            steps=DEMO_STEPS_TT if (t_depth and t_pose) else DEMO_STEPS, decay_at=0.8, warmup_steps=100 if pvt else 0,
+            steps=steps, decay_at=0.8, warmup_steps=100 if pvt else 0,
             jitter_p=1.0 if t_depth else 0.5, loss=replace(loss, scales_at="native"), tie_break_noise=not t_depth,
             val_every=250, val_limit=60, save_every=250,
+            pose_init_forward=DEMO_FORWARD_PRIOR if learn_k else None,
+            k_init_focal=DEMO_FOCAL_PRIOR if learn_k else None,
+            k_learn_steps=DEMO_K_LEARN_STEPS if learn_k else None,
         )
     raise InputError(f"preset: expected 'demo' or 'paper', got {preset!r}")
 

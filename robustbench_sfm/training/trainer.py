@@ -60,6 +60,17 @@ def _optimizer(params, opt: Optim):
     return cls(params, lr=opt.lr, betas=opt.betas, weight_decay=opt.weight_decay)
 
 
+def _pose_param_groups(model: SfMModel, recipe: Recipe):
+    """The pose net's parameters; when the recipe holds the intrinsics head
+    (decoder.net.4/5) for a while, the head in a group of its own."""
+    if not model.learn_intrinsics or recipe.k_learn_steps is None:
+        return model.pose_net.parameters()
+    head = {id(p) for m in model.pose_net.decoder.net[4:6] for p in m.parameters()}
+    rest = [p for p in model.pose_net.parameters() if id(p) not in head]
+    k_params = [p for p in model.pose_net.parameters() if id(p) in head]
+    return [{"params": rest}, {"params": k_params, "intrinsics_head": True}]
+
+
 def _check_training_data(dataset, name: str) -> None:
     if len(dataset) == 0:
         raise InputError(f"training data {name} is empty")
@@ -172,6 +183,10 @@ def train(
     model = SfMModel(config)
     if pretrained:
         model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
+    if recipe.pose_init_forward is not None:
+        model.start_pose_at_forward_motion(recipe.pose_init_forward)
+    if has_head and recipe.k_init_focal is not None:
+        model.start_intrinsics_at_prior(recipe.k_init_focal)
     if init:
         model.load_checkpoint(init)  # raises CheckpointError for another architecture
     data = data or recipe.data
@@ -192,7 +207,7 @@ def train(
     state_path = out_path.with_name(out_path.name + ".train.pt")
     model.to(device)
     optims = [_optimizer(model.depth_net.parameters(), recipe.depth_optim),
-              _optimizer(model.pose_net.parameters(), recipe.pose_optim)]
+              _optimizer(_pose_param_groups(model, recipe), recipe.pose_optim)]
     spe = _steps_per_epoch(len(train_set), recipe.batch_size)
     if steps is not None:  # an explicit budget wins over the preset's
         total = int(steps)
@@ -201,6 +216,7 @@ def train(
     else:
         total = recipe.steps if recipe.steps is not None else spe * (recipe.epochs or 1)
     decay_step = int(round(recipe.decay_at * total))
+    k_from_step = 0 if recipe.k_learn_steps is None else max(0, total - recipe.k_learn_steps)
     start_step, history = 0, []
     if resume and out_path.exists():
         if not state_path.exists():
@@ -227,7 +243,7 @@ def train(
             batch = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
             batch["context"] = {o: v.to(device) for o, v in batch["context"].items()}
             g = torch.Generator().manual_seed(seed * 1_000_003 + step)
-            _set_lr(optims, recipe, _lr_factor(recipe, step, decay_step))
+            _set_lr(optims, recipe, step, _lr_factor(recipe, step, decay_step), k_from_step)
             loss, info = train_step(model, batch, recipe, g, learn_k)
             for opt in optims:
                 opt.zero_grad(set_to_none=True)
@@ -270,10 +286,13 @@ def _lr_factor(recipe: Recipe, step: int, decay_step: int) -> float:
     return warm * (recipe.decay if step >= decay_step else 1.0)
 
 
-def _set_lr(optims, recipe: Recipe, factor: float) -> None:
+def _set_lr(optims, recipe: Recipe, step: int, factor: float, k_from_step: int = 0) -> None:
+    """Learning rates of a step; the intrinsics head's group is held at 0
+    before k_from_step."""
     for opt, o in zip(optims, (recipe.depth_optim, recipe.pose_optim)):
         for group in opt.param_groups:
-            group["lr"] = o.lr * factor
+            frozen = group.get("intrinsics_head") and step < k_from_step
+            group["lr"] = 0.0 if frozen else o.lr * factor
 
 
 def _save(model, out_path: Path, state_path: Path, optims, step, history, name, recipe: Recipe, seed) -> None:
