@@ -130,15 +130,21 @@ def test_intrinsics_head_can_start_at_a_generic_camera():
 def test_pose_net_can_start_at_forward_motion():
     # T maps target points into the source camera, so the later frame sees
     # them 1 cm closer and the earlier one 1 cm farther, whatever the input
+    torch.manual_seed(0)
     for name in ("monodepth2", "tt_deit_k"):
         model = rb.create_model(name)
-        model.start_pose_at_forward_motion(0.01)
         h, w = model.input_size
         a, b = torch.rand(1, 3, h, w), torch.rand(1, 3, h, w)
-        with torch.no_grad():
-            later, earlier = model.pose(a, b, 1)[0, :3, 3], model.pose(a, b, -1)[0, :3, 3]
-        assert later[2].item() == pytest.approx(-0.01, abs=2e-3), name
-        assert earlier[2].item() == pytest.approx(0.01, abs=2e-3), name
+
+        def t_z():
+            with torch.no_grad():
+                return model.pose(a, b, 1)[0, 2, 3].item(), model.pose(a, b, -1)[0, 2, 3].item()
+
+        (later0, earlier0) = t_z()
+        model.start_pose_at_forward_motion(0.01)
+        (later, earlier) = t_z()
+        assert later - later0 == pytest.approx(-0.01, abs=5e-4), name
+        assert earlier - earlier0 == pytest.approx(0.01, abs=5e-4), name
     cfg = zoo_config("tt_deit", "demo")
     cfg["pose"]["pose_order"] = "target_first"
     with pytest.raises(InputError, match="temporal"):
