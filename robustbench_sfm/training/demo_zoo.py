@@ -19,7 +19,7 @@ from ..data import world
 from ..data.synthetic import SyntheticConfig
 from .recipes import RECIPE_VERSION, recipe_for
 
-SECONDS_PER_STEP = 0.4  # measured here (2 CPU cores, 96x320, batch 4): 0.33-0.45 by model
+SECONDS_PER_STEP = 0.5  # measured here (2 CPU cores, 96x320, batch 4): 0.33-0.65 by model and host load
 
 
 def _demo_recipe(name: str):

@@ -21,12 +21,12 @@ from typing import Optional
 from ..errors import InputError
 from ..losses import LossConfig
 
-RECIPE_VERSION = "4"
+RECIPE_VERSION = "5"
 DEMO_STEPS = 500
-DEMO_STEPS_TT = 700  # both networks transformers: they leave the early plateau later
+DEMO_STEPS_TT_K = 700  # T,T pairs that learn K (tt_deit_k: abs rel 0.31 at 500 steps, 0.29 at 700)
+DEMO_FORWARD_PRIOR = 0.01  # T,T and learned-K pose nets start at 1 cm forward per frame (depth-net units)
 DEMO_FOCAL_PRIOR = 0.6  # learned-K demo models start at fx = fy = 0.6 W ...
 DEMO_K_LEARN_STEPS = 200  # ... and learn K over the last 200 steps
-DEMO_FORWARD_PRIOR = 0.01  # their pose nets start at 1 cm forward per frame (depth-net units)
 
 
 @dataclass(frozen=True)
@@ -99,19 +99,22 @@ def recipe_for(config: dict, preset: str) -> Recipe:
         # PVT pairs also need a warm-up (0.27 vs 0.37 without). Each scale is
         # scored at its own resolution (3x cheaper on a CPU).
         #
-        # Learned-K models start from a generic camera (principal point at the
-        # centre, fx = fy = 0.6 W, a ~80 degree horizontal field of view) held
-        # for all but the last DEMO_K_LEARN_STEPS: learning K from the first
-        # step let the focal length collapse (to ~25% of the truth for the T,T
-        # pairs, abs rel 0.40-0.45). With K held at the prior, a T,T pair
-        # still collapsed to constant depth (disparity saturated at 1) unless
-        # its pose net also starts at a small forward motion, consistent with
-        # the depth net's initial ~0.2 m depths; that also removed the
-        # T,T pairs' early plateau.
+        # T,T pairs sat on an early plateau (700 steps gave tt_deit 0.29, 500
+        # gave 0.31) until their pose net started at a small forward motion,
+        # consistent with the depth net's initial ~0.2 m depths (tt_deit 0.28
+        # in 500 steps). Learned-K models start from a generic camera
+        # (principal point at the centre, fx = fy = 0.6 W, a ~80 degree
+        # horizontal field of view) held for all but the last
+        # DEMO_K_LEARN_STEPS: learning K from the first step let the focal
+        # length collapse (to ~25% of the truth for the T,T pairs, abs rel
+        # 0.40-0.45); with K held, a T,T pair still collapsed to constant depth
+        # (disparity saturated at 1) without the forward-motion start, so
+        # every learned-K model gets it too; a T,T pair that learns K still
+        # needs 700 steps.
         learn_k = config["learn_intrinsics"]
         depth_lr = 1e-3 if t_depth else 5e-4
         pose_lr = 2e-4 if (t_pose or learn_k) else 1e-3
-        steps = DEMO_STEPS_TT if (t_depth and t_pose) else DEMO_STEPS
+        steps = DEMO_STEPS_TT_K if (t_depth and t_pose and learn_k) else DEMO_STEPS
         opt = lambda t, lr: Optim("adamw", lr) if t else Optim("adam", lr)  # noqa: E731
         return Recipe(
             preset="demo", size="demo", data="synthetic", batch_size=4,
@@ -119,7 +122,7 @@ def recipe_for(config: dict, preset: str) -> Recipe:
             steps=steps, decay_at=0.8, warmup_steps=100 if pvt else 0,
             jitter_p=1.0 if t_depth else 0.5, loss=replace(loss, scales_at="native"), tie_break_noise=not t_depth,
             val_every=250, val_limit=60, save_every=250,
-            pose_init_forward=DEMO_FORWARD_PRIOR if learn_k else None,
+            pose_init_forward=DEMO_FORWARD_PRIOR if (learn_k or (t_depth and t_pose)) else None,
             k_init_focal=DEMO_FOCAL_PRIOR if learn_k else None,
             k_learn_steps=DEMO_K_LEARN_STEPS if learn_k else None,
         )
