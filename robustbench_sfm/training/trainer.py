@@ -65,10 +65,9 @@ def _pose_param_groups(model: SfMModel, recipe: Recipe):
     (decoder.net.4/5) for a while, the head in a group of its own."""
     if not model.learn_intrinsics or recipe.k_learn_steps is None:
         return model.pose_net.parameters()
-    head = {id(p) for m in model.pose_net.decoder.net[4:6] for p in m.parameters()}
-    rest = [p for p in model.pose_net.parameters() if id(p) not in head]
-    k_params = [p for p in model.pose_net.parameters() if id(p) in head]
-    return [{"params": rest}, {"params": k_params, "intrinsics_head": True}]
+    head = list(model.pose_net.decoder.net[4:6].parameters())
+    rest = [p for p in model.pose_net.parameters() if all(p is not h for h in head)]
+    return [{"params": rest}, {"params": head, "intrinsics_head": True}]
 
 
 def _check_training_data(dataset, name: str) -> None:
@@ -243,7 +242,7 @@ def train(
             batch = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
             batch["context"] = {o: v.to(device) for o, v in batch["context"].items()}
             g = torch.Generator().manual_seed(seed * 1_000_003 + step)
-            _set_lr(optims, recipe, step, _lr_factor(recipe, step, decay_step), k_from_step)
+            _set_lr(optims, recipe, _lr_factor(recipe, step, decay_step), hold_k=step < k_from_step)
             loss, info = train_step(model, batch, recipe, g, learn_k)
             for opt in optims:
                 opt.zero_grad(set_to_none=True)
@@ -286,13 +285,11 @@ def _lr_factor(recipe: Recipe, step: int, decay_step: int) -> float:
     return warm * (recipe.decay if step >= decay_step else 1.0)
 
 
-def _set_lr(optims, recipe: Recipe, step: int, factor: float, k_from_step: int = 0) -> None:
-    """Learning rates of a step; the intrinsics head's group is held at 0
-    before k_from_step."""
+def _set_lr(optims, recipe: Recipe, factor: float, hold_k: bool = False) -> None:
+    """Learning rates of a step; with hold_k the intrinsics head's group gets 0."""
     for opt, o in zip(optims, (recipe.depth_optim, recipe.pose_optim)):
         for group in opt.param_groups:
-            frozen = group.get("intrinsics_head") and step < k_from_step
-            group["lr"] = 0.0 if frozen else o.lr * factor
+            group["lr"] = 0.0 if hold_k and group.get("intrinsics_head") else o.lr * factor
 
 
 def _save(model, out_path: Path, state_path: Path, optims, step, history, name, recipe: Recipe, seed) -> None:
