@@ -94,10 +94,12 @@ def mt_model(name, pose_order):
 
 
 @pytest.mark.parametrize("name", ["tt_deit", "tt_pvt"])
-def test_mtsfmlearner_euler_translation_first_no_inversion(name):
+def test_mtsfmlearner_decoder_rotation_then_translation_euler_no_inversion(name):
     m = mt_model(name, "target_first")  # the released checkpoints' convention
     a, b, c = 0.1, -0.2, 0.3
-    set_pose_output(m.pose_net.decoder, [1.0, 2.0, 3.0, a, b, c])  # translation first, then Euler
+    # the decoder's raw channels: Euler angles first, then translation (PROTOCOLS §2.7);
+    # MT-SfMLearner reorders them to [t, r] before pose_vec2mat
+    set_pose_output(m.pose_net.decoder, [a, b, c, 1.0, 2.0, 3.0])
     seen = []
     m.pose_net.encoder.register_forward_pre_hook(lambda mod, args: seen.append(args[0]))
     x, y = imgs(1), imgs(1, seed=1)
@@ -114,7 +116,7 @@ def test_mtsfmlearner_euler_translation_first_no_inversion(name):
 
 def test_mt_pose_in_temporal_order_inverts_for_previous_frames():
     m = mt_model("tt_deit", "temporal")  # the demo models' convention
-    set_pose_output(m.pose_net.decoder, [0.5, 0.0, -1.0, 0.0, 0.1, 0.0])
+    set_pose_output(m.pose_net.decoder, [0.0, 0.1, 0.0, 0.5, 0.0, -1.0])
     seen = []
     m.pose_net.encoder.register_forward_pre_hook(lambda mod, args: seen.append(args[0]))
     x, y = imgs(1), imgs(1, seed=1)

@@ -76,8 +76,11 @@ class MTDepthNet(nn.Module):
 
 class MTPoseNet(nn.Module):
     """`encoder` on [I_target, I_ref] (6 channels) + `decoder` (PoseDecoder,
-    keys decoder.net.*). The 6 outputs of frame 0 are [t (3), Euler angles (3)],
-    R = Rx Ry Rz, and the matrix maps target points into the reference frame.
+    keys decoder.net.*). The decoder's 6 channels of frame 0 are split as in
+    Monodepth2, rotation first (channels 0-2, Euler angles despite the
+    original's name "axisangle") then translation (3-5); MT-SfMLearner then
+    builds the pose vector [t, r] for pose_vec2mat (R = Rx Ry Rz), and the
+    matrix maps target points into the reference frame (PROTOCOLS §2.7).
 
     pose_order 'target_first' (MT-SfMLearner, and every released checkpoint):
     the target goes first for both neighbours, no inversion. 'temporal' (the
@@ -87,7 +90,7 @@ class MTPoseNet(nn.Module):
     trained from scratch learns in minutes while the direction-agnostic task
     takes it far longer."""
 
-    translation_channels = slice(0, 3)  # decoder output: [t, euler] (pose_vec2mat)
+    rotation_channels, translation_channels = slice(0, 3), slice(3, 6)  # of the decoder's raw output
 
     def __init__(self, backbone: str = "deit", img_size=(192, 640), vit: dict | None = None, pvt: dict | None = None,
                  reassemble_channels=(64, 256, 512, 1024, 2048), learn_intrinsics: bool = False,
@@ -101,7 +104,9 @@ class MTPoseNet(nn.Module):
 
     def _predict(self, first, second):
         out, focal, offset_k = self.decoder([self.encoder(torch.cat([first, second], 1))[-1]])
-        return geometry.pose_vec2mat(out[:, 0, 0]), focal, offset_k
+        raw = out[:, 0, 0]
+        vec = torch.cat([raw[:, self.translation_channels], raw[:, self.rotation_channels]], 1)  # [t, r]
+        return geometry.pose_vec2mat(vec), focal, offset_k
 
     def forward(self, target, source, offset: int = 1):
         if self.pose_order == "temporal" and offset < 0:

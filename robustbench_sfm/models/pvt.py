@@ -3,7 +3,9 @@
 mlp.{fc1,dwconv.dwconv,fc2}, norm{i}, head), as MT-SfMLearner uses them.
 
 Spatial-reduction attention with a strided conv (not the 'linear' variant),
-qkv bias, LayerNorm eps 1e-6, drop-path 0. The classifier `head` is kept
+qkv bias, drop-path 0. LayerNorm eps follows the original, which is not uniform:
+1e-6 in the blocks and stage norms (its `norm_layer`), the default 1e-5 in
+the patch embeds and the spatial-reduction norms (PROTOCOLS §2.5). The classifier `head` is kept
 (unused) so official checkpoints load strictly.
 """
 from __future__ import annotations
@@ -58,7 +60,7 @@ class Attention(nn.Module):
         self.proj = nn.Linear(dim, dim)
         if sr_ratio > 1:
             self.sr = nn.Conv2d(dim, dim, kernel_size=sr_ratio, stride=sr_ratio)
-            self.norm = nn.LayerNorm(dim, eps=1e-6)
+            self.norm = nn.LayerNorm(dim)  # eps 1e-5, as the original
 
     def forward(self, x, h, w):
         b, n, c = x.shape
@@ -91,7 +93,7 @@ class OverlapPatchEmbed(nn.Module):
     def __init__(self, patch_size: int, stride: int, in_chans: int, embed_dim: int):
         super().__init__()
         self.proj = nn.Conv2d(in_chans, embed_dim, kernel_size=patch_size, stride=stride, padding=patch_size // 2)
-        self.norm = nn.LayerNorm(embed_dim, eps=1e-6)
+        self.norm = nn.LayerNorm(embed_dim)  # eps 1e-5, as the original
 
     def forward(self, x):
         x = self.proj(x)

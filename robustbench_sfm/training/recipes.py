@@ -21,7 +21,7 @@ from typing import Optional
 from ..errors import InputError
 from ..losses import LossConfig
 
-RECIPE_VERSION = "5"
+RECIPE_VERSION = "6"  # 6: MT-SfMLearner pose channels read as [r, t] (the forward-motion start moved)
 DEMO_STEPS = 500
 DEMO_STEPS_TT_K = 700  # T,T pairs that learn K (tt_deit_k: abs rel 0.31 at 500 steps, 0.29 at 700)
 DEMO_FORWARD_PRIOR = 0.01  # T,T and learned-K pose nets start at 1 cm forward per frame (depth-net units)
