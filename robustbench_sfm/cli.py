@@ -16,7 +16,7 @@ def _add_run(sub) -> None:
                        description="Benchmark a model on a suite of perturbations; writes result cards "
                                    "and skips cards that already exist.")
     p.add_argument("--model", required=True, help="registered name (see `rbsfm models`) or package.module:factory")
-    p.add_argument("--suite", default="clean", help="clean, corruptions, pgd, flip or all (see `rbsfm suites`)")
+    p.add_argument("--suite", default="clean", help="clean, corruptions, pgd, pgd-gt, flip or all (see `rbsfm suites`)")
     p.add_argument("--data", default="synthetic", help="dataset spec: synthetic (default), kitti:/path, "
                                                       "kitti-odom:/path, ddad:/path, folder:/path")
     p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")

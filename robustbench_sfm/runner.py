@@ -8,11 +8,14 @@ perturbation finishes and skipped when they exist, so a killed run resumes.
 
 Randomness: every corruption draw uses a generator derived from (seed,
 sample id, corruption, severity); attacks are deterministic (no random start).
-Attack losses: `pgd` ascends the appearance loss of losses.py with the
-model's pose and K when it has them and the dataset's GT otherwise (the
-neighbours stay clean); `flip_h` / `flip_v` descend the RMSE to the mirrored
-clean depth. Sanity checks (non-zero gradients, determinism, PGD vs noise)
-are recorded on each attack card.
+Attack losses (attack_losses.py): `pgd` ascends the appearance loss with the
+networks reading the perturbed target and the loss comparing clean frames;
+`pgd_gt` ascends the scale-invariant log error to GT; `flip_h` / `flip_v`
+descend the RMSE to the mirrored clean depth. Every attack card carries
+sanity checks (non-zero gradients, determinism, loss vs noise) and effect
+checks (attack_checks.py: did the prediction get worse, more than uniform
+noise, monotonically in eps); failed ones are listed in its `flags` and
+printed as warnings.
 """
 from __future__ import annotations
 
@@ -29,12 +32,14 @@ import attacks
 import corruptions
 
 from .adapter import ModelAdapter, as_adapter
-from .data.sample import Sample, relative_pose, resize_sample
+from .attack_checks import EffectTally, failed_checks, monotone_check
+from .attack_losses import attack_loss
+from .data.sample import Sample, resize_sample
 from .errors import InputError
 from .evaluation import mean_metrics, predict_depth, protocol_of, score_depth
-from .losses import LossConfig, appearance_loss
-from .metrics import intrinsics_errors
-from .results import find_card, load_cards, make_card, write_card
+from .losses import LossConfig
+from .metrics import METRIC_NAMES, intrinsics_errors
+from .results import find_card, load_cards, make_card, read_card, write_card
 from .suites import Perturbation, Suite, get_suite
 
 HARNESS_VERSION = "1"
@@ -89,12 +94,6 @@ def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.rand
     return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
 
 
-def call_pose(model: ModelAdapter, target, source, offset: int):
-    if getattr(model, "pose_uses_offset", False):
-        return model.pose(target, source, offset=offset)
-    return model.pose(target, source)
-
-
 # ----------------------------------------------------------------- perturbations
 @dataclass
 class Batch:
@@ -120,57 +119,82 @@ def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int) -> to
     return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
 
 
-def appearance_closure(model: ModelAdapter, batch: Batch, device, loss_config: LossConfig):
-    """loss_fn(x) for PGD: the appearance loss of the (perturbed) target x
-    against its clean neighbours, with the model's pose/K or the GT ones."""
-    if not batch.offsets:
-        raise InputError(f"pgd needs neighbouring frames; sample {batch.samples[0].id} has none")
-    caps = model.capabilities
-    sources = {o: torch.stack([s.context[o] for s in batch.samples]).to(device) for o in batch.offsets}
-    K_data = torch.stack([s.K for s in batch.samples]).to(device)
-    gt_poses = None
-    if "pose" not in caps:
-        if any(s.pose_gt is None or set(s.context_pose_gt) != set(batch.offsets) for s in batch.samples):
-            raise InputError("pgd on a depth-only model needs GT poses in the dataset (this one has none)")
-        gt_poses = {o: torch.stack([relative_pose(s.context_pose_gt[o], s.pose_gt) for s in batch.samples])
-                    .float().to(device) for o in batch.offsets}
-    multiscale = hasattr(model, "disparities")
-
-    def loss_fn(x):
-        poses = gt_poses or {o: call_pose(model, x, sources[o], o) for o in batch.offsets}
-        K = model.intrinsics(x, sources[max(batch.offsets)]) if "intrinsics" in caps else K_data
-        if multiscale:
-            loss, _ = appearance_loss(x, sources, model.disparities(x), poses, K, config=loss_config)
-        else:
-            loss, _ = appearance_loss(x, sources, None, poses, K, depths=[model.depth(x)], config=loss_config)
-        return loss
-
-    return loss_fn
+def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
+    radius = eps / 255.0
+    noise = torch.rand(x.shape, generator=generator, dtype=x.dtype).to(x.device)
+    return attacks.project(x + (2 * noise - 1) * radius, x, radius)
 
 
 def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
-                  checks: Optional[dict]) -> tuple[torch.Tensor, dict]:
+                  protocol, seed: int, checks: dict, tally: EffectTally) -> tuple[torch.Tensor, dict]:
+    """The attacked batch; adds this batch's effect measurements to `tally`
+    and, on the card's first batch, the sanity checks to `checks`."""
     x = batch.images.to(device)
-    if p.name == "pgd":
-        loss_fn, targeted = appearance_closure(model, batch, device, loss_config), False
-    else:
-        loss_fn, targeted = attacks.flip_target_loss(model.depth, x, p.name[-1]), True
+    loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
     adv, record = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
                               models=model.modules())
-    if checks is not None and not checks:  # once per card, on its first batch
+    if not checks:  # once per card, on its first batch
         checks["nonzero_gradients"] = attacks.check_nonzero_gradients(loss_fn, x)
         checks["deterministic"] = attacks.check_deterministic(model.depth, x)
         checks["beats_random_noise"] = attacks.check_beats_random_noise(
             loss_fn, x, adv, p.level, targeted=targeted, generator=torch.Generator().manual_seed(0))
         for c in checks.values():
             c.pop("pgd_loss", None), c.pop("random_loss", None)
+    ids = ",".join(s.id for s in batch.samples)
+    noisy = uniform_noise(x, p.level, torch.Generator().manual_seed(
+        int.from_bytes(hashlib.sha256(f"{seed}|{ids}|noise|{p.label}".encode()).digest()[:8], "little") >> 1))
+    with torch.no_grad():
+        tally.loss_clean += loss_fn(x).tolist()
+        tally.loss_attacked += loss_fn(adv).tolist()
+        tally.loss_noise += loss_fn(noisy).tolist()
+        preds = {k: predict_depth(model, v) for k, v in (("clean", x), ("adv", adv), ("noise", noisy))}
+    tally.prediction_change += attacks.rmse_per_sample(preds["adv"], preds["clean"]).tolist()
+    if all(s.depth_gt is not None for s in batch.samples):
+        rmse = METRIC_NAMES.index("rmse")
+        tally.rmse_clean += score_depth(preds["clean"], batch.samples, protocol)[:, rmse].tolist()
+        tally.rmse_attacked += score_depth(preds["adv"], batch.samples, protocol)[:, rmse].tolist()
+        tally.rmse_noise += score_depth(preds["noise"], batch.samples, protocol)[:, rmse].tolist()
     return adv.cpu(), record.as_dict()
+
+
+def add_monotone_checks(results: str, keys: list[str]) -> list[dict]:
+    """Across the suite's cards: is each attack's RMSE monotone in eps (clean
+    as eps 0)? Recorded on every attack card of that attack (rewritten
+    atomically); returns the suite's cards."""
+    paths = [find_card(results, k) for k in keys]
+    cards = [read_card(path) for path in paths if path is not None]
+    clean = [c for c in cards if c["perturbation"]["kind"] == "clean"]
+    clean_rmse = clean[0]["metrics"].get("rmse") if clean else None
+    by_attack: dict[str, list[dict]] = {}
+    for c in cards:
+        if c["perturbation"]["kind"] == "attack":
+            by_attack.setdefault(c["perturbation"]["name"], []).append(c)
+    for group in by_attack.values():
+        points = [(c["perturbation"]["level"], c["metrics"].get("rmse")) for c in group]
+        if clean_rmse is not None:
+            points.append((0.0, clean_rmse))
+        check = monotone_check(points)
+        if len(check["eps"]) < 3:  # fewer than two attacked levels (or no GT): nothing to say
+            continue
+        for c in group:
+            if c.get("checks", {}).get("monotone_in_eps") != check:
+                c.setdefault("checks", {})["monotone_in_eps"] = check
+                c["flags"] = failed_checks(c["checks"])
+                write_card(c, results)
+    return cards
+
+
+def warn_flags(cards: list[dict]) -> None:
+    for c in cards:
+        if c.get("flags"):
+            print(f"rbsfm: warning: {c['perturbation']['name']}@{c['perturbation']['level']:g} "
+                  f"failed {', '.join(c['flags'])}", file=sys.stderr, flush=True)
 
 
 # ----------------------------------------------------------------- one card
 def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
                      workers, loss_config) -> dict:
-    rows, iterations, checks, k_rows = [], [], {}, []
+    rows, iterations, checks, k_rows, tally = [], [], {}, [], EffectTally()
     t0 = time.perf_counter()
     for start in range(0, len(indices), batch_size):
         for batch in load_batch(dataset, indices[start : start + batch_size], model.input_size):
@@ -179,7 +203,7 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
             elif p.kind == "corruption":
                 x = corrupt_images(batch, p, seed, workers)
             else:
-                x, rec = attack_images(model, batch, p, device, loss_config, checks)
+                x, rec = attack_images(model, batch, p, device, loss_config, protocol, seed, checks, tally)
                 iterations.append(rec["iterations"])
             preds = predict_depth(model, x)
             if all(s.depth_gt is not None for s in batch.samples):
@@ -198,7 +222,9 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
         out["attack"] = {"iterations": int(max(iterations)), "step": p.params.get("step", 1.0),
                          "eps_01": p.level / 255.0}
     if checks:
+        checks.update(tally.checks(p.name))
         out["checks"] = checks
+        out["flags"] = failed_checks(checks)
     return out
 
 
@@ -247,7 +273,7 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
         out = run_perturbation(adapter, dataset, indices, p, protocol=proto, batch_size=batch_size, seed=seed,
                                device=device, workers=workers, loss_config=loss_config)
         energy = meter.stop()
-        extra = {k: out[k] for k in ("attack", "checks") if k in out}
+        extra = {k: out[k] for k in ("attack", "checks", "flags") if k in out}
         pert = p.as_card()
         if "attack" in out:
             pert["params"] = {**pert["params"], **out["attack"]}
@@ -266,5 +292,6 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
             summary = f"abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}" if "abs_rel" in m else "no depth GT"
             print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: {summary} ({out['seconds']:.1f} s)",
                   file=sys.stderr, flush=True)
+    warn_flags(add_monotone_checks(results, keys))
     df = load_cards(results)
     return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df

@@ -40,6 +40,15 @@ CLEAN = Perturbation("clean", "clean")
 PGD_PARAMS = {
     "step": 1.0, "iterations": "kurakin", "random_start": False, "perturb_context": False,
     "loss": "appearance (min reprojection SSIM+L1, automask, smoothness 1e-3)",
+    # networks read the perturbed target; the loss compares clean frames (packnet-sfm rgb vs rgb_original)
+    "loss_images": "clean",
+}
+# the pre-suite-v2 variant, for ablations only: the perturbed frame is also the photometric target
+PGD_PERTURBED_TARGET_PARAMS = {**PGD_PARAMS, "loss_images": "perturbed"}
+PGD_GT_PARAMS = {
+    "step": 1.0, "iterations": "kurakin", "random_start": False, "perturb_context": False,
+    "loss": "scale-invariant log error to GT depth on valid pixels: mean((e - mean e)^2), e = log d - log gt",
+    "uses_labels": True,
 }
 FLIP_PARAMS = {"step": 1.0, "iterations": "kurakin", "random_start": False, "loss": "rmse to flipped clean depth"}
 
@@ -59,8 +68,8 @@ def _corruptions(severity: int = 5) -> tuple[Perturbation, ...]:
     return tuple(Perturbation("corruption", n, float(severity)) for n in CORRUPTION_NAMES)
 
 
-def _pgd() -> tuple[Perturbation, ...]:
-    return tuple(Perturbation("attack", "pgd", e, PGD_PARAMS) for e in PGD_EPSILONS)
+def _pgd(name: str = "pgd", params: dict = PGD_PARAMS) -> tuple[Perturbation, ...]:
+    return tuple(Perturbation("attack", name, e, params) for e in PGD_EPSILONS)
 
 
 def _flip() -> tuple[Perturbation, ...]:
@@ -74,9 +83,17 @@ SUITES: dict[str, Suite] = {
     for s in (
         Suite("clean", "1", "clean images only", (CLEAN,)),
         Suite("corruptions", "1", "clean + the 15 ImageNet-C corruptions at severity 5", (CLEAN, *_corruptions())),
-        Suite("pgd", "1", "clean + untargeted L-inf PGD on the appearance loss, eps 0.25..16", (CLEAN, *_pgd())),
-        Suite("flip", "1", "clean + targeted horizontal/vertical flip attacks, eps 1, 2, 4", (CLEAN, *_flip())),
-        Suite("all", "1", "clean, corruptions, pgd and flip", (CLEAN, *_corruptions(), *_pgd(), *_flip())),
+        # v2: the loss compares clean frames; effect checks on every attack card
+        Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
+              (CLEAN, *_pgd())),
+        Suite("pgd-gt", "1", "clean + label-based worst-case L-inf PGD on the scale-invariant log error "
+              "to GT depth, eps 0.25..16 (this project's addition)", (CLEAN, *_pgd("pgd_gt", PGD_GT_PARAMS))),
+        Suite("pgd-perturbed-target", "1", "ablation: the paper's PGD with the perturbed frame also as the "
+              "photometric target (loss_images: perturbed)",
+              (CLEAN, *_pgd("pgd_perturbed_target", PGD_PERTURBED_TARGET_PARAMS))),
+        Suite("flip", "2", "clean + targeted horizontal/vertical flip attacks, eps 1, 2, 4", (CLEAN, *_flip())),
+        Suite("all", "2", "clean, corruptions, pgd, pgd-gt and flip",
+              (CLEAN, *_corruptions(), *_pgd(), *_pgd("pgd_gt", PGD_GT_PARAMS), *_flip())),
     )
 }
 

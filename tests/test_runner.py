@@ -78,15 +78,25 @@ def test_pgd_on_a_depth_only_model_uses_gt_poses(tmp_path):
     cards = {c["perturbation"]["level"]: c for c in R.load_cards_list(tmp_path)}
     assert cards[4.0]["perturbation"]["params"]["iterations"] == 5
     checks = cards[4.0]["checks"]
-    assert checks["nonzero_gradients"]["ok"] and checks["deterministic"]["ok"]
-    assert set(checks) == {"nonzero_gradients", "deterministic", "beats_random_noise"}
+    assert checks["nonzero_gradients"]["ok"] is True and checks["deterministic"]["ok"] is True
+    assert {"nonzero_gradients", "deterministic", "beats_random_noise", "attack_effect", "beats_uniform_noise",
+            "loss_rose", "monotone_in_eps"} <= set(checks)
+    # judged by the prediction: errors against GT under attack and clean on the same images
+    effect = checks["attack_effect"]
+    assert effect["rmse_clean"] == pytest.approx(cards[None]["metrics"]["rmse"], rel=1e-6)
+    assert effect["rmse_attacked"] == pytest.approx(cards[4.0]["metrics"]["rmse"], rel=1e-6)
+    assert effect["prediction_change_rmse"] > 0
+    assert cards[4.0]["flags"] == sorted(k for k, c in checks.items() if c.get("ok") is False)
 
 
 def test_flip_suite_on_a_bundled_model(ckpt, tmp_path):
     df = benchmark("monodepth2", "flip", checkpoint=ckpt, limit=1, results=str(tmp_path), progress=False)
     assert len(df) == 7 and set(df["perturbation"]) == {"clean", "flip_h", "flip_v"}
-    card = [c for c in R.load_cards_list(tmp_path) if c["perturbation"]["name"] == "flip_h"][0]
-    assert card["checks"]["beats_random_noise"]["check"] == "beats_random_noise"
+    for card in (c for c in R.load_cards_list(tmp_path) if c["perturbation"]["kind"] == "attack"):
+        checks = card["checks"]
+        assert checks["beats_random_noise"]["ok"] is True, card["perturbation"]  # the loss beat uniform noise
+        reach = checks["reaches_target"]  # and the prediction moved towards the mirrored clean depth
+        assert reach["ok"] is True and reach["target_rmse_after"] < reach["target_rmse_before"]
 
 
 def test_learned_intrinsics_errors_on_the_clean_card(tmp_path):

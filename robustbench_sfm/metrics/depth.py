@@ -69,6 +69,19 @@ def _errors(gt: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return np.array([abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3])
 
 
+def valid_gt_mask(gt: np.ndarray, min_depth: float, max_depth: float, gt_max: Optional[float],
+                  crop: Optional[str]) -> np.ndarray:
+    """The pixels a protocol scores: min_depth < gt < (gt_max or max_depth), inside the crop."""
+    upper = max_depth if gt_max is None else gt_max
+    with np.errstate(invalid="ignore"):
+        mask = (gt > min_depth) & (gt < upper)
+    if crop == "garg":
+        mask &= garg_crop_mask(gt.shape)
+    elif crop is not None:
+        raise ValueError(f"crop: expected 'garg' or None, got {crop!r}")
+    return mask
+
+
 def _prepare(
     gt: np.ndarray,
     pred: np.ndarray,
@@ -88,13 +101,7 @@ def _prepare(
             f"image {index}: GT shape {gt.shape} != prediction shape {pred.shape}; "
             "resize the prediction to the GT size first (metrics.resize_depth)"
         )
-    upper = max_depth if gt_max is None else gt_max
-    with np.errstate(invalid="ignore"):
-        mask = (gt > min_depth) & (gt < upper)
-    if crop == "garg":
-        mask &= garg_crop_mask(gt.shape)
-    elif crop is not None:
-        raise ValueError(f"crop: expected 'garg' or None, got {crop!r}")
+    mask = valid_gt_mask(gt, min_depth, max_depth, gt_max, crop)
     g, p = gt[mask], pred[mask]
     bad = ~np.isfinite(p)
     if bad.any():
@@ -221,6 +228,9 @@ class DepthProtocol:
 
     def per_image(self, gt, pred, *, scale: float = 1.0) -> np.ndarray:
         return per_image_depth_errors(gt, pred, scale=scale, **self.metric_kwargs())
+
+    def valid_mask(self, gt: np.ndarray) -> np.ndarray:
+        return valid_gt_mask(gt, self.min_depth, self.max_depth, self.gt_max, self.crop)
 
     def with_(self, **changes) -> "DepthProtocol":
         return replace(self, **changes)

@@ -1,0 +1,122 @@
+"""The losses the benchmark's attacks climb or descend, as closures over one batch.
+
+`pgd` (the seed paper's attack, PROTOCOLS §8.1): the networks (depth, pose,
+K) see the perturbed target x, while the appearance loss compares *clean*
+frames: the photometric target, the automasking identity errors and the
+smoothness image are the clean target, and the neighbours stay clean. This is
+packnet-sfm's `rgb` (network input) vs `rgb_original` (loss), on which
+MT-SfMLearner is built, and Monodepth2's `color_aug` vs `color`. With the
+perturbed frame as its own photometric target (`loss_images="perturbed"`,
+kept for ablations as `pgd_perturbed_target`) sign-PGD raises the loss
+through the direct pixel path without changing any prediction.
+
+`pgd_gt` (this project's label-based worst case, reported apart from the
+paper's attack): the per-image scale-invariant log error against GT depth,
+mean((e - mean e)^2) with e = log d - log gt over the protocol's valid
+pixels, the prediction brought to GT size by the protocol's rule.
+
+`flip_h` / `flip_v`: RMSE to the mirrored clean prediction
+(`attacks.flip_target_loss`), descended.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+import attacks
+
+from .adapter import ModelAdapter
+from .data.sample import relative_pose
+from .errors import InputError
+from .losses import LossConfig, appearance_loss
+from .metrics import DepthProtocol, resize_depth
+
+LOSS_IMAGES = ("clean", "perturbed")
+
+
+def call_pose(model: ModelAdapter, target, source, offset: int):
+    if getattr(model, "pose_uses_offset", False):
+        return model.pose(target, source, offset=offset)
+    return model.pose(target, source)
+
+
+def appearance_closure(model: ModelAdapter, batch, device, loss_config: LossConfig,
+                       loss_images: str = "clean") -> Callable[[torch.Tensor], torch.Tensor]:
+    """loss_fn(x) for the paper's PGD: the networks read x, the loss compares
+    the clean target (loss_images='clean') or x itself ('perturbed', the
+    ablation) with its clean neighbours, through the model's pose / K or the
+    dataset's GT ones for a depth-only model."""
+    if loss_images not in LOSS_IMAGES:
+        raise InputError(f"loss_images: expected one of {LOSS_IMAGES}, got {loss_images!r}")
+    if not batch.offsets:
+        raise InputError(f"pgd needs neighbouring frames; sample {batch.samples[0].id} has none")
+    caps = model.capabilities
+    clean = batch.images.to(device)
+    sources = {o: torch.stack([s.context[o] for s in batch.samples]).to(device) for o in batch.offsets}
+    K_data = torch.stack([s.K for s in batch.samples]).to(device)
+    gt_poses = None
+    if "pose" not in caps:
+        if any(s.pose_gt is None or set(s.context_pose_gt) != set(batch.offsets) for s in batch.samples):
+            raise InputError("pgd on a depth-only model needs GT poses in the dataset (this one has none)")
+        gt_poses = {o: torch.stack([relative_pose(s.context_pose_gt[o], s.pose_gt) for s in batch.samples])
+                    .float().to(device) for o in batch.offsets}
+    multiscale = hasattr(model, "disparities")
+
+    def loss_fn(x):
+        poses = gt_poses or {o: call_pose(model, x, sources[o], o) for o in batch.offsets}
+        K = model.intrinsics(x, sources[max(batch.offsets)]) if "intrinsics" in caps else K_data
+        target = clean if loss_images == "clean" else x
+        if multiscale:
+            loss, _ = appearance_loss(target, sources, model.disparities(x), poses, K, config=loss_config)
+        else:
+            loss, _ = appearance_loss(target, sources, None, poses, K, depths=[model.depth(x)], config=loss_config)
+        return loss
+
+    loss_fn.gt_poses = gt_poses is not None  # type: ignore[attr-defined]
+    return loss_fn
+
+
+def scale_invariant_log_error(pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """mean((e - mean e)^2), e = log pred - log gt over the masked pixels (0 if none)."""
+    if not bool(mask.any()):
+        return pred.sum() * 0.0
+    e = torch.log(pred[mask]) - torch.log(gt[mask])
+    return ((e - e.mean()) ** 2).mean()
+
+
+def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol) -> Callable[[torch.Tensor], torch.Tensor]:
+    """loss_fn(x) for `pgd_gt`: per sample, the scale-invariant log error of
+    model.depth(x), resized to GT size as the protocol does, on valid GT pixels."""
+    missing = [s.id for s in batch.samples if s.depth_gt is None]
+    if missing:
+        raise InputError(f"pgd_gt needs GT depth; sample {missing[0]} has none (use a split with depth, "
+                         "or the paper's appearance-loss attack --suite pgd)")
+    gts = [s.depth_gt[0].float().to(device) for s in batch.samples]
+    masks = [torch.from_numpy(protocol.valid_mask(s.depth_gt[0].numpy())).to(device) for s in batch.samples]
+    floor = max(protocol.min_depth, 1e-3)  # keep log finite where the prediction is clamped
+
+    def loss_fn(x):
+        depth = model.depth(x)
+        out = []
+        for i, (gt, mask) in enumerate(zip(gts, masks)):
+            pred = resize_depth(depth[i : i + 1], gt.shape, protocol.resize)[0, 0].clamp(min=floor)
+            out.append(scale_invariant_log_error(pred, gt, mask))
+        return torch.stack(out)
+
+    return loss_fn
+
+
+def attack_loss(model: ModelAdapter, batch, name: str, params: dict, device, loss_config: LossConfig,
+                protocol: DepthProtocol) -> tuple[Callable[[torch.Tensor], torch.Tensor], bool]:
+    """(loss_fn, targeted) of an attack perturbation, by name."""
+    x = batch.images.to(device)
+    if name == "pgd":
+        return appearance_closure(model, batch, device, loss_config, params.get("loss_images", "clean")), False
+    if name == "pgd_perturbed_target":
+        return appearance_closure(model, batch, device, loss_config, "perturbed"), False
+    if name == "pgd_gt":
+        return gt_error_closure(model, batch, device, protocol), False
+    if name in ("flip_h", "flip_v"):
+        return attacks.flip_target_loss(model.depth, x, name[-1]), True
+    raise InputError(f"unknown attack {name!r}")
