@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from .errors import InputError
-from .results import load_cards
+from .results import CardError, load_cards
 
 LOWER_IS_BETTER = ("abs_rel", "sq_rel", "rmse", "rmse_log")
 HIGHER_IS_BETTER = ("a1", "a2", "a3")
@@ -81,5 +81,10 @@ def compare(baseline: pd.DataFrame, cards: pd.DataFrame, tolerance: float) -> li
 def run_check(baseline: str, results: str = "results", tolerance: float = 0.05) -> tuple[bool, list[Finding]]:
     if tolerance < 0:
         raise InputError(f"--tolerance must be >= 0, got {tolerance}")
-    findings = compare(read_baseline(baseline), load_cards(results), tolerance)
+    base = read_baseline(baseline)
+    try:
+        cards = load_cards(results)
+    except CardError as exc:  # a CI job must see an input error (2), never "regression" (1)
+        raise InputError(f"cannot read card {exc}") from exc
+    findings = compare(base, cards, tolerance)
     return all(f.status == "ok" for f in findings), findings

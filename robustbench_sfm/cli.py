@@ -21,7 +21,12 @@ def _add_run(sub) -> None:
                                                       "kitti-odom:/path, ddad:/path, folder:/path")
     p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
     p.add_argument("--split-file", default=None, help="Monodepth2-format split file (kitti)")
-    p.add_argument("--checkpoint", default=None, help="weights to load (default: the cached demo checkpoint on synthetic)")
+    p.add_argument("--checkpoint", default=None,
+                   help="weights to load: a path, or 'demo' for a bundled model's demo checkpoint (the default on "
+                        "synthetic; required for bundled models on other data)")
+    p.add_argument("--random-weights", action="store_true",
+                   help="run a bundled model with random initialisation (smoke tests; such cards are never ranked "
+                        "or accepted into a baseline)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N samples")
     p.add_argument("--results", default="results", help="folder for result cards (default: ./results)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
@@ -156,7 +161,8 @@ def _cmd_run(args) -> int:
     parse_spec(args.data)
     df = benchmark(args.model, args.suite, args.data, split=args.split, split_file=args.split_file,
                    checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
-                   batch_size=args.batch_size, seed=args.seed, workers=args.workers)
+                   batch_size=args.batch_size, seed=args.seed, workers=args.workers,
+                   random_weights=args.random_weights)
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))

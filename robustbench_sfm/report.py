@@ -108,9 +108,18 @@ def render_report(results: str = "results", out: str = "reports") -> list[Path]:
     """Render everything from the cards under ``results`` into ``out``."""
     from .errors import InputError
 
-    df = load_cards(results)
+    import sys
+
+    errors: list = []
+    df = load_cards(results, errors)
+    for path, reason in errors:
+        print(f"rbsfm report: warning: skipped unreadable card {path}: {reason}", file=sys.stderr)
     if df.empty:
-        raise InputError(f"no result cards under {results}/ (run `rbsfm run` first)")
+        damaged = f"; {len(errors)} unreadable" if errors else ""
+        raise InputError(f"no result cards under {results}/{damaged} (run `rbsfm run` first)")
+    # cards of randomly initialised bundled models are listed, never ranked
+    unranked = df[df["weights"] == "random"] if "weights" in df else df.iloc[0:0]
+    df = df.drop(unranked.index)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
@@ -140,6 +149,12 @@ def render_report(results: str = "results", out: str = "reports") -> list[Path]:
                 _heatmap(t[name], f"{METRIC}: {name}, {dataset} / {split}", png)
                 written.append(png)
                 page.append(f"<p><img src='{png.name}'></p>")
+    if len(unranked):
+        names = sorted(set(unranked["model"]))
+        md += ["## Not ranked", "", f"{len(unranked)} card(s) of {', '.join(names)} ran with random weights "
+               "(`--random-weights`): listed here, never ranked.", ""]
+        page += ["<h2>Not ranked</h2>", f"<p>{len(unranked)} card(s) of {html.escape(', '.join(names))} ran with "
+                 "random weights (<code>--random-weights</code>): never ranked.</p>"]
     (out_dir / "leaderboard.md").write_text("\n".join(md))
     (out_dir / "index.html").write_text("\n".join(page + ["</body></html>"]))
     return written + [out_dir / "leaderboard.md", out_dir / "index.html"]

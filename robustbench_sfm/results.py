@@ -18,6 +18,8 @@ import time
 from pathlib import Path
 from typing import Any, Iterable, Optional
 
+from .errors import InputError
+
 SCHEMA_VERSION = 1
 CARD_SUFFIX = ".json"
 #: fields that define a job; anything else on a card is an outcome
@@ -39,8 +41,12 @@ REQUIRED = {
 }
 
 
-class CardError(ValueError):
+class CardError(InputError):
     """A card file that is unreadable or breaks the schema (names the file)."""
+
+
+class NewerSchemaError(CardError):
+    """A card written by a newer rbsfm than this one: refused, never overwritten."""
 
 
 def job_key(
@@ -162,9 +168,9 @@ def validate_card(card: Any, source: str = "<card>") -> dict:
         if not isinstance(card[name], typ) or isinstance(card[name], bool):
             raise CardError(f"{source}: field {name!r} must be {typ.__name__}, got {type(card[name]).__name__}")
     if card["schema_version"] > SCHEMA_VERSION:
-        raise CardError(
-            f"{source}: schema_version {card['schema_version']} is newer than this rbsfm "
-            f"understands ({SCHEMA_VERSION}); upgrade robustbench-sfm"
+        raise NewerSchemaError(
+            f"{source}: card schema version {card['schema_version']} is newer than the version this rbsfm "
+            f"reads ({SCHEMA_VERSION}); upgrade robustbench-sfm"
         )
     for k, v in card["metrics"].items():
         if v is not None and not isinstance(v, (int, float)):
@@ -232,12 +238,70 @@ def read_card(path: str | os.PathLike) -> dict:
     return validate_card(card, str(path))
 
 
-def load_cards_list(results_dir: str | os.PathLike) -> list[dict]:
-    return [read_card(p) for p in iter_card_files(results_dir)]
+def load_cards_list(results_dir: str | os.PathLike, errors: Optional[list] = None) -> list[dict]:
+    """Every card under ``results_dir``. With ``errors`` (a list), unreadable
+    cards are skipped and recorded there as (path, reason); without, the
+    first one raises CardError naming its file."""
+    cards = []
+    for p in iter_card_files(results_dir):
+        try:
+            cards.append(read_card(p))
+        except CardError as exc:
+            if errors is None:
+                raise
+            errors.append((p, str(exc)))
+    return cards
+
+
+def key_of_path(path: Path) -> str:
+    """The job key a card's file name ends with (`...-<key>.json`)."""
+    return path.name[: -len(CARD_SUFFIX)].rsplit("-", 1)[-1]
+
+
+class ResultsStore:
+    """The cards of one results folder, for a run that looks many of them up.
+
+    A card lives at a path derived from its own identity (`card_path`), so
+    finding a job's card is one stat of that path; the folder is listed once,
+    when the store opens, to also find cards that were copied in under other
+    names. Nothing is cached across runs, so there is no index file that can
+    disagree with the folder. A damaged card counts as missing (the job runs
+    again and the new card replaces it); a card of a newer schema is refused."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        self._listed = {key_of_path(p): p for p in iter_card_files(self.root)}
+        self._damaged: dict[str, Path] = {}
+
+    def lookup(self, stub: dict) -> Optional[dict]:
+        """The finished card of the job ``stub`` describes (a card without
+        outcomes: model, dataset, perturbation, key), or None."""
+        key = stub["key"]
+        for path in dict.fromkeys(p for p in (card_path(self.root, stub), self._listed.get(key)) if p):
+            if not path.exists():
+                continue
+            try:
+                return read_card(path)
+            except NewerSchemaError:
+                raise
+            except CardError as exc:
+                import warnings
+
+                warnings.warn(f"damaged card {path} ({exc}); measuring it again", stacklevel=2)
+                self._damaged[key] = path
+        return None
+
+    def write(self, card: dict) -> Path:
+        path = write_card(card, self.root)
+        old = self._damaged.pop(card["key"], None)
+        if old is not None and old != path:
+            old.unlink(missing_ok=True)  # the damaged copy under another name
+        self._listed[card["key"]] = path
+        return path
 
 
 def find_card(results_dir: str | os.PathLike, key: str) -> Optional[Path]:
-    """The card with this job key, if a finished one exists."""
+    """The card file with this job key, if one exists (one listing; a run uses ResultsStore)."""
     root = Path(results_dir)
     if not root.exists():
         return None
@@ -252,6 +316,7 @@ def flatten_card(card: dict) -> dict:
         "key": card["key"],
         "model": card["model"].get("name"),
         "checkpoint_sha256": card["model"].get("checkpoint_sha256"),
+        "weights": card["model"].get("weights"),
         "dataset": card["dataset"].get("name"),
         "split": card["dataset"].get("split"),
         "perturbation": card["perturbation"].get("name"),
@@ -275,10 +340,10 @@ def flatten_card(card: dict) -> dict:
     return row
 
 
-def load_cards(results_dir: str | os.PathLike):
+def load_cards(results_dir: str | os.PathLike, errors: Optional[list] = None):
     """All cards under ``results_dir`` as a pandas DataFrame, one row per card,
-    metrics as float columns."""
+    metrics as float columns (``errors``: as for load_cards_list)."""
     import pandas as pd
 
-    rows = [flatten_card(c) for c in load_cards_list(results_dir)]
+    rows = [flatten_card(c) for c in load_cards_list(results_dir, errors)]
     return pd.DataFrame(rows)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+import pandas as pd
 import torch
 
 import attacks
@@ -39,26 +40,51 @@ from .errors import InputError
 from .evaluation import mean_metrics, predict_depth, protocol_of, score_depth
 from .losses import LossConfig
 from .metrics import METRIC_NAMES, intrinsics_errors
-from .results import find_card, load_cards, make_card, read_card, write_card
+from .results import ResultsStore, flatten_card, make_card
 from .suites import Perturbation, Suite, get_suite
 
 HARNESS_VERSION = "1"
 
 
 # ----------------------------------------------------------------- set-up
-def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str, progress: bool) -> ModelAdapter:
-    """An adapter from a name (demo checkpoint on synthetic when none is given) or an object."""
+DEMO_CHECKPOINT = "demo"  # --checkpoint demo: the synthetic-trained demo checkpoint, on any data
+
+
+def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str, progress: bool,
+                  random_weights: bool = False) -> tuple[ModelAdapter, str]:
+    """An adapter from a name or an object, and where its weights come from:
+    'checkpoint' (a file the user named), 'demo' (the cached demo checkpoint:
+    the default on synthetic, `--checkpoint demo` elsewhere), 'random'
+    (a bundled model with --random-weights) or 'plugin' (a plugin's own).
+
+    A bundled model on real data needs its weights named: without them its
+    numbers would come from random initialisation, so that is an input error."""
+    weights = "checkpoint"
     if isinstance(model, str):
         from .registry import create_model, get_spec
 
         spec = get_spec(model)
-        if checkpoint is None and data_kind == "synthetic" and spec.source == "bundled":
+        bundled = spec.source == "bundled"
+        if random_weights and checkpoint is not None:
+            raise InputError("--random-weights and --checkpoint exclude each other")
+        if checkpoint == DEMO_CHECKPOINT or (checkpoint is None and bundled and data_kind == "synthetic"
+                                             and not random_weights):
+            if not bundled:
+                raise InputError(f"--checkpoint demo: {spec.name} is not a bundled model, it has no demo checkpoint")
             from .training.demo_zoo import demo_checkpoint
 
-            checkpoint = str(demo_checkpoint(spec.name, progress=progress))
+            checkpoint, weights = str(demo_checkpoint(spec.name, progress=progress)), "demo"
+        elif checkpoint is None and bundled and not random_weights:
+            raise InputError(
+                f"{spec.name} is a bundled model and no --checkpoint was given: on {data_kind} data its weights "
+                f"would be random. Pass --checkpoint PATH (a release or your own training), --checkpoint demo "
+                f"(the checkpoint trained on the synthetic world), or --random-weights for a smoke test")
+        elif checkpoint is None:
+            weights = "random" if bundled else "plugin"
         adapter = create_model(model, checkpoint=checkpoint)
     else:
         adapter = as_adapter(model)
+        weights = "checkpoint" if checkpoint is not None else "plugin"
     if checkpoint is not None and getattr(adapter, "checkpoint_sha256", None) is None:
         from pathlib import Path
 
@@ -67,7 +93,7 @@ def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str,
         p = Path(checkpoint)
         adapter.checkpoint_sha256 = paths_sha256(sorted(p.iterdir())) if p.is_dir() else file_sha256(p)
         adapter.checkpoint_path = str(p)
-    return adapter.to(device).eval()
+    return adapter.to(device).eval(), weights
 
 
 def dataset_identity(dataset, data: str, split: str, split_file: Optional[str]) -> dict:
@@ -157,12 +183,11 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
     return adv.cpu(), record.as_dict()
 
 
-def add_monotone_checks(results: str, keys: list[str]) -> list[dict]:
+def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
     """Across the suite's cards: is each attack's RMSE monotone in eps (clean
     as eps 0)? Recorded on every attack card of that attack (rewritten
     atomically); returns the suite's cards."""
-    paths = [find_card(results, k) for k in keys]
-    cards = [read_card(path) for path in paths if path is not None]
+    cards = [c for c in map(store.lookup, stubs) if c is not None]
     clean = [c for c in cards if c["perturbation"]["kind"] == "clean"]
     clean_rmse = clean[0]["metrics"].get("rmse") if clean else None
     by_attack: dict[str, list[dict]] = {}
@@ -180,7 +205,7 @@ def add_monotone_checks(results: str, keys: list[str]) -> list[dict]:
             if c.get("checks", {}).get("monotone_in_eps") != check:
                 c.setdefault("checks", {})["monotone_in_eps"] = check
                 c["flags"] = failed_checks(c["checks"])
-                write_card(c, results)
+                store.write(c)
     return cards
 
 
@@ -231,9 +256,13 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
 def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
               split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
               results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
-              protocol: Optional[str] = None, progress: bool = True):
+              protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False):
     """Run ``suite`` on ``model`` (a name, an adapter, or any object with
-    ``depth``) over ``data``; returns a DataFrame of the suite's cards."""
+    ``depth``) over ``data``; returns a DataFrame of the suite's cards.
+
+    checkpoint: a path, or 'demo' for a bundled model's demo checkpoint (the
+    default on synthetic). A bundled model on other data without one is an
+    InputError unless ``random_weights`` asks for random initialisation."""
     from .data.spec import default_split, open_dataset, parse_spec
     from .energy import energy_meter
 
@@ -242,7 +271,7 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
     split = split or default_split(data)
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
-    adapter = resolve_model(model, checkpoint, kind, device, progress)
+    adapter, weights = resolve_model(model, checkpoint, kind, device, progress, random_weights)
     kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
     if split_file:
         kw["split_file"] = split_file
@@ -254,17 +283,18 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
     indices = list(range(n))
     ident = dataset_identity(dataset, data, split, split_file)
     model_card = {"name": adapter.name, "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
-                  "checkpoint": getattr(adapter, "checkpoint_path", None), "config": adapter.config(),
+                  "checkpoint": getattr(adapter, "checkpoint_path", None), "weights": weights,
+                  "config": adapter.config(),
                   "capabilities": sorted(adapter.capabilities)}
     loss_config = LossConfig(upsample="nearest" if adapter.config().get("depth", {}).get("type") == "mt" else "bilinear")
     protocol_card = {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite.version};"
                      f"harness:{HARNESS_VERSION}", "params": proto.metric_kwargs(), "resize": proto.resize}
-    keys = []
+    store, stubs = ResultsStore(results), []
     for i, p in enumerate(suite.perturbations, 1):
         stub = make_card(model=model_card, dataset={"name": ident["key"], "split": split},
                          perturbation=p.as_card(), protocol=protocol_card, seed=seed, metrics={}, n_images=0)
-        keys.append(stub["key"])
-        if find_card(results, stub["key"]) is not None:
+        stubs.append(stub)
+        if store.lookup(stub) is not None:
             if progress:
                 print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: card exists, skipped", file=sys.stderr)
             continue
@@ -286,12 +316,12 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
             energy={**energy, "n_frames": len(indices)}, extra=extra,
         )
         card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == "corruption" else None
-        write_card(card, results)
+        store.write(card)
         if progress:
             m = out["metrics"]
             summary = f"abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}" if "abs_rel" in m else "no depth GT"
             print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: {summary} ({out['seconds']:.1f} s)",
                   file=sys.stderr, flush=True)
-    warn_flags(add_monotone_checks(results, keys))
-    df = load_cards(results)
-    return df[df["key"].isin(keys)].reset_index(drop=True) if len(df) else df
+    cards = add_monotone_checks(store, stubs)
+    warn_flags(cards)
+    return pd.DataFrame([flatten_card(c) for c in cards])

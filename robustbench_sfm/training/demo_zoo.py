@@ -14,6 +14,8 @@ import os
 import sys
 from pathlib import Path
 
+from filelock import FileLock
+
 from ..cache import cache_dir
 from ..data import world
 from ..data.synthetic import SyntheticConfig
@@ -50,15 +52,20 @@ def demo_checkpoint(name: str, *, seed: int = 0, progress: bool = True) -> Path:
     path = demo_path(name, seed)
     if path.exists():
         return path
-    steps = _demo_recipe(name)[1].steps
-    minutes = steps * SECONDS_PER_STEP / 60
-    print(f"rbsfm: no demo checkpoint for {name} yet; training it on the synthetic world first "
-          f"({steps} steps, about {minutes:.0f} minutes on 2 CPU cores; cached at {path})",
-          file=sys.stderr, flush=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.safetensors")
-    train(name, preset="demo", out=str(tmp), seed=seed, progress=progress)
-    os.replace(tmp, path)
-    state = tmp.with_name(tmp.name + ".train.pt")
-    if state.exists():
-        os.replace(state, path.with_name(path.name + ".train.pt"))
+    # several runs (processes, Ray workers) may need the same checkpoint at
+    # once: one trains it, the others wait on the lock and then find it
+    with FileLock(str(path.with_name(path.name + ".lock"))):
+        if path.exists():
+            return path
+        steps = _demo_recipe(name)[1].steps
+        minutes = steps * SECONDS_PER_STEP / 60
+        print(f"rbsfm: no demo checkpoint for {name} yet; training it on the synthetic world first "
+              f"({steps} steps, about {minutes:.0f} minutes on 2 CPU cores; cached at {path})",
+              file=sys.stderr, flush=True)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.safetensors")
+        train(name, preset="demo", out=str(tmp), seed=seed, progress=progress)
+        os.replace(tmp, path)
+        state = tmp.with_name(tmp.name + ".train.pt")
+        if state.exists():
+            os.replace(state, path.with_name(path.name + ".train.pt"))
     return path
