@@ -1,90 +1,358 @@
-"""`rbsfm check`: compare result cards with a baseline; regressions fail.
+"""`rbsfm check`: a CI gate on robustness numbers.
 
-The baseline is a CSV (as `rbsfm report` writes to baseline.csv) or a JSON
-list of rows with columns model, dataset, split, perturbation, level and any
-of the metrics. Errors (abs_rel, sq_rel, rmse, rmse_log) regress when they
-grow by more than ``tolerance`` (relative); accuracies (a1, a2, a3) when they
-shrink by more. A baseline row without a matching card is a failure too.
+A baseline is data: a versioned JSON file with one entry per card (its full
+identity, its metric values, its number of images) and the aggregate scores
+(aggregates.py) of each model run, written from cards by
+`rbsfm check --results DIR --save-baseline FILE`. `rbsfm check --baseline
+FILE --results DIR` compares the current cards with it:
+
+- an entry matches the card with the same job key (model, checkpoint hash,
+  dataset key, split, perturbation, level, protocol / suite / harness
+  versions, seed); `--match model` drops the checkpoint hash, to judge a
+  retrained checkpoint of the same model against the old numbers;
+- an entry whose card exists only under other protocol or suite versions is
+  **stale** (its numbers answer another question): never compared;
+- each metric has its own tolerance (METRICS: errors relative, accuracies
+  and %-errors of K absolute), overridable in the baseline file and with
+  `--tolerance rmse=0.02,a1=0.005` (a bare number sets all); 0 is exact.
+
+Exit codes: 0 ok (improvements are listed, not failures), 1 a regression, a
+missing card or a changed checkpoint, 2 an input error (unreadable baseline
+or card, unknown metric, nothing matches), 3 only stale entries (update the
+baseline with `--update`).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Optional
 
 import pandas as pd
 
+from .aggregates import GROUP, group_aggregates
 from .errors import InputError
-from .results import CardError, load_cards
+from .results import CardError, load_cards_list
 
-LOWER_IS_BETTER = ("abs_rel", "sq_rel", "rmse", "rmse_log")
-HIGHER_IS_BETTER = ("a1", "a2", "a3")
-KEY = ("model", "dataset", "split", "perturbation", "level")
-
-
-@dataclass
-class Finding:
-    row: dict
-    metric: str
-    baseline: float
-    current: float | None
-    status: str  # ok | regression | missing
-
-    def line(self) -> str:
-        what = "/".join(str(self.row[k]) for k in KEY)
-        if self.status == "missing":
-            return f"MISSING     {what}: no result card"
-        return (f"{self.status.upper():<11} {what} {self.metric}: {self.current:.4f} "
-                f"(baseline {self.baseline:.4f})")
+BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 1
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 
 
-def read_baseline(path: str | Path) -> pd.DataFrame:
+@dataclass(frozen=True)
+class MetricRule:
+    better: str  # lower | higher | closer_to_zero (signed % errors)
+    mode: str  # rel | abs
+    tolerance: float
+
+
+_ERR = MetricRule("lower", "rel", 0.02)
+_ACC = MetricRule("higher", "abs", 0.005)
+_POSE = MetricRule("lower", "rel", 0.05)
+_K_SIGNED = MetricRule("closer_to_zero", "abs", 0.5)  # percentage points
+_K_ABS = MetricRule("lower", "abs", 0.5)
+METRICS: dict[str, MetricRule] = {
+    **{m: _ERR for m in ("abs_rel", "sq_rel", "rmse", "rmse_log")},
+    **{m: _ACC for m in ("a1", "a2", "a3")},
+    **{m: _POSE for m in ("t_err", "r_err", "ate", "ate_std")},
+    **{f"{k}_err": _K_SIGNED for k in ("fx", "fy", "cx", "cy")},
+    **{f"{k}_abs_err": _K_ABS for k in ("fx", "fy", "cx", "cy")},
+    **{a: _ERR for a in ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v")},
+}
+IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "perturbation", "level", "seed")
+
+
+# ----------------------------------------------------------------- tolerances
+def parse_tolerance(spec: Optional[str]) -> dict[str, float]:
+    """'rmse=0.02,a1=0.005' -> {metric: tolerance}; a bare number sets every metric."""
+    if spec is None or not str(spec).strip():
+        return {}
+    spec = str(spec).strip()
+    try:
+        value = float(spec)
+    except ValueError:
+        value = None
+    if value is not None:
+        if value < 0 or not math.isfinite(value):
+            raise InputError(f"--tolerance must be a finite number >= 0, got {spec}")
+        return {m: value for m in METRICS}
+    out = {}
+    for part in spec.split(","):
+        name, sep, val = part.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError(f"--tolerance: expected METRIC=VALUE, got {part!r}")
+        if name not in METRICS:
+            from .errors import unknown_name
+
+            raise unknown_name("metric", name, METRICS)
+        try:
+            out[name] = float(val)
+        except ValueError:
+            raise InputError(f"--tolerance {name}: not a number: {val!r}") from None
+        if out[name] < 0 or not math.isfinite(out[name]):
+            raise InputError(f"--tolerance {name}: must be a finite number >= 0, got {val}")
+    return out
+
+
+def rules(file_tolerances: dict, cli_tolerances: dict) -> dict[str, MetricRule]:
+    """Defaults, then the baseline file's tolerances, then the command line's."""
+    out = dict(METRICS)
+    for source in (file_tolerances, cli_tolerances):
+        for name, tol in source.items():
+            out[name] = MetricRule(out[name].better, out[name].mode, float(tol))
+    return out
+
+
+def verdict(rule: MetricRule, base: float, cur: float) -> str:
+    """ok | regression | improvement for one value."""
+    if rule.better == "closer_to_zero":
+        base, cur, better = abs(base), abs(cur), "lower"
+    else:
+        better = rule.better
+    margin = rule.tolerance * abs(base) if rule.mode == "rel" else rule.tolerance
+    delta = cur - base if better == "lower" else base - cur  # > 0: worse
+    if delta > margin:
+        return "regression"
+    if -delta > margin:
+        return "improvement"
+    return "ok"
+
+
+# ----------------------------------------------------------------- baselines
+def _readable_cards(results: str | os.PathLike) -> list[dict]:
+    root = Path(results)
+    if not root.is_dir():
+        raise InputError(f"results folder {root} does not exist (run `rbsfm run --results {root}` first)")
+    try:
+        return load_cards_list(root)
+    except CardError as exc:  # a CI job must see an input error (2), never "regression" (1)
+        raise InputError(f"cannot read card {exc}") from exc
+
+
+def _entry(card: dict) -> dict:
+    return {
+        "key": card["key"], "model": card["model"].get("name"),
+        "checkpoint_sha256": card["model"].get("checkpoint_sha256"), "weights": card["model"].get("weights"),
+        "dataset": card["dataset"].get("name"), "split": card["dataset"].get("split"),
+        "perturbation": card["perturbation"].get("name"), "level": card["perturbation"].get("level"),
+        "seed": card["seed"], "protocol_version": card["protocol"].get("version"),
+        "suite": (card.get("suite") or {}).get("name"), "suite_version": (card.get("suite") or {}).get("version"),
+        "n_images": card["n_images"],
+        "metrics": {k: v for k, v in card["metrics"].items() if k in METRICS and v is not None},
+    }
+
+
+def _aggregate_rows(entries: list[dict]) -> list[dict]:
+    if not entries:
+        return []
+    flat = pd.DataFrame([{**{k: e[k] for k in IDENTITY}, **e["metrics"]} for e in entries])
+    rows = group_aggregates(flat)
+    return [] if rows.empty else [
+        {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+        for r in rows[rows["value"].notna()].drop(columns=["missing"]).to_dict("records")]
+
+
+def make_baseline(cards: list[dict], tolerances: Optional[dict] = None) -> dict:
+    """A baseline from cards; cards of random weights are excluded (listed with the reason)."""
+    kept = [c for c in cards if c["model"].get("weights") != "random"]
+    excluded = [{"key": c["key"], "model": c["model"].get("name"), "perturbation": c["perturbation"].get("name"),
+                 "level": c["perturbation"].get("level"), "reason": "random weights (--random-weights)"}
+                for c in cards if c["model"].get("weights") == "random"]
+    entries = sorted((_entry(c) for c in kept), key=lambda e: (e["model"], e["dataset"], e["split"],
+                                                               e["perturbation"], e["level"] or -1.0, e["key"]))
+    return {"format": BASELINE_FORMAT, "schema_version": BASELINE_SCHEMA,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "tolerances": dict(tolerances or {}),
+            "entries": entries, "aggregates": _aggregate_rows(entries), "excluded": excluded}
+
+
+def write_baseline(path: str | os.PathLike, baseline: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(baseline, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def read_baseline(path: str | os.PathLike) -> dict:
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"baseline file {path} does not exist")
+        raise InputError(f"baseline file {path} does not exist (write one with --save-baseline)")
     try:
-        if path.suffix == ".json":
-            df = pd.DataFrame(json.loads(path.read_text()))
-        else:
-            df = pd.read_csv(path)
-    except (ValueError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
         raise InputError(f"cannot read baseline {path}: {exc}") from exc
-    missing = [k for k in KEY if k not in df.columns]
-    if missing:
-        raise InputError(f"baseline {path}: missing column(s) {', '.join(missing)}")
-    if not any(m in df.columns for m in LOWER_IS_BETTER + HIGHER_IS_BETTER):
-        raise InputError(f"baseline {path}: no metric column (one of {', '.join(LOWER_IS_BETTER + HIGHER_IS_BETTER)})")
-    return df
+    if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
+        raise InputError(f"{path} is not an rbsfm baseline (no \"format\": \"{BASELINE_FORMAT}\"); "
+                         "write one with `rbsfm check --results DIR --save-baseline FILE`")
+    if data.get("schema_version") != BASELINE_SCHEMA:
+        raise InputError(f"baseline {path} has schema version {data.get('schema_version')!r}; this rbsfm reads "
+                         f"version {BASELINE_SCHEMA} (re-save it with --save-baseline)")
+    for i, e in enumerate(data.get("entries", [])):
+        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e]
+        if missing or not isinstance(e.get("metrics"), dict):
+            raise InputError(f"baseline {path}: entry {i} lacks {', '.join(missing) or 'a metrics object'}")
+        unknown = [m for m in e["metrics"] if m not in METRICS]
+        if unknown:
+            raise InputError(f"baseline {path}: entry {i} ({e['model']} {e['perturbation']}@{e['level']}) has "
+                             f"unknown metric(s) {', '.join(unknown)}")
+    for name in data.get("tolerances", {}):
+        if name not in METRICS:
+            raise InputError(f"baseline {path}: tolerance for unknown metric {name!r}")
+    return data
 
 
-def compare(baseline: pd.DataFrame, cards: pd.DataFrame, tolerance: float) -> list[Finding]:
-    findings = []
-    for _, row in baseline.iterrows():
-        sel = cards
-        for k in KEY:
-            if k not in sel.columns:
-                sel = sel.iloc[0:0]
-                break
-            v = row[k]
-            sel = sel[sel[k].isna()] if pd.isna(v) else sel[sel[k] == v]
-        metrics = [m for m in LOWER_IS_BETTER + HIGHER_IS_BETTER if m in baseline.columns and pd.notna(row[m])]
-        if sel.empty:
-            findings.append(Finding(row.to_dict(), "", float("nan"), None, "missing"))
-            continue
-        for m in metrics:
-            cur, base = float(sel[m].mean()), float(row[m])
-            worse = cur > base * (1 + tolerance) if m in LOWER_IS_BETTER else cur < base * (1 - tolerance)
-            findings.append(Finding(row.to_dict(), m, base, cur, "regression" if worse else "ok"))
+# ----------------------------------------------------------------- comparison
+@dataclass
+class Finding:
+    status: str  # ok | regression | improvement | missing | stale | checkpoint_changed | new
+    what: str  # model dataset/split perturbation@level, or the aggregate
+    metric: str = ""
+    baseline: Optional[float] = None
+    current: Optional[float] = None
+    tolerance: Optional[float] = None
+    note: str = ""
+
+    @property
+    def failing(self) -> bool:
+        return self.status in ("regression", "missing", "checkpoint_changed")
+
+
+def _what(e: dict) -> str:
+    lvl = "" if e.get("level") is None else f"@{e['level']:g}"
+    return f"{e['model']} {e['dataset']}/{e['split']} {e['perturbation']}{lvl}"
+
+
+def compare(baseline: dict, cards: list[dict], *, tolerance: Optional[str] = None, match: str = "full",
+            source: str = "<baseline>") -> list[Finding]:
+    if match not in ("full", "model"):
+        raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
+    rule_of = rules(baseline.get("tolerances", {}), parse_tolerance(tolerance))
+    current = [_entry(c) for c in cards if c["model"].get("weights") != "random"]
+    ident = IDENTITY if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+    loose = tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+
+    def index(entries, fields, with_version):
+        out: dict = {}
+        for e in entries:
+            out.setdefault(tuple(e[k] for k in fields) + ((e["protocol_version"],) if with_version else ()), []).append(e)
+        return out
+
+    exact, by_ident, by_loose = index(current, ident, True), index(current, ident, False), index(current, loose, False)
+    findings, used = [], set()
+    entries = baseline.get("entries", [])
+    for e in entries:
+        hits = exact.get(tuple(e[k] for k in ident) + (e["protocol_version"],))
+        if hits:
+            cur = hits[0]
+            used.add(cur["key"])
+            for m, base in e["metrics"].items():
+                now = cur["metrics"].get(m)
+                if now is None:
+                    findings.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
+                    continue
+                r = rule_of[m]
+                findings.append(Finding(verdict(r, base, now), _what(e), m, base, now, r.tolerance))
+        elif by_ident.get(tuple(e[k] for k in ident)):
+            others = by_ident[tuple(e[k] for k in ident)]
+            used.update(o["key"] for o in others)
+            findings.append(Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
+                                    f"{', '.join(sorted({o['protocol_version'] for o in others}))}"))
+        elif by_loose.get(tuple(e[k] for k in loose)):
+            others = by_loose[tuple(e[k] for k in loose)]
+            findings.append(Finding("checkpoint_changed", _what(e), note=f"baseline checkpoint "
+                                    f"{str(e['checkpoint_sha256'])[:12]}, cards have "
+                                    f"{', '.join(sorted({str(o['checkpoint_sha256'])[:12] for o in others}))} "
+                                    "(--match model compares a retrained checkpoint)"))
+        else:
+            findings.append(Finding("missing", _what(e), note="no result card"))
+    if entries and not used and not any(f.status in ("checkpoint_changed", "stale") for f in findings):
+        raise InputError(f"none of the {len(entries)} entries of baseline {source} match a card "
+                         f"(wrong --results folder, or cards of other models?)")
+    # aggregate scores of the matched runs
+    current_aggs = {tuple(a[k] for k in GROUP if k != "checkpoint_sha256" or match == "full") + (a["aggregate"],): a
+                    for a in _aggregate_rows([c for c in current if c["key"] in used])}
+    for a in baseline.get("aggregates", []):
+        k = tuple(a[g] for g in GROUP if g != "checkpoint_sha256" or match == "full") + (a["aggregate"],)
+        what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
+        if k in current_aggs:
+            r = rule_of[a["aggregate"]]
+            now = current_aggs[k]["value"]
+            findings.append(Finding(verdict(r, a["value"], now), what, a["aggregate"], a["value"], now, r.tolerance))
+        elif used:
+            findings.append(Finding("missing", what, a["aggregate"], a["value"], note="incomplete: some of its cards are missing"))
+    for c in current:
+        if c["key"] not in used and c["key"] not in {e["key"] for e in entries}:
+            findings.append(Finding("new", _what(c), note="no baseline entry"))
     return findings
 
 
-def run_check(baseline: str, results: str = "results", tolerance: float = 0.05) -> tuple[bool, list[Finding]]:
-    if tolerance < 0:
-        raise InputError(f"--tolerance must be >= 0, got {tolerance}")
-    base = read_baseline(baseline)
-    try:
-        cards = load_cards(results)
-    except CardError as exc:  # a CI job must see an input error (2), never "regression" (1)
-        raise InputError(f"cannot read card {exc}") from exc
-    findings = compare(base, cards, tolerance)
-    return all(f.status == "ok" for f in findings), findings
+def exit_code(findings: list[Finding]) -> int:
+    if any(f.failing for f in findings):
+        return EXIT_FAIL
+    if any(f.status == "stale" for f in findings):
+        return EXIT_STALE
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------- verdicts
+SHOWN = ("regression", "missing", "checkpoint_changed", "stale", "improvement", "new")
+
+
+def _num(v) -> str:
+    return "" if v is None else f"{v:.4g}"
+
+
+def _change(f: Finding) -> str:
+    if f.baseline is None or f.current is None:
+        return ""
+    if f.baseline and METRICS.get(f.metric, _ERR).mode == "rel":
+        return f"{100 * (f.current - f.baseline) / abs(f.baseline):+.1f}%"
+    return f"{f.current - f.baseline:+.4g}"
+
+
+def render(findings: list[Finding], fmt: str = "text") -> str:
+    """The verdict: a table of everything that is not plain ok, and a summary line."""
+    shown = sorted((f for f in findings if f.status in SHOWN), key=lambda f: (SHOWN.index(f.status), f.what, f.metric))
+    counts = {s: sum(f.status == s for f in findings) for s in ("ok", *SHOWN)}
+    summary = ", ".join(f"{n} {s.replace('_', ' ')}" for s, n in counts.items() if n)
+    if fmt == "json":
+        return json.dumps({"exit_code": exit_code(findings), "counts": counts,
+                           "findings": [asdict(f) for f in shown]}, indent=1)
+    head = ["status", "card", "metric", "baseline", "current", "change", "tolerance", "note"]
+    rows = [[f.status, f.what, f.metric, _num(f.baseline), _num(f.current), _change(f), _num(f.tolerance), f.note]
+            for f in shown]
+    if fmt == "md":
+        esc = lambda s: str(s).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")  # noqa: E731
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+        return ("\n".join(lines) + "\n\n" if rows else "") + f"**rbsfm check**: {summary}"
+    if fmt != "text":
+        raise InputError(f"--format: expected text, md or json, got {fmt!r}")
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)] if rows else []
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)).rstrip() for r in [head, *rows]] if rows else []
+    return "\n".join(lines + [f"rbsfm check: {summary}"])
+
+
+def run_check(baseline: str, results: str = "results", tolerance: Optional[str] = None,
+              match: str = "full") -> tuple[int, list[Finding]]:
+    """(exit code, findings) of comparing the cards under ``results`` with ``baseline``."""
+    data = read_baseline(baseline)
+    findings = compare(data, _readable_cards(results), tolerance=tolerance, match=match, source=str(baseline))
+    return exit_code(findings), findings
+
+
+def save_baseline(results: str, path: str, tolerance: Optional[str] = None, keep_tolerances: Optional[dict] = None
+                  ) -> dict:
+    cards = _readable_cards(results)
+    if not cards:
+        raise InputError(f"no result cards under {results}/ to make a baseline from")
+    tolerances = {**(keep_tolerances or {}), **parse_tolerance(tolerance)}
+    baseline = make_baseline(cards, tolerances)
+    if not baseline["entries"]:
+        raise InputError(f"every card under {results}/ ran with random weights: nothing to put in a baseline")
+    write_baseline(path, baseline)
+    return baseline

@@ -27,12 +27,15 @@ def _add_run(sub) -> None:
     p.add_argument("--random-weights", action="store_true",
                    help="run a bundled model with random initialisation (smoke tests; such cards are never ranked "
                         "or accepted into a baseline)")
+    p.add_argument("--severities", default=None, help="corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)")
+    p.add_argument("--eps", default=None, help="attack eps in 0-255 units, e.g. 1,4 (default: the suite's)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first N samples")
     p.add_argument("--results", default="results", help="folder for result cards (default: ./results)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--seed", type=int, default=0, help="seeds every random draw (with the sample id)")
     p.add_argument("--workers", type=int, default=0, help="processes for corrupting images")
+    p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")
     p.set_defaults(func=_cmd_run)
 
 
@@ -44,10 +47,18 @@ def _add_report(sub) -> None:
 
 
 def _add_check(sub) -> None:
-    p = sub.add_parser("check", help="compare cards with a baseline; exit 1 on regression")
-    p.add_argument("--baseline", required=True, help="baseline file (CSV or JSON of expected metrics)")
+    p = sub.add_parser("check", help="compare cards with a baseline; exit 1 on regression",
+                       description="CI gate: compare result cards with a baseline. Exit 0 ok, 1 regression / "
+                                   "missing card / changed checkpoint, 2 input error, 3 baseline stale.")
+    p.add_argument("--baseline", default=None, help="baseline JSON to compare with (or to rewrite with --update)")
+    p.add_argument("--save-baseline", default=None, metavar="FILE", help="write a new baseline from the cards")
+    p.add_argument("--update", action="store_true", help="rewrite --baseline from the cards (keeps its tolerances)")
     p.add_argument("--results", default="results", help="folder with result cards")
-    p.add_argument("--tolerance", type=float, default=0.05, help="allowed relative worsening (default 0.05)")
+    p.add_argument("--tolerance", default=None,
+                   help="per-metric tolerances, e.g. rmse=0.02,a1=0.005 (a bare number sets all; 0 = exact)")
+    p.add_argument("--match", default="full", choices=["full", "model"],
+                   help="full: same checkpoint hash (default); model: compare a retrained checkpoint of the same model")
+    p.add_argument("--format", default="text", choices=["text", "md", "json"], help="verdict table format")
     p.set_defaults(func=_cmd_check)
 
 
@@ -153,16 +164,16 @@ def _cmd_run(args) -> int:
     from .data.spec import parse_spec
     from .registry import get_spec
     from .runner import benchmark
-    from .suites import get_suite
+    from .suites import get_suite, with_levels
 
     # Validate every name before anything heavy starts.
     get_spec(args.model)
-    get_suite(args.suite)
+    suite = with_levels(get_suite(args.suite), args.severities, args.eps)
     parse_spec(args.data)
-    df = benchmark(args.model, args.suite, args.data, split=args.split, split_file=args.split_file,
+    df = benchmark(args.model, suite, args.data, split=args.split, split_file=args.split_file,
                    checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
                    batch_size=args.batch_size, seed=args.seed, workers=args.workers,
-                   random_weights=args.random_weights)
+                   random_weights=args.random_weights, progress=not args.quiet)
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
@@ -187,16 +198,23 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .check import run_check
+    from . import check
 
-    ok, findings = run_check(args.baseline, args.results, args.tolerance)
-    for f in findings:
-        if f.status != "ok":
-            print(f.line())
-    n_bad = sum(f.status != "ok" for f in findings)
-    print(f"{len(findings) - n_bad} of {len(findings)} baseline values within {args.tolerance:.0%}"
-          + ("" if ok else f"; {n_bad} regression(s) or missing result(s)"))
-    return EXIT_OK if ok else EXIT_REGRESSION
+    if args.save_baseline:
+        b = check.save_baseline(args.results, args.save_baseline, args.tolerance)
+        print(f"wrote baseline {args.save_baseline}: {len(b['entries'])} cards, {len(b['aggregates'])} aggregates"
+              + (f"; left out {len(b['excluded'])} random-weight card(s)" if b["excluded"] else ""))
+        return EXIT_OK
+    if not args.baseline:
+        raise InputError("check needs --baseline FILE (compare or --update) or --save-baseline FILE")
+    if args.update:
+        old = check.read_baseline(args.baseline)
+        b = check.save_baseline(args.results, args.baseline, args.tolerance, keep_tolerances=old.get("tolerances"))
+        print(f"updated baseline {args.baseline}: {len(b['entries'])} cards (was {len(old['entries'])})")
+        return EXIT_OK
+    code, findings = check.run_check(args.baseline, args.results, args.tolerance, args.match)
+    print(check.render(findings, args.format))
+    return code
 
 
 def _cmd_train(args) -> int:

@@ -4,8 +4,8 @@ result cards alone (nothing is re-measured).
 Per dataset and split: the natural-corruption table (RMSE at severity 5 and
 µRMSE, the plain mean over the 15 corruptions), the PGD table (RMSE by eps),
 the flip table (RMSE by eps, µRMSE over 1, 2, 4) and a leaderboard sorted by
-µRMSE natural. Writes leaderboard.md, index.html, cards.csv, baseline.csv
-(input for `rbsfm check`) and PNG heatmaps.
+µRMSE natural. Writes leaderboard.md, index.html, cards.csv and PNG
+heatmaps (baselines for `rbsfm check` come from `rbsfm check --save-baseline`).
 """
 from __future__ import annotations
 
@@ -125,10 +125,6 @@ def render_report(results: str = "results", out: str = "reports") -> list[Path]:
     written = []
     df.to_csv(out_dir / "cards.csv", index=False)
     written.append(out_dir / "cards.csv")
-    metric_cols = [c for c in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3") if c in df.columns]
-    base = df[["model", "dataset", "split", "perturbation", "level"] + metric_cols]
-    base.to_csv(out_dir / "baseline.csv", index=False)
-    written.append(out_dir / "baseline.csv")
     md = ["# robustbench-sfm report", "", f"Rendered from {len(df)} result cards in `{results}/`; metric: {METRIC} (m).", ""]
     page = ["<html><head><meta charset='utf-8'><title>robustbench-sfm leaderboard</title>",
             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"

@@ -64,8 +64,9 @@ class Suite:
         return {"name": self.name, "version": self.version}
 
 
-def _corruptions(severity: int = 5) -> tuple[Perturbation, ...]:
-    return tuple(Perturbation("corruption", n, float(severity)) for n in CORRUPTION_NAMES)
+def _corruptions(*severities: int) -> tuple[Perturbation, ...]:
+    """The 15 corruptions at each severity (default 5), corruption-major."""
+    return tuple(Perturbation("corruption", n, float(s)) for n in CORRUPTION_NAMES for s in (severities or (5,)))
 
 
 def _pgd(name: str = "pgd", params: dict = PGD_PARAMS) -> tuple[Perturbation, ...]:
@@ -83,6 +84,8 @@ SUITES: dict[str, Suite] = {
     for s in (
         Suite("clean", "1", "clean images only", (CLEAN,)),
         Suite("corruptions", "1", "clean + the 15 ImageNet-C corruptions at severity 5", (CLEAN, *_corruptions())),
+        Suite("corruptions-full", "1", "clean + the 15 corruptions at severities 1-5 (RoboDepth's KITTI-C sweep)",
+              (CLEAN, *_corruptions(1, 2, 3, 4, 5))),
         # v2: the loss compares clean frames; effect checks on every attack card
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),
@@ -96,6 +99,54 @@ SUITES: dict[str, Suite] = {
               (CLEAN, *_corruptions(), *_pgd(), *_pgd("pgd_gt", PGD_GT_PARAMS), *_flip())),
     )
 }
+
+
+def parse_levels(spec: str, what: str) -> tuple[float, ...]:
+    """'1,3,5' or '1-5' (or a mix) -> levels; severities must be integers 1..5."""
+    from .errors import InputError
+
+    out = []
+    for part in str(spec).split(","):
+        part = part.strip()
+        lo, dash, hi = part.partition("-") if what == "severities" else (part, "", "")
+        try:
+            vals = [float(v) for v in range(int(lo), int(hi) + 1)] if dash else [float(lo)]
+        except ValueError:
+            raise InputError(f"--{what}: cannot read {part!r} (expected e.g. {'1,3,5 or 1-5' if what == 'severities' else '1,4'})") from None
+        for v in vals:
+            if what == "severities" and (v not in (1.0, 2.0, 3.0, 4.0, 5.0)):
+                raise InputError(f"--severities: {v:g} is not a severity (they are 1 to 5)")
+            if what == "eps" and not (0 < v < 256):
+                raise InputError(f"--eps: {v:g} is outside (0, 255] (eps is in 0-255 pixel units)")
+        out += vals
+    if not out:
+        raise InputError(f"--{what}: no levels in {spec!r}")
+    return tuple(dict.fromkeys(out))
+
+
+def with_levels(suite: Suite, severities: Optional[str] = None, eps: Optional[str] = None) -> Suite:
+    """The suite with its corruptions at these severities and / or its attacks
+    at these eps (same name and version: a card's identity carries its level)."""
+    from .errors import InputError
+
+    if severities is None and eps is None:
+        return suite
+    kinds = {p.kind for p in suite.perturbations}
+    if severities is not None and "corruption" not in kinds:
+        raise InputError(f"--severities: suite {suite.name!r} has no corruptions")
+    if eps is not None and "attack" not in kinds:
+        raise InputError(f"--eps: suite {suite.name!r} has no attacks")
+    sev = parse_levels(severities, "severities") if severities is not None else None
+    eps_levels = parse_levels(eps, "eps") if eps is not None else None
+    out, seen = [], set()
+    for p in suite.perturbations:
+        levels = {"corruption": sev, "attack": eps_levels}.get(p.kind)
+        for level in (levels if levels is not None else (p.level,)):
+            q = Perturbation(p.kind, p.name, level, p.params)
+            if q.label not in seen:
+                seen.add(q.label)
+                out.append(q)
+    return Suite(suite.name, suite.version, suite.description, tuple(out))
 
 
 def get_suite(name: str) -> Suite:

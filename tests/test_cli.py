@@ -2,6 +2,7 @@
 import pytest
 
 from robustbench_sfm.cli import main
+from robustbench_sfm.errors import InputError
 
 from conftest import run_cli
 
@@ -55,3 +56,25 @@ def test_unknown_suite_and_dataset_suggest(capsys):
         parse_spec("kiti:/data")
     with pytest.raises(InputError, match="does not exist"):
         parse_spec("kitti:/definitely/not/here")
+
+
+def test_severities_and_eps_pick_levels_and_reject_bad_ones():
+    from robustbench_sfm.suites import get_suite, with_levels
+
+    full = with_levels(get_suite("corruptions"), "1-5")
+    assert [p.label for p in full.perturbations] == [p.label for p in get_suite("corruptions-full").perturbations]
+    assert [p.level for p in with_levels(get_suite("corruptions"), "1,3,5").perturbations[1:4]] == [1.0, 3.0, 5.0]
+    assert [p.label for p in with_levels(get_suite("pgd"), eps="1,4").perturbations] == ["clean", "pgd@1", "pgd@4"]
+    for bad, match in (("0", "not a severity"), ("6", "not a severity"), ("x", "cannot read")):
+        with pytest.raises(InputError, match=match):
+            with_levels(get_suite("corruptions"), bad)
+    with pytest.raises(InputError, match="no attacks"):
+        with_levels(get_suite("corruptions"), eps="4")
+
+
+def test_run_rejects_a_bad_severity_before_any_compute(tmp_path, capsys):
+    from robustbench_sfm.cli import main
+
+    assert main(["run", "--model", "monodepth2", "--suite", "corruptions", "--severities", "6",
+                 "--results", str(tmp_path / "r")]) == 2
+    assert "--severities: 6" in capsys.readouterr().err and not (tmp_path / "r").exists()

@@ -53,7 +53,7 @@ def test_report_writes_files(cards, tmp_path):
     out = tmp_path / "rep"
     files = render_report(str(cards), str(out))
     names = {f.name for f in files}
-    assert {"leaderboard.md", "index.html", "cards.csv", "baseline.csv"} <= names
+    assert {"leaderboard.md", "index.html", "cards.csv"} <= names
     assert any(n.startswith("heatmap_corruptions") for n in names)
     md = (out / "leaderboard.md").read_text()
     assert "mean-15" in md and "good (abcdef01)" in md
@@ -61,25 +61,155 @@ def test_report_writes_files(cards, tmp_path):
         render_report(str(tmp_path / "none"), str(out))
 
 
-def test_check_passes_on_its_own_baseline_and_fails_on_regression(cards, tmp_path):
-    out = tmp_path / "rep"
-    render_report(str(cards), str(out))
-    ok, findings = run_check(str(out / "baseline.csv"), str(cards), 0.05)
-    assert ok and findings and all(f.status == "ok" for f in findings)
-    base = pd.read_csv(out / "baseline.csv")
-    base.loc[base.perturbation == "fog", "rmse"] *= 0.5  # the new results are now twice as bad
-    base.to_csv(out / "tighter.csv", index=False)
-    ok, findings = run_check(str(out / "tighter.csv"), str(cards), 0.05)
-    assert not ok and sum(f.status == "regression" for f in findings) == 2
-    assert main(["check", "--baseline", str(out / "tighter.csv"), "--results", str(cards)]) == 1
-    assert main(["check", "--baseline", str(out / "baseline.csv"), "--results", str(cards)]) == 0
+# ------------------------------------------------------------------ rbsfm check: the CI gate
+def save(cards, path, *extra):
+    assert main(["check", "--results", str(cards), "--save-baseline", str(path), *extra]) == 0
+    return json.loads(path.read_text())
 
 
-def test_check_flags_missing_results_and_bad_baselines(cards, tmp_path):
-    rows = [{"model": "ghost", "dataset": "synthetic@v1", "split": "test", "perturbation": "clean", "level": None,
-             "rmse": 1.0}]
-    (tmp_path / "b.json").write_text(json.dumps(rows))
-    ok, findings = run_check(str(tmp_path / "b.json"), str(cards))
-    assert not ok and findings[0].status == "missing"
-    (tmp_path / "c.csv").write_text("model,rmse\nx,1\n")
-    assert main(["check", "--baseline", str(tmp_path / "c.csv"), "--results", str(cards)]) == 2
+def edit_card(results, model, perturbation, level, **metrics):
+    for p in R.iter_card_files(results):
+        card = R.read_card(p)
+        if (card["model"]["name"], card["perturbation"]["name"], card["perturbation"]["level"]) == (model, perturbation, level):
+            card["metrics"].update(metrics)
+            R.write_card(card, results)
+            return card
+    raise AssertionError("no such card")
+
+
+def test_baseline_is_versioned_data_with_one_entry_per_card(cards, tmp_path):
+    b = save(cards, tmp_path / "b.json")
+    assert b["format"] == "rbsfm-baseline" and b["schema_version"] == 1
+    assert len(b["entries"]) == len(R.iter_card_files(cards)) == 2 * (1 + 15 + 4 + 6)
+    e = next(e for e in b["entries"] if e["model"] == "good" and e["perturbation"] == "fog")
+    assert e["checkpoint_sha256"] == "abcdef0123" and e["protocol_version"] == "1" and e["n_images"] == 10
+    assert e["metrics"]["rmse"] == pytest.approx(4.0 + 1 + 0.1 * NAMES.index("fog"))
+    aggs = {(a["model"], a["aggregate"]): a["value"] for a in b["aggregates"]}
+    assert aggs[("good", "mu_rmse_natural")] == pytest.approx(5.7)  # 4 + 1 + 0.1 * mean(0..14)
+    assert aggs[("bad", "mu_rmse_flip_h")] == pytest.approx(5.0 + 7 / 3)
+
+
+def test_check_passes_on_its_own_baseline(cards, tmp_path, capsys):
+    save(cards, tmp_path / "b.json")
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--tolerance", "0"]) == 0
+    assert "0 regression" not in capsys.readouterr().out
+
+
+def test_a_regression_beyond_its_tolerance_fails_with_its_row(cards, tmp_path, capsys):
+    save(cards, tmp_path / "b.json")
+    edit_card(cards, "good", "fog", 5.0, rmse=(4.0 + 1 + 0.1 * NAMES.index("fog")) * 1.03)  # +3% > 2% default
+    capsys.readouterr()
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards)]) == 1
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("regression") and "fog" in line)
+    assert "good synthetic@v1/test fog@5" in row and "rmse" in row and "+3.0%" in row
+    # the µRMSE aggregate moved by 0.2%: within its 2%
+    code, findings = run_check(str(tmp_path / "b.json"), str(cards))
+    assert [f.metric for f in findings if f.status == "regression"] == ["rmse"]
+    # a looser tolerance for rmse alone lets it pass; the same 3% under 0.05 is fine
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--tolerance", "rmse=0.05"]) == 0
+
+
+def test_accuracies_regress_when_they_fall_by_an_absolute_margin(cards, tmp_path):
+    b = save(cards, tmp_path / "b.json")
+    a1 = next(e for e in b["entries"] if e["model"] == "bad" and e["perturbation"] == "clean")["metrics"]["a1"]
+    edit_card(cards, "bad", "clean", None, a1=a1 + 0.01)  # better: an improvement, not a failure
+    code, findings = run_check(str(tmp_path / "b.json"), str(cards))
+    assert code == 0 and [f.status for f in findings if f.metric == "a1" and f.status != "ok"] == ["improvement"]
+    edit_card(cards, "bad", "clean", None, a1=a1 - 0.004)  # worse, within 0.005
+    assert run_check(str(tmp_path / "b.json"), str(cards))[0] == 0
+    edit_card(cards, "bad", "clean", None, a1=a1 - 0.006)
+    code, findings = run_check(str(tmp_path / "b.json"), str(cards))
+    assert code == 1 and [(f.metric, f.status) for f in findings if f.failing] == [("a1", "regression")]
+
+
+def test_tolerances_in_the_baseline_file_and_zero_is_exact(cards, tmp_path):
+    save(cards, tmp_path / "b.json", "--tolerance", "rmse=0")
+    edit_card(cards, "good", "clean", None, rmse=4.0 + 1e-9)
+    assert run_check(str(tmp_path / "b.json"), str(cards))[0] == 1
+    assert run_check(str(tmp_path / "b.json"), str(cards), tolerance="rmse=0.001")[0] == 0  # command line wins
+
+
+def test_missing_new_and_stale_cards(cards, tmp_path, capsys):
+    save(cards, tmp_path / "b.json")
+    fog = next(p for p in R.iter_card_files(cards) if "fog" in p.name and "good" in str(p))
+    fog.unlink()
+    code, findings = run_check(str(tmp_path / "b.json"), str(cards))
+    assert code == 1 and {(f.status, f.what) for f in findings if f.failing} >= {
+        ("missing", "good synthetic@v1/test fog@5")}
+    assert any(f.status == "missing" and f.metric == "mu_rmse_natural" for f in findings)  # incomplete, not averaged
+    write(cards, "newcomer", "clean", None, 3.0, "clean")
+    write(cards, "good", "fog", 5.0, 6.0)
+    assert any(f.status == "new" and f.what.startswith("newcomer") for f in run_check(str(tmp_path / "b.json"), str(cards))[1])
+    # a protocol / suite version change: stale, never compared
+    b = json.loads((tmp_path / "b.json").read_text())
+    for e in b["entries"]:
+        e["protocol_version"] = "0"
+    (tmp_path / "old.json").write_text(json.dumps(b))
+    code, findings = run_check(str(tmp_path / "old.json"), str(cards))
+    assert code == 3 and findings and {f.status for f in findings} <= {"stale", "ok", "missing", "new", "improvement"}
+    assert all(f.status != "regression" for f in findings)
+    capsys.readouterr()
+    assert main(["check", "--baseline", str(tmp_path / "old.json"), "--results", str(cards)]) == 3
+    assert "stale" in capsys.readouterr().out
+
+
+def test_update_rewrites_the_baseline_after_a_deliberate_change(cards, tmp_path):
+    save(cards, tmp_path / "b.json", "--tolerance", "rmse=0.01")
+    edit_card(cards, "good", "clean", None, rmse=9.0)
+    assert run_check(str(tmp_path / "b.json"), str(cards))[0] == 1
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--update"]) == 0
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert b["tolerances"] == {"rmse": 0.01}
+    assert run_check(str(tmp_path / "b.json"), str(cards))[0] == 0
+
+
+def test_a_retrained_checkpoint_is_reported_and_comparable_by_model(cards, tmp_path):
+    save(cards, tmp_path / "b.json")
+    for p in R.iter_card_files(cards):
+        card = R.read_card(p)
+        if card["model"]["name"] == "good":
+            p.unlink()
+            card["model"]["checkpoint_sha256"] = "feedbeef00"
+            card["key"] = card["key"][::-1]
+            R.write_card(card, cards)
+    code, findings = run_check(str(tmp_path / "b.json"), str(cards))
+    assert code == 1 and any(f.status == "checkpoint_changed" for f in findings)
+    assert run_check(str(tmp_path / "b.json"), str(cards), match="model")[0] == 0
+
+
+def test_verdict_formats(cards, tmp_path, capsys):
+    save(cards, tmp_path / "b.json")
+    edit_card(cards, "bad", "pgd", 16.0, rmse=50.0)
+    capsys.readouterr()
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--format", "json"]) == 1
+    data = json.loads(capsys.readouterr().out)
+    assert data["exit_code"] == 1 and data["counts"]["regression"] == 1
+    assert data["findings"][0]["what"] == "bad synthetic@v1/test pgd@16" and data["findings"][0]["current"] == 50.0
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--format", "md"]) == 1
+    md = capsys.readouterr().out
+    assert md.startswith("| status | card |") and "| regression | bad synthetic@v1/test pgd@16 | rmse |" in md
+
+
+def test_bad_input_names_the_file_and_entry(cards, tmp_path, capsys):
+    b = save(cards, tmp_path / "b.json")
+    cases = {
+        "other_schema.json": {**b, "schema_version": 99},
+        "not_baseline.json": [{"model": "x"}],
+        "unknown_metric.json": {**b, "entries": [{**b["entries"][0], "metrics": {"rmsee": 1.0}}]},
+    }
+    for name, data in cases.items():
+        (tmp_path / name).write_text(json.dumps(data))
+        assert main(["check", "--baseline", str(tmp_path / name), "--results", str(cards)]) == 2, name
+        err = capsys.readouterr().err
+        assert str(tmp_path / name) in err, (name, err)
+    assert "rmsee" in (main(["check", "--baseline", str(tmp_path / "unknown_metric.json"), "--results", str(cards)])
+                       and capsys.readouterr().err)
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--tolerance", "rmsr=0.1"]) == 2
+    assert "Did you mean 'rmse'" in capsys.readouterr().err
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(tmp_path / "nowhere")]) == 2
+    assert "results folder" in capsys.readouterr().err
+    ghost = {**b, "entries": [{**b["entries"][0], "key": "0" * 24, "model": "ghost"}], "aggregates": []}
+    (tmp_path / "ghost.json").write_text(json.dumps(ghost))
+    assert main(["check", "--baseline", str(tmp_path / "ghost.json"), "--results", str(cards)]) == 2
+    assert "match a card" in capsys.readouterr().err

@@ -59,8 +59,10 @@ def test_random_weights_are_opt_in_labelled_and_never_ranked(folder_data, tmp_pa
     board = md.split("### leaderboard")[1].split("###")[0]
     assert board.count("| monodepth2 (") == 1  # the checkpoint's row only
     assert "## Not ranked" in md and "random weights" in md
-    baseline = (tmp_path / "rep" / "baseline.csv").read_text()
-    assert baseline.count("monodepth2") == 1
+    assert main(["check", "--results", str(results), "--save-baseline", str(tmp_path / "b.json")]) == 0
+    baseline = json.loads((tmp_path / "b.json").read_text())
+    assert [e["weights"] for e in baseline["entries"]] == ["checkpoint"]
+    assert baseline["excluded"][0]["reason"].startswith("random weights")
 
 
 def test_random_weights_and_checkpoint_exclude_each_other(folder_data, ckpt, tmp_path):
@@ -117,12 +119,12 @@ def test_report_warns_about_a_damaged_card_and_renders_the_rest(two_cards, tmp_p
 
 def test_check_with_a_damaged_card_is_an_input_error_not_a_regression(two_cards, tmp_path, capsys):
     results, files = two_cards
-    assert main(["report", "--results", str(results), "--out", str(tmp_path / "rep")]) == 0
+    assert main(["check", "--results", str(results), "--save-baseline", str(tmp_path / "b.json")]) == 0
     card = json.loads(files[1].read_text())
     del card["key"]
     files[1].write_text(json.dumps(card))
     capsys.readouterr()
-    assert main(["check", "--baseline", str(tmp_path / "rep" / "baseline.csv"), "--results", str(results)]) == 2
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(results)]) == 2
     err = capsys.readouterr().err
     assert f"cannot read card {files[1]}" in err and "missing field 'key'" in err and "Traceback" not in err
 
