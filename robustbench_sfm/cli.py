@@ -35,6 +35,8 @@ def _add_run(sub) -> None:
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--seed", type=int, default=0, help="seeds every random draw (with the sample id)")
     p.add_argument("--workers", type=int, default=0, help="processes for corrupting images")
+    p.add_argument("--alignment", default=None, choices=["scale", "7dof"],
+                   help="trajectory alignment for t_err / r_err on sequence splits (default scale)")
     p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")
     p.set_defaults(func=_cmd_run)
 
@@ -60,6 +62,36 @@ def _add_check(sub) -> None:
                    help="full: same checkpoint hash (default); model: compare a retrained checkpoint of the same model")
     p.add_argument("--format", default="text", choices=["text", "md", "json"], help="verdict table format")
     p.set_defaults(func=_cmd_check)
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export-corrupted", help="write the corrupted images the benchmark scores (KITTI-C layout)")
+    p.add_argument("--data", default="synthetic", help="dataset spec")
+    p.add_argument("--split", default=None)
+    p.add_argument("--limit", type=int, default=None, help="only the first N samples")
+    p.add_argument("--out", required=True, help="export folder (<corruption>/<severity>/<sample>.png + manifest.json)")
+    p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (default 1-5)")
+    p.add_argument("--corruptions", default=None, help="comma-separated names (default: all 15)")
+    p.add_argument("--size", default=None, help="HxW the images are resized to before corrupting "
+                                                "(default 192x640; synthetic: 96x320, the demo models' size)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=0, help="processes for corrupting")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_export(args) -> int:
+    from .data.spec import parse_spec
+    from .export import export_corrupted, parse_size
+
+    kind, _ = parse_spec(args.data)
+    size = parse_size(args.size) if args.size else ((96, 320) if kind == "synthetic" else (192, 640))
+    res = export_corrupted(args.data, args.out, split=args.split, limit=args.limit, severities=args.severities,
+                           size=size, seed=args.seed, workers=args.workers,
+                           names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet)
+    print(f"exported {res['written']} images ({res['skipped']} already there) of {res['n_images']} samples to "
+          f"{args.out}/ (manifest {res['manifest']})")
+    return EXIT_OK
 
 
 def _add_train(sub) -> None:
@@ -100,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"rbsfm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for add in (_add_run, _add_report, _add_check, _add_train, _add_listing):
+    for add in (_add_run, _add_report, _add_check, _add_export, _add_train, _add_listing):
         add(sub)
     return parser
 
@@ -173,8 +205,9 @@ def _cmd_run(args) -> int:
     df = benchmark(args.model, suite, args.data, split=args.split, split_file=args.split_file,
                    checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
                    batch_size=args.batch_size, seed=args.seed, workers=args.workers,
-                   random_weights=args.random_weights, progress=not args.quiet)
-    cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "n_images") if c in df.columns]
+                   random_weights=args.random_weights, progress=not args.quiet, alignment=args.alignment)
+    cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
+                        "fps_depth_b1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
     print(f"{len(df)} cards in {args.results}/ (render them with `rbsfm report --results {args.results}`)")

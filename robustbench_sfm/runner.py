@@ -28,10 +28,12 @@ from typing import Optional
 import numpy as np
 import pandas as pd
 import torch
+from tqdm import tqdm
 
 import attacks
 import corruptions
 
+from . import efficiency
 from .adapter import ModelAdapter, as_adapter
 from .attack_checks import EffectTally, failed_checks, monotone_check
 from .attack_losses import attack_loss
@@ -42,6 +44,7 @@ from .losses import LossConfig
 from .metrics import METRIC_NAMES, intrinsics_errors
 from .results import ResultsStore, flatten_card, make_card
 from .suites import Perturbation, Suite, get_suite
+from .trajectory import TrajectoryTally, has_trajectories
 
 HARNESS_VERSION = "1"
 
@@ -138,11 +141,34 @@ def load_batch(dataset, idx: list[int], size) -> list[Batch]:
     return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
 
 
-def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int) -> torch.Tensor:
-    imgs = [s.image_uint8() for s in batch.samples]
-    rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
+def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int, offset: int = 0) -> torch.Tensor:
+    """The batch's targets (offset 0), or their neighbours at `offset`,
+    corrupted. A target is drawn from its own id; a neighbour from the
+    target's id and the offset (ids of neighbours are not known to every
+    dataset; trajectories use each frame as a target, so there every frame
+    is drawn from its own id)."""
+    if offset:
+        imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
+        rngs = [sample_rng(seed, f"{s.id}@{offset:+d}", p) for s in batch.samples]
+    else:
+        imgs = [s.image_uint8() for s in batch.samples]
+        rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
     out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers)
     return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
+
+
+def predict_intrinsics(model: ModelAdapter, batch: Batch, x: torch.Tensor, p: Perturbation, seed: int,
+                       workers: int) -> torch.Tensor:
+    """K from the perturbed target and its neighbour (+1 where it exists, as
+    MT-SfMLearner takes K from the (target, next) pair): a corruption
+    corrupts the neighbour too, an attack keeps it clean."""
+    offset = max(batch.offsets)
+    if p.kind == "corruption":
+        src = corrupt_images(batch, p, seed, workers, offset)
+    else:
+        src = torch.stack([s.context[offset] for s in batch.samples])
+    with torch.no_grad():
+        return model.intrinsics(x.to(model.device), src.to(model.device)).cpu()
 
 
 def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
@@ -209,6 +235,11 @@ def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
     return cards
 
 
+def _say(line: str) -> None:
+    tqdm.write(line, file=sys.stderr)  # above the bars, not through them
+    sys.stderr.flush()
+
+
 def warn_flags(cards: list[dict]) -> None:
     for c in cards:
         if c.get("flags"):
@@ -218,10 +249,16 @@ def warn_flags(cards: list[dict]) -> None:
 
 # ----------------------------------------------------------------- one card
 def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
-                     workers, loss_config) -> dict:
+                     workers, loss_config, trajectory: Optional[str] = None, bar=None) -> dict:
+    """One card's measurements: depth errors per image, K errors for a model
+    that learns K, the trajectory errors when ``trajectory`` (an alignment
+    mode) is given, and for attacks the iterations and checks. ``bar``: a
+    progress bar advanced by images."""
     rows, iterations, checks, k_rows, tally = [], [], {}, [], EffectTally()
+    traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
     t0 = time.perf_counter()
     for start in range(0, len(indices), batch_size):
+        chunk = []  # (sample, perturbed, clean) of this chunk, put back in dataset order for the trajectory
         for batch in load_batch(dataset, indices[start : start + batch_size], model.input_size):
             if p.kind == "clean":
                 x = batch.images
@@ -233,16 +270,26 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
             preds = predict_depth(model, x)
             if all(s.depth_gt is not None for s in batch.samples):
                 rows.append(score_depth(preds, batch.samples, protocol))
-            if p.kind == "clean" and "intrinsics" in model.capabilities and batch.offsets:
-                with torch.no_grad():
-                    src = torch.stack([s.context[max(batch.offsets)] for s in batch.samples]).to(model.device)
-                    pred_K = model.intrinsics(x.to(model.device), src).cpu()
-                k_rows.append((torch.stack([s.K for s in batch.samples]), pred_K))
+            if "intrinsics" in model.capabilities and batch.offsets:
+                k_rows.append((torch.stack([s.K for s in batch.samples]),
+                               predict_intrinsics(model, batch, x, p, seed, workers)))
+            chunk += list(zip(batch.samples, x, batch.images))
+        if traj is not None:
+            order = {dataset_id: i for i, dataset_id in enumerate(s.id for s, _, _ in chunk)}
+            chunk.sort(key=lambda t: (t[0].sequence, t[0].frame, order[t[0].id]))
+            traj.add([c[0] for c in chunk], torch.stack([c[1] for c in chunk]), torch.stack([c[2] for c in chunk]))
+        if bar is not None:
+            bar.update(len(chunk))
     seconds = time.perf_counter() - t0
     metrics, n = mean_metrics(rows)
     if k_rows:
         metrics.update(intrinsics_errors(torch.cat([a for a, _ in k_rows]), torch.cat([b for _, b in k_rows])))
     out = {"metrics": metrics, "n_images": n or len(indices), "seconds": seconds}
+    if traj is not None:
+        pose = traj.metrics()
+        if pose:
+            metrics.update(pose["metrics"])
+            out["pose"] = pose["info"]
     if iterations:
         out["attack"] = {"iterations": int(max(iterations)), "step": p.params.get("step", 1.0),
                          "eps_01": p.level / 255.0}
@@ -256,13 +303,19 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
 def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
               split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
               results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
-              protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False):
+              protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
+              alignment: Optional[str] = None):
     """Run ``suite`` on ``model`` (a name, an adapter, or any object with
     ``depth``) over ``data``; returns a DataFrame of the suite's cards.
 
     checkpoint: a path, or 'demo' for a bundled model's demo checkpoint (the
     default on synthetic). A bundled model on other data without one is an
-    InputError unless ``random_weights`` asks for random initialisation."""
+    InputError unless ``random_weights`` asks for random initialisation.
+
+    Pose: on a split of consecutive frames with GT poses (synthetic `odom`,
+    `kitti-odom`), a model with `pose` also gets trajectory errors on every
+    card (trajectory.py), aligned by ``alignment`` ('scale' by default or
+    '7dof'); naming ``alignment`` on a split without trajectories is an error."""
     from .data.spec import default_split, open_dataset, parse_spec
     from .energy import energy_meter
 
@@ -281,6 +334,13 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
     if n == 0:
         raise InputError(f"{data} split {split!r} has no samples")
     indices = list(range(n))
+    trajectory = None
+    if has_trajectories(dataset, n) and "pose" in adapter.capabilities:
+        trajectory = alignment or "scale"
+    elif alignment is not None:
+        why = "the model has no pose" if "pose" not in adapter.capabilities else \
+            f"{data} split {split!r} has no consecutive frames with GT poses (try --split odom on synthetic)"
+        raise InputError(f"--alignment {alignment}: pose metrics need a trajectory, but {why}")
     ident = dataset_identity(dataset, data, split, split_file)
     model_card = {"name": adapter.name, "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
                   "checkpoint": getattr(adapter, "checkpoint_path", None), "weights": weights,
@@ -288,22 +348,33 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
                   "capabilities": sorted(adapter.capabilities)}
     loss_config = LossConfig(upsample="nearest" if adapter.config().get("depth", {}).get("type") == "mt" else "bilinear")
     protocol_card = {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite.version};"
-                     f"harness:{HARNESS_VERSION}", "params": proto.metric_kwargs(), "resize": proto.resize}
+                     f"harness:{HARNESS_VERSION}" + (f";pose:{trajectory}" if trajectory else ""),
+                     "params": proto.metric_kwargs(), "resize": proto.resize}
     store, stubs = ResultsStore(results), []
-    for i, p in enumerate(suite.perturbations, 1):
+    quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
+    suite_bar = tqdm(suite.perturbations, desc=f"{adapter.name} {suite.name}", unit="card", disable=quiet)
+    for i, p in enumerate(suite_bar, 1):
         stub = make_card(model=model_card, dataset={"name": ident["key"], "split": split},
                          perturbation=p.as_card(), protocol=protocol_card, seed=seed, metrics={}, n_images=0)
         stubs.append(stub)
         if store.lookup(stub) is not None:
             if progress:
-                print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: card exists, skipped", file=sys.stderr)
+                _say(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: card exists, skipped")
             continue
         meter = energy_meter(device)
         meter.start()
-        out = run_perturbation(adapter, dataset, indices, p, protocol=proto, batch_size=batch_size, seed=seed,
-                               device=device, workers=workers, loss_config=loss_config)
+        if p.kind == "efficiency":
+            t0 = time.perf_counter()
+            metrics, details = efficiency.measure(adapter, device, batch=p.params["throughput_batch"],
+                                                  min_seconds=p.params["min_seconds"])
+            out = {"metrics": metrics, "n_images": 0, "seconds": time.perf_counter() - t0, "efficiency": details}
+        else:
+            with tqdm(total=n, desc=p.label, unit="img", leave=False, disable=quiet) as bar:
+                out = run_perturbation(adapter, dataset, indices, p, protocol=proto, batch_size=batch_size,
+                                       seed=seed, device=device, workers=workers, loss_config=loss_config,
+                                       trajectory=trajectory, bar=bar)
         energy = meter.stop()
-        extra = {k: out[k] for k in ("attack", "checks", "flags") if k in out}
+        extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency") if k in out}
         pert = p.as_card()
         if "attack" in out:
             pert["params"] = {**pert["params"], **out["attack"]}
@@ -319,9 +390,13 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
         store.write(card)
         if progress:
             m = out["metrics"]
-            summary = f"abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}" if "abs_rel" in m else "no depth GT"
-            print(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: {summary} ({out['seconds']:.1f} s)",
-                  file=sys.stderr, flush=True)
+            parts = [f"abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}"] if "abs_rel" in m else []
+            if "fps_depth_b1" in m:
+                parts.append(f"depth {m['fps_depth_b1']:.1f} fps (batch 1), {m['macs_depth'] / 1e9:.2f} GMACs")
+            if "t_err" in m:
+                parts.append(f"t_err {m['t_err']:.2f}% r_err {m['r_err']:.2f}°/100m ate {m['ate']:.4f}")
+            _say(f"rbsfm: [{i}/{len(suite.perturbations)}] {p.label}: {', '.join(parts) or 'no GT'} "
+                 f"({out['seconds']:.1f} s)")
     cards = add_monotone_checks(store, stubs)
     warn_flags(cards)
     return pd.DataFrame([flatten_card(c) for c in cards])

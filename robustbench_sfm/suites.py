@@ -21,7 +21,7 @@ FLIP_EPSILONS = (1.0, 2.0, 4.0)
 class Perturbation:
     """One column of a leaderboard: a corruption at a severity, an attack at an eps."""
 
-    kind: str  # clean | corruption | attack
+    kind: str  # clean | corruption | attack | efficiency
     name: str  # clean, gaussian_noise, ..., pgd, flip_h, flip_v
     level: Optional[float] = None  # severity (corruption) or eps in 0-255 units (attack)
     params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
@@ -35,6 +35,7 @@ class Perturbation:
 
 
 CLEAN = Perturbation("clean", "clean")
+EFFICIENCY = Perturbation("efficiency", "efficiency", None, {"throughput_batch": 8, "min_seconds": 1.0})
 
 # attack settings the seed paper leaves open, recorded on every card (PROTOCOLS §8.1)
 PGD_PARAMS = {
@@ -95,8 +96,10 @@ SUITES: dict[str, Suite] = {
               "photometric target (loss_images: perturbed)",
               (CLEAN, *_pgd("pgd_perturbed_target", PGD_PERTURBED_TARGET_PARAMS))),
         Suite("flip", "2", "clean + targeted horizontal/vertical flip attacks, eps 1, 2, 4", (CLEAN, *_flip())),
-        Suite("all", "2", "clean, corruptions, pgd, pgd-gt and flip",
-              (CLEAN, *_corruptions(), *_pgd(), *_pgd("pgd_gt", PGD_GT_PARAMS), *_flip())),
+        Suite("efficiency", "1", "parameters, MACs, fps (batch 1 and 8), peak memory and J/frame of the depth "
+              "and pose networks (one card)", (EFFICIENCY,)),
+        Suite("all", "3", "clean, corruptions, pgd, pgd-gt, flip and efficiency",
+              (CLEAN, *_corruptions(), *_pgd(), *_pgd("pgd_gt", PGD_GT_PARAMS), *_flip(), EFFICIENCY)),
     )
 }
 

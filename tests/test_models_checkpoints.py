@@ -271,3 +271,25 @@ def test_imagenet_file_of_the_wrong_backbone(tmp_path):
     torch.save(ResNet(18, width=16).state_dict(), tmp_path / "r.pth")
     with pytest.raises(ck.CheckpointError, match="no resnet encoder"):
         rb.create_model("tt_deit", pretrained=str(tmp_path / "r.pth"))
+
+
+def test_checkpoints_without_their_suffix_are_told_by_content(tmp_path):
+    """`rbsfm train --out runs/tt_deit` writes a file that `--checkpoint runs/tt_deit` loads."""
+    torch.manual_seed(0)
+    src = rb.create_model("tt_deit")
+    src.save(tmp_path / "runs" / "tt_deit")
+    model = rb.create_model("tt_deit", checkpoint=str(tmp_path / "runs" / "tt_deit"))
+    x = images(96, 320, n=1)
+    with torch.no_grad():
+        assert torch.equal(model.depth(x), src.depth(x))
+    write_mt_ckpt(tmp_path / "release_without_suffix", "tt_deit", "demo")
+    assert ck.detect_format(tmp_path / "release_without_suffix") == "mt-ckpt"
+
+
+def test_train_out_round_trips_through_the_cli(tmp_path):
+    from robustbench_sfm.cli import main
+
+    out = tmp_path / "runs" / "md2"
+    assert main(["train", "--model", "monodepth2", "--steps", "1", "--batch-size", "1", "--out", str(out)]) == 0
+    assert main(["run", "--model", "monodepth2", "--checkpoint", str(out), "--limit", "1", "--quiet",
+                 "--results", str(tmp_path / "r")]) == 0

@@ -137,3 +137,51 @@ def chain_relative_poses(relative) -> np.ndarray:
     for i, t in enumerate(rel):
         out[i + 1] = out[i] @ np.linalg.inv(t)
     return out
+
+
+def five_frame_ate(gt_poses, pred_relative) -> dict[str, float]:
+    """SfMLearner / Monodepth2 `evaluate_pose.py` "ATE" (PROTOCOLS §6.2), labelled
+    as that metric: for every start i, the up-to-5-point snippet of cumulated
+    relative poses (identity first), scale-aligned to the GT snippet,
+    sqrt(sum |s pred - gt|^2) / n points. gt_poses: Nx4x4 camera-to-world;
+    pred_relative: (N-1) T_t = T_{t+1 <- t}. Mean and std over snippets."""
+    gt = as_pose_array(gt_poses, "gt_poses")
+    rel = as_pose_array(pred_relative, "pred_relative")
+    if len(rel) != len(gt) - 1:
+        raise ValueError(f"{len(gt)} GT poses need {len(gt) - 1} relative poses, got {len(rel)}")
+    gt_local = np.linalg.inv(gt[1:]) @ gt[:-1]  # (G_{i-1}^-1 G_i)^-1: the prediction's direction
+
+    def xyz(snippet):
+        m, pts = np.eye(4), [np.zeros(3)]
+        for t in snippet:
+            m = m @ t
+            pts.append(m[:3, 3])
+        return np.array(pts)
+
+    errs = []
+    for i in range(len(gt) - 1):
+        g, p = xyz(gt_local[i : i + 4]), xyz(rel[i : i + 4])
+        p = p + (g[0] - p[0])
+        denom = float(np.sum(p**2))
+        s = float(np.sum(g * p)) / denom if denom > 0 else 1.0
+        errs.append(float(np.sqrt(np.sum((p * s - g) ** 2)) / len(g)))
+    if not errs:
+        return {"ate": float("nan"), "ate_std": float("nan")}
+    return {"ate": float(np.mean(errs)), "ate_std": float(np.std(errs))}
+
+
+def pooled_odometry_errors(trajectories, *, alignment: str = "scale") -> dict[str, float]:
+    """Devkit t_err / r_err over several (gt, pred) camera-to-world
+    trajectories, segments pooled over all of them as the devkit does; each
+    trajectory is aligned on its own."""
+    t_sum = r_sum = 0.0
+    n = 0
+    for gt, pred in trajectories:
+        res = kitti_odometry_errors(gt, pred, alignment=alignment)
+        if res["segments"]:
+            t_sum += res["t_err"] * res["segments"]
+            r_sum += res["r_err"] * res["segments"]
+            n += res["segments"]
+    if not n:
+        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0}
+    return {"t_err": t_sum / n, "r_err": r_sum / n, "segments": n}

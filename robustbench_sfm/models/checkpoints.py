@@ -274,7 +274,9 @@ def read_rbsfm(path: str | os.PathLike) -> tuple[dict, dict]:
 
 
 def detect_format(path: str | os.PathLike) -> str:
-    """'monodepth2' (a folder with encoder.pth), 'mt-ckpt', or 'rbsfm'."""
+    """'monodepth2' (a folder with encoder.pth), 'mt-ckpt' (a torch.save file)
+    or 'rbsfm' (safetensors), told by content, so a file saved without its
+    suffix (`rbsfm train --out runs/tt_deit`) still loads."""
     p = Path(path)
     if p.is_dir():
         if (p / "encoder.pth").exists():
@@ -282,11 +284,18 @@ def detect_format(path: str | os.PathLike) -> str:
         raise CheckpointError(f"checkpoint folder {p} has no encoder.pth (not a Monodepth2 release folder)")
     if not p.exists():
         raise CheckpointError(f"checkpoint {p} does not exist")
-    if p.suffix == ".safetensors":
+    with open(p, "rb") as f:
+        head = f.read(9)
+    size = p.stat().st_size
+    # safetensors: u64 little-endian header length, then the JSON header
+    if len(head) == 9 and head[8:9] == b"{" and 8 + int.from_bytes(head[:8], "little") <= size:
         return "rbsfm"
-    if p.suffix in (".ckpt", ".pth", ".pt"):
+    if head.startswith(b"PK\x03\x04") or head.startswith(b"\x80"):  # torch.save: zip, or a legacy pickle
         return "mt-ckpt"
-    raise CheckpointError(f"checkpoint {p}: unknown format (expected a Monodepth2 folder, .ckpt or .safetensors)")
+    if p.suffix in (".ckpt", ".pth", ".pt"):
+        return "mt-ckpt"  # unreadable content: the loader names what it found (e.g. an HTML page)
+    raise CheckpointError(f"checkpoint {p}: unknown format (expected a Monodepth2 folder, a torch .ckpt "
+                          "or an rbsfm safetensors file)")
 
 
 def sub_state(state: Mapping[str, torch.Tensor], prefix: str) -> dict:

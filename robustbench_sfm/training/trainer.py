@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import torch
+from tqdm import tqdm
 
 from ..data.sample import collate_samples, resize_sample
 from ..errors import InputError
@@ -79,32 +80,6 @@ def _check_training_data(dataset, name: str) -> None:
             f"training data {name} gives no neighbouring frames (sample {sample.id}): self-supervised SfM "
             "training needs sequences (for folder data, keep \"sequence\": true)"
         )
-
-
-class Progress:
-    """A one-line progress bar on stderr: step, loss, throughput, ETA."""
-
-    def __init__(self, total: int, label: str, stream=sys.stderr, every: float = 1.0):
-        self.total, self.label, self.stream, self.every = total, label, stream, every
-        self.start = time.perf_counter()
-        self.last = 0.0
-
-    def update(self, step: int, loss: float, samples: int, force: bool = False) -> None:
-        now = time.perf_counter()
-        if not force and now - self.last < self.every:
-            return
-        self.last = now
-        elapsed = now - self.start
-        rate = samples / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - step) * elapsed / max(step, 1)
-        bar = "#" * int(20 * step / max(self.total, 1))
-        self.stream.write(f"\r{self.label} [{bar:<20}] step {step}/{self.total} loss {loss:.4f} "
-                          f"{rate:.1f} samples/s ETA {int(eta // 60)}:{int(eta % 60):02d} ")
-        self.stream.flush()
-
-    def close(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
 
 
 def _steps_per_epoch(n: int, batch: int) -> int:
@@ -229,7 +204,9 @@ def train(
         start_step, history = int(state["step"]), list(state.get("history", []))
 
     label = f"train {name} [{recipe.preset}]"
-    bar = Progress(total, label) if progress else None
+    # a bar on a terminal only (a CI log gets the start and validation lines)
+    bar = tqdm(total=total, initial=start_step, desc=label, unit="step", mininterval=1.0,
+               disable=not progress or not sys.stderr.isatty())
     model.train()
     t0, done_samples, loss_value = time.perf_counter(), 0, float("nan")
     step = start_step
@@ -255,20 +232,19 @@ def train(
             if not math.isfinite(loss_value):
                 raise RuntimeError(f"training diverged at step {step}: loss {loss_value}")
             history.append((step, loss_value))
-            if bar:
-                bar.update(step, loss_value, done_samples)
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_value:.4f}", samples_s=f"{done_samples / (time.perf_counter() - t0):.1f}",
+                            refresh=False)
             if on_step:
                 on_step(step, loss_value)
             if step % recipe.save_every == 0 or step == total:
                 _save(model, out_path, state_path, optims, step, history, name, recipe, seed)
             if val_dataset is not None and (step % recipe.val_every == 0) and step < total and progress:
                 m = evaluate_depth(model, val_dataset, limit=recipe.val_limit)
-                sys.stderr.write(f"\n{label} step {step}: val abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}\n")
+                tqdm.write(f"{label} step {step}: val abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}", file=sys.stderr)
                 model.train()
     finally:
-        if bar:
-            bar.update(step, loss_value, done_samples, force=True)
-            bar.close()
+        bar.close()
     seconds = time.perf_counter() - t0
     if start_step == total:
         _save(model, out_path, state_path, optims, step, history, name, recipe, seed)

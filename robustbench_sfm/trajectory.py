@@ -1,0 +1,101 @@
+"""Pose under a perturbation: relative poses of consecutive frames, chained
+into a trajectory per sequence and scored against the GT one.
+
+The runner streams samples in dataset order; for every consecutive pair
+(frame t, frame t+1) of a sequence the model predicts T_{t+1 <- t} =
+pose(target=I_t, source=I_{t+1}). How a perturbation applies to a trajectory:
+
+- a corruption corrupts every frame: the pair reads both frames as the
+  runner perturbed them for their own card rows, each drawn from its own
+  frame id, so a frame is corrupted the same way in whichever pair it is;
+- an attack perturbs the target frame of each pair (the frame the depth
+  attack optimised, under the same loss) and keeps its neighbour clean.
+
+Scores (metrics/pose.py): devkit t_err (%) and r_err (deg / 100 m) with the
+segments of all sequences pooled, the trajectory aligned by `alignment`
+('scale' by default, '7dof' selectable), and the SfMLearner 5-frame ATE.
+A gap in a sequence (a frame missing, e.g. with --limit) starts a new
+trajectory.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .attack_losses import call_pose
+from .metrics import chain_relative_poses, five_frame_ate, pooled_odometry_errors
+
+ALIGNMENTS = ("scale", "7dof")
+
+
+def has_trajectories(dataset, n: int) -> bool:
+    """Whether the first n samples are consecutive frames of sequences with
+    GT poses (spot-checked on the first two and the last)."""
+    if n < 2:
+        return False
+    a, b, last = dataset[0], dataset[1], dataset[n - 1]
+    return (all(s.pose_gt is not None and s.sequence for s in (a, b, last))
+            and a.sequence == b.sequence and b.frame == a.frame + 1)
+
+
+@dataclass
+class _Track:
+    frame: int
+    perturbed: torch.Tensor  # 3xHxW at the model's input size
+    clean: torch.Tensor
+    gt: list = field(default_factory=list)  # camera-to-world 4x4 per frame
+    rel: list = field(default_factory=list)  # T_{t+1 <- t} per pair
+
+
+class TrajectoryTally:
+    def __init__(self, model, kind: str, alignment: str = "scale"):
+        if alignment not in ALIGNMENTS:
+            from .errors import InputError
+
+            raise InputError(f"alignment: expected one of {', '.join(ALIGNMENTS)}, got {alignment!r}")
+        self.model, self.kind, self.alignment = model, kind, alignment
+        self.open: dict[str, _Track] = {}
+        self.done: list[_Track] = []
+
+    def add(self, samples, perturbed: torch.Tensor, clean: torch.Tensor) -> None:
+        """One batch of samples in dataset order, as perturbed for the card and clean."""
+        pairs = []  # (track, target image, source image)
+        for s, x, c in zip(samples, perturbed, clean):
+            track = self.open.get(s.sequence)
+            if track is not None and s.frame == track.frame + 1:
+                source = c if self.kind == "attack" else x  # an attack's neighbour stays clean
+                pairs.append((track, track.perturbed, source))
+            else:
+                if track is not None:
+                    self.done.append(track)
+                track = self.open[s.sequence] = _Track(s.frame, x, c)
+                track.gt.append(s.pose_gt.double().numpy())
+                continue
+            track.frame, track.perturbed, track.clean = s.frame, x, c
+            track.gt.append(s.pose_gt.double().numpy())
+        if pairs:
+            dev = self.model.device
+            with torch.no_grad():
+                T = call_pose(self.model, torch.stack([p[1] for p in pairs]).to(dev),
+                              torch.stack([p[2] for p in pairs]).to(dev), 1).double().cpu().numpy()
+            for (track, _, _), t in zip(pairs, T):
+                track.rel.append(t)
+
+    def metrics(self) -> dict:
+        tracks = [t for t in [*self.done, *self.open.values()] if t.rel]
+        if not tracks:
+            return {}
+        trajs = [(np.stack(t.gt), chain_relative_poses(np.stack(t.rel))) for t in tracks]
+        odo = pooled_odometry_errors(trajs, alignment=self.alignment)
+        ates = [five_frame_ate(np.stack(t.gt), np.stack(t.rel)) for t in tracks]
+        weights = np.array([len(t.rel) for t in tracks], dtype=float)
+        out = {"t_err": odo["t_err"], "r_err": odo["r_err"],
+               "ate": float(np.average([a["ate"] for a in ates], weights=weights)),
+               "ate_std": float(np.average([a["ate_std"] for a in ates], weights=weights))}
+        info = {"alignment": self.alignment, "segments": odo["segments"], "pairs": int(weights.sum()),
+                "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (PROTOCOLS 6.2)",
+                "perturbation_applies_to": "every frame (corruption)" if self.kind == "corruption" else
+                "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
+        return {"metrics": out, "info": info}
