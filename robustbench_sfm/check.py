@@ -59,7 +59,10 @@ METRICS: dict[str, MetricRule] = {
     **{m: _POSE for m in ("t_err", "r_err", "ate", "ate_std")},
     **{f"{k}_err": _K_SIGNED for k in ("fx", "fy", "cx", "cy")},
     **{f"{k}_abs_err": _K_ABS for k in ("fx", "fy", "cx", "cy")},
-    **{a: _ERR for a in ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v")},
+    **{a: _ERR for a in ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v", "pgd_auc")},
+    "t_err_natural": _POSE,
+    "mrr_15": MetricRule("higher", "abs", 0.5),  # percentage points
+    "mce_15": MetricRule("lower", "abs", 0.5),
 }
 IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "perturbation", "level", "seed")
 

@@ -45,6 +45,7 @@ def _add_report(sub) -> None:
     p = sub.add_parser("report", help="render tables, heatmaps and a leaderboard page from cards")
     p.add_argument("--results", default="results", help="folder with result cards")
     p.add_argument("--out", default="reports", help="output folder (default: ./reports)")
+    p.add_argument("--baseline-model", default="monodepth2", help="the model mCE is relative to (default monodepth2)")
     p.set_defaults(func=_cmd_report)
 
 
@@ -225,7 +226,7 @@ def _fmt(v) -> str:
 def _cmd_report(args) -> int:
     from .report import render_report
 
-    written = render_report(args.results, args.out)
+    written = render_report(args.results, args.out, baseline_model=args.baseline_model)
     print(f"wrote {len(written)} files to {args.out}/ (open {args.out}/index.html; {args.out}/leaderboard.md)")
     return EXIT_OK
 

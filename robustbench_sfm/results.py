@@ -238,14 +238,18 @@ def read_card(path: str | os.PathLike) -> dict:
     return validate_card(card, str(path))
 
 
-def load_cards_list(results_dir: str | os.PathLike, errors: Optional[list] = None) -> list[dict]:
+def load_cards_list(results_dir: str | os.PathLike, errors: Optional[list] = None,
+                    with_paths: bool = False) -> list[dict]:
     """Every card under ``results_dir``. With ``errors`` (a list), unreadable
     cards are skipped and recorded there as (path, reason); without, the
-    first one raises CardError naming its file."""
+    first one raises CardError naming its file. ``with_paths`` adds each
+    card's file as `_path` (to find what was saved beside it)."""
     cards = []
     for p in iter_card_files(results_dir):
         try:
             cards.append(read_card(p))
+            if with_paths:
+                cards[-1]["_path"] = str(p)
         except CardError as exc:
             if errors is None:
                 raise
@@ -334,6 +338,13 @@ def flatten_card(card: dict) -> dict:
     for k, v in card.get("timings", {}).items():
         if isinstance(v, (int, float)):
             row[f"time_{k}"] = float(v)
+    row["dataset_kind"] = card["dataset"].get("kind")
+    row["dataset_size"] = "x".join(map(str, card["dataset"].get("size", []))) or None
+    row["device"] = (card.get("timings") or {}).get("device")
+    row["rbsfm_version"] = (card.get("versions") or {}).get("robustbench_sfm")
+    row["flags"] = ",".join(card.get("flags", []))
+    row["preview"] = card.get("preview")
+    row["created"] = card.get("created")
     energy = card.get("energy") or {}
     row["energy_j"] = energy.get("joules")
     row["energy_source"] = energy.get("source")

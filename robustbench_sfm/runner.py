@@ -42,11 +42,12 @@ from .errors import InputError
 from .evaluation import mean_metrics, predict_depth, protocol_of, score_depth
 from .losses import LossConfig
 from .metrics import METRIC_NAMES, intrinsics_errors
-from .results import ResultsStore, flatten_card, make_card
+from .results import ResultsStore, card_path, flatten_card, make_card
 from .suites import Perturbation, Suite, get_suite
 from .trajectory import TrajectoryTally, has_trajectories
 
 HARNESS_VERSION = "1"
+PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
 
 
 # ----------------------------------------------------------------- set-up
@@ -235,6 +236,19 @@ def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
     return cards
 
 
+def write_preview(card_file, arrays: dict) -> str:
+    """`<card>.preview.npz` beside the card (compressed, atomic); returns its name."""
+    import os
+
+    card_file.parent.mkdir(parents=True, exist_ok=True)
+    target = card_file.with_name(card_file.name[: -len(".json")] + ".preview.npz")
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.replace(tmp, target)
+    return target.name
+
+
 def _say(line: str) -> None:
     tqdm.write(line, file=sys.stderr)  # above the bars, not through them
     sys.stderr.flush()
@@ -256,6 +270,7 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
     progress bar advanced by images."""
     rows, iterations, checks, k_rows, tally = [], [], {}, [], EffectTally()
     traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
+    preview: dict = {}
     t0 = time.perf_counter()
     for start in range(0, len(indices), batch_size):
         chunk = []  # (sample, perturbed, clean) of this chunk, put back in dataset order for the trajectory
@@ -268,6 +283,10 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
                 x, rec = attack_images(model, batch, p, device, loss_config, protocol, seed, checks, tally)
                 iterations.append(rec["iterations"])
             preds = predict_depth(model, x)
+            if not preview:  # the first images of the card, for the report's qualitative panels
+                k = min(PREVIEW_IMAGES, len(x))
+                preview["inputs"] = (x[:k].permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
+                preview["disparity"] = (1.0 / preds[:k, 0].clamp(min=1e-3)).numpy().astype(np.float16)
             if all(s.depth_gt is not None for s in batch.samples):
                 rows.append(score_depth(preds, batch.samples, protocol))
             if "intrinsics" in model.capabilities and batch.offsets:
@@ -290,6 +309,8 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
         if pose:
             metrics.update(pose["metrics"])
             out["pose"] = pose["info"]
+            preview.update(traj.preview() or {})
+    out["preview"] = preview
     if iterations:
         out["attack"] = {"iterations": int(max(iterations)), "step": p.params.get("step", 1.0),
                          "eps_01": p.level / 255.0}
@@ -387,6 +408,8 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
             energy={**energy, "n_frames": len(indices)}, extra=extra,
         )
         card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == "corruption" else None
+        if out.get("preview"):  # written first: a card never names a missing preview
+            card["preview"] = write_preview(card_path(results, card), out["preview"])
         store.write(card)
         if progress:
             m = out["metrics"]

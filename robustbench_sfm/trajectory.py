@@ -20,6 +20,7 @@ trajectory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 import torch
@@ -99,3 +100,17 @@ class TrajectoryTally:
                 "perturbation_applies_to": "every frame (corruption)" if self.kind == "corruption" else
                 "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
         return {"metrics": out, "info": info}
+
+    def preview(self, max_points: int = 2000) -> Optional[dict]:
+        """GT and aligned predicted positions of the longest trajectory (for plots)."""
+        from .metrics.pose import align_trajectory
+
+        tracks = [t for t in [*self.done, *self.open.values()] if t.rel]
+        if not tracks:
+            return None
+        t = max(tracks, key=lambda tr: len(tr.rel))
+        gt = np.stack(t.gt)
+        gt = np.linalg.inv(gt[0]) @ gt
+        pred = align_trajectory(gt, chain_relative_poses(np.stack(t.rel)), self.alignment)
+        step = max(1, len(gt) // max_points)
+        return {"gt_xyz": gt[::step, :3, 3].astype(np.float32), "pred_xyz": pred[::step, :3, 3].astype(np.float32)}

@@ -46,7 +46,7 @@ def test_tables_from_cards(cards):
     assert t["pgd"].loc["good (abcdef01)", 0.0] == 4.0 and t["pgd"].loc["good (abcdef01)", 16.0] == 8.0
     assert t["flip"].loc["bad (abcdef01)", ("flip_h", "mean")] == pytest.approx(5.0 + 7 / 3)
     board = t["leaderboard"]
-    assert list(board.index) == ["good (abcdef01)", "bad (abcdef01)"] and board["rank"].tolist() == [1, 2]
+    assert list(board.index) == ["good (abcdef01)", "bad (abcdef01)"] and board["rank"].tolist() == ["1", "2"]
 
 
 def test_report_writes_files(cards, tmp_path):

@@ -1,0 +1,134 @@
+"""The report's figures (matplotlib, Agg), each written as PNG and SVG.
+
+Heatmaps pick each cell's text colour from the cell's luminance, so numbers
+stay readable on every colour; the paper's figures are models x corruptions
+and models x eps heatmaps and grouped bars for the flip attacks, plus what
+the extra measurements need: severity curves, PGD lines, a pose heatmap,
+top-view trajectories and qualitative panels from the runs' previews.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import pandas as pd
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> list[Path]:
+    out = [path.with_suffix(".png"), path.with_suffix(".svg")]
+    fig.savefig(out[0], dpi=110)
+    fig.savefig(out[1])
+    _plt().close(fig)
+    return out
+
+
+def text_colour(rgba) -> str:
+    """Black on light cells, white on dark ones (relative luminance, sRGB weights)."""
+    r, g, b = rgba[:3]
+    return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "white"
+
+
+def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)") -> list[Path]:
+    plt = _plt()
+    values = t.to_numpy(dtype=float)
+    fig, ax = plt.subplots(figsize=(max(6, 0.75 * values.shape[1] + 2.5), max(2.5, 0.5 * values.shape[0] + 1.6)))
+    cmap = plt.get_cmap("magma_r")
+    finite = values[np.isfinite(values)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    im = ax.imshow(np.ma.masked_invalid(values), cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
+    ax.set_xticks(range(values.shape[1]))
+    ax.set_xticklabels([f"{c:g}" if isinstance(c, float) else str(c) for c in t.columns], rotation=60, ha="right")
+    ax.set_yticks(range(values.shape[0]))
+    ax.set_yticklabels([str(i) for i in t.index])
+    norm = im.norm
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            v = values[i, j]
+            if np.isfinite(v):
+                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color=text_colour(cmap(norm(v))))
+    ax.set_title(title)
+    fig.colorbar(im, ax=ax, label=label)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def flip_bars(t: pd.DataFrame, title: str, path: Path) -> list[Path]:
+    """Grouped bars: per model, H and V at each eps (the paper's Fig. 5)."""
+    plt = _plt()
+    cols = [c for c in t.columns if c[1] != "mean"]
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(t) + 3), 3.6))
+    width = 0.8 / max(len(cols), 1)
+    x = np.arange(len(t))
+    for k, col in enumerate(cols):
+        ax.bar(x + k * width, t[col].to_numpy(dtype=float), width, label=f"{col[0]} eps {col[1]:g}")
+    ax.set_xticks(x + width * (len(cols) - 1) / 2)
+    ax.set_xticklabels([str(i) for i in t.index], rotation=20, ha="right")
+    ax.set_ylabel("RMSE (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def lines(series: dict[str, tuple[list, list]], title: str, xlabel: str, path: Path, ylabel: str = "RMSE (m)"
+          ) -> list[Path]:
+    """One line per label: (x, y)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for label, (x, y) in series.items():
+        ax.plot(x, y, marker="o", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def trajectories(tracks: dict[str, np.ndarray], gt: np.ndarray, title: str, path: Path) -> list[Path]:
+    """Top view (x, z) of the GT and of each perturbation's aligned trajectory."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.plot(gt[:, 0], gt[:, 2], "k-", lw=2, label="GT")
+    for label, xyz in tracks.items():
+        ax.plot(xyz[:, 0], xyz[:, 2], lw=1, label=label)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def qualitative_panel(rows: list[tuple[str, np.ndarray, np.ndarray]], title: str, path: Path) -> list[Path]:
+    """Per perturbation: the input the model saw and its disparity (magma, as the papers show)."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(rows), 2, figsize=(8, 1.5 * len(rows) + 0.6), squeeze=False)
+    for (label, image, disp), (a, b) in zip(rows, axes):
+        a.imshow(image)
+        b.imshow(disp, cmap="magma", vmin=float(np.percentile(disp, 1)), vmax=float(np.percentile(disp, 99)))
+        a.set_ylabel(label, fontsize=8)
+        for ax in (a, b):
+            ax.set_xticks([])
+            ax.set_yticks([])
+    axes[0][0].set_title("input", fontsize=9)
+    axes[0][1].set_title("disparity", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def available(t: Optional[pd.DataFrame]) -> bool:
+    return t is not None and not t.empty and np.isfinite(t.to_numpy(dtype=float)).any()
