@@ -131,23 +131,25 @@ def test_check_with_a_damaged_card_is_an_input_error_not_a_regression(two_cards,
 
 def test_run_measures_a_damaged_card_again_and_replaces_it(two_cards, ckpt):
     results, files = two_cards
-    good = json.loads(files[0].read_text())
-    files[0].write_text("{")
+    seed0 = next(f for f in files if json.loads(f.read_text())["seed"] == 0)
+    good = json.loads(seed0.read_text())
+    seed0.write_text("{")
     with pytest.warns(UserWarning, match="damaged card"):
         benchmark("monodepth2", "clean", checkpoint=str(ckpt), limit=1, results=str(results), progress=False)
-    again = R.read_card(files[0])
+    again = R.read_card(seed0)
     assert again["key"] == good["key"] and again["metrics"] == good["metrics"]
     assert len(R.iter_card_files(results)) == 2
 
 
 def test_a_card_of_a_newer_schema_is_refused_naming_both_versions(two_cards, ckpt, capsys):
     results, files = two_cards
-    card = json.loads(files[0].read_text())
+    seed0 = next(f for f in files if json.loads(f.read_text())["seed"] == 0)
+    card = json.loads(seed0.read_text())
     card["schema_version"] = R.SCHEMA_VERSION + 1
-    files[0].write_text(json.dumps(card))
+    seed0.write_text(json.dumps(card))
     with pytest.raises(R.NewerSchemaError, match=f"version {R.SCHEMA_VERSION + 1} is newer .* reads \\({R.SCHEMA_VERSION}\\)"):
         benchmark("monodepth2", "clean", checkpoint=str(ckpt), limit=1, results=str(results), progress=False)
-    assert json.loads(files[0].read_text())["schema_version"] == R.SCHEMA_VERSION + 1  # not overwritten
+    assert json.loads(seed0.read_text())["schema_version"] == R.SCHEMA_VERSION + 1  # not overwritten
 
 
 # ------------------------------------------------------------------ one listing per run
