@@ -118,7 +118,7 @@ def leaderboard(df: pd.DataFrame, t: dict, clean: pd.Series, baseline_model: str
         if metric in eff:
             board[col] = eff.groupby("row")[metric].mean()
     if {"params_depth", "params_pose"} <= set(eff.columns):
-        board["params (M)"] = eff.groupby("row")[["params_depth", "params_pose"]].sum(axis=1, min_count=1) / 1e6
+        board["params (M)"] = eff.groupby("row")[["params_depth", "params_pose"]].mean().sum(axis=1, min_count=1) / 1e6
     flagged = df[df["flags"].fillna("") != ""].groupby("row")["flags"].count()
     board["flagged cards"] = flagged.reindex(board.index).fillna(0).astype(int)
     board = board.dropna(axis=1, how="all")

@@ -14,12 +14,12 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium installed 
 EVIL = "<script>document.title='pwned'</script>evil"
 
 
-def write(results, model, name, level, rmse, kind="corruption"):
+def write(results, model, name, level, rmse, kind="corruption", metrics=None):
     R.write_card(R.make_card(
         model={"name": model, "checkpoint_sha256": "abcdef0123", "weights": "checkpoint"},
         dataset={"name": "synthetic@v1@96x320", "split": "test", "kind": "synthetic", "size": [96, 320]},
         perturbation={"kind": kind, "name": name, "level": level}, protocol={"name": "kitti_eigen", "version": "1"},
-        seed=0, metrics={"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 20}, n_images=4,
+        seed=0, metrics=metrics or {"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 20}, n_images=4,
         suite={"name": "all", "version": "3"}), results)
 
 
@@ -35,6 +35,8 @@ def page(tmp_path_factory):
         write(root / "r", model, "clean", None, base, "clean")
         for i, n in enumerate(NAMES):
             write(root / "r", model, n, 5.0, base + 1 + 0.1 * i)
+    write(root / "r", "alpha", "efficiency", None, None, "efficiency",
+          {"fps_depth_b1": 42.0, "params_depth": 2e6, "params_pose": 1e6, "j_per_frame_depth": None})
     render_report(str(root / "r"), str(root / "out"))
     return root / "out" / "index.html"
 
@@ -53,6 +55,7 @@ def test_rows_render_and_card_text_stays_inert(page):
     assert "&lt;script&gt;document.title='pwned'&lt;/script&gt;evil" in dom  # shown as text ...
     assert "<title>robustbench-sfm leaderboard</title>" in dom and "pwned</title>" not in dom  # ... never run
     assert "Reported by the papers, not reproduced here" in dom
+    assert '<td data-v="42">42.000</td>' in dom and '<td data-v="3">3.000</td>' in dom  # fps, params (M)
 
 
 def test_sorting_by_a_column_changes_the_order(page):

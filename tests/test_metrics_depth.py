@@ -144,6 +144,10 @@ def test_resize_depth_modes():
     # on inverse depth: 1/(mean of 1 and 0.25) at the middle
     out = resize_depth(d, (1, 3), "disp_bilinear")
     assert out.shape == (1, 1, 1, 3)
+    # 2 -> 4 columns, half-pixel centres: disparities 1, 0.8125, 0.4375, 0.25, then inverted
+    assert resize_depth(d, (1, 4), "disp_bilinear")[0, 0, 0].tolist() == pytest.approx(
+        [1.0, 1 / 0.8125, 1 / 0.4375, 4.0])
+    assert resize_depth(d, (1, 4), "nearest")[0, 0, 0].tolist() == [1.0, 1.0, 4.0, 4.0]
     ac = resize_depth(d, (1, 3), "depth_bilinear_ac")
     assert ac[0, 0, 0].tolist() == pytest.approx([1.0, 2.5, 4.0])
     assert resize_depth(np.ones((2, 2)), (4, 4)).shape == (4, 4)
