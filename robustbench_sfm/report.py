@@ -59,7 +59,8 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
         t.insert(0, "clean", clean.reindex(t.index))
         complete = t[list(CORRUPTIONS)].notna().all(axis=1) if set(CORRUPTIONS) <= set(t.columns) else pd.Series(False, t.index)
         t["mean-15"] = t[[c for c in CORRUPTIONS if c in t.columns]].mean(axis=1).where(complete)
-        out["corruptions"] = t
+        if t.drop(columns=["clean", "mean-15"]).notna().any().any():  # a split without depth GT has no RMSE
+            out["corruptions"] = t
     for name in ("pgd", "pgd_gt"):
         t = _pivot(df, name, metric)
         if t is not None:
@@ -122,7 +123,9 @@ def leaderboard(df: pd.DataFrame, t: dict, clean: pd.Series, baseline_model: str
     flagged = df[df["flags"].fillna("") != ""].groupby("row")["flags"].count()
     board["flagged cards"] = flagged.reindex(board.index).fillna(0).astype(int)
     board = board.dropna(axis=1, how="all")
-    key = "µRMSE natural" if "µRMSE natural" in board and board["µRMSE natural"].notna().any() else "clean RMSE"
+    # rank by depth robustness, else clean depth, else (pose-only splits) pose robustness
+    key = next((k for k in ("µRMSE natural", "clean RMSE", "t_err natural", "t_err clean")
+                if k in board and board[k].notna().any()), "clean RMSE")
     board = board.sort_values(key, na_position="last") if key in board else board
     ranked = board[key].notna() if key in board else pd.Series(False, board.index)
     board.insert(0, "rank", [str(i) for i in range(1, int(ranked.sum()) + 1)] + ["–"] * int((~ranked).sum()))
@@ -299,7 +302,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         figs = _figures(t, part, [c for c in cards if c["key"] in keys], Path(results), out_dir, safe, title)
         written += [p for _, paths in figs for p in paths]
         md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`.", ""]
-        for name, table in t.items():
+        for name, table in sorted(t.items(), key=lambda kv: kv[0] != "leaderboard"):
             stem = out_dir / f"{name}_{safe}"
             flat = table.copy()
             flat.columns = [_col(c) for c in flat.columns]
