@@ -287,8 +287,9 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: Optional[str] = Non
             findings.append(Finding(verdict(r, a["value"], now), what, a["aggregate"], a["value"], now, r.tolerance))
         elif used:
             findings.append(Finding("missing", what, a["aggregate"], a["value"], note="incomplete: some of its cards are missing"))
+    known = used | {e["key"] for e in entries}
     for c in current:
-        if c["key"] not in used and c["key"] not in {e["key"] for e in entries}:
+        if c["key"] not in known:
             findings.append(Finding("new", _what(c), note="no baseline entry"))
     return findings
 
