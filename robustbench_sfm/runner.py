@@ -179,9 +179,10 @@ def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> to
 
 
 def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
-                  protocol, seed: int, checks: dict, tally: EffectTally) -> tuple[torch.Tensor, dict]:
-    """The attacked batch; adds this batch's effect measurements to `tally`
-    and, on the card's first batch, the sanity checks to `checks`."""
+                  protocol, seed: int, checks: dict, tally: EffectTally) -> tuple[torch.Tensor, dict, torch.Tensor]:
+    """The attacked batch, its PGD record and the depth predicted from it;
+    adds this batch's effect measurements to `tally` and, on the card's first
+    batch, the sanity checks to `checks`."""
     x = batch.images.to(device)
     loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
     adv, record = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
@@ -207,7 +208,7 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
         tally.rmse_clean += score_depth(preds["clean"], batch.samples, protocol)[:, rmse].tolist()
         tally.rmse_attacked += score_depth(preds["adv"], batch.samples, protocol)[:, rmse].tolist()
         tally.rmse_noise += score_depth(preds["noise"], batch.samples, protocol)[:, rmse].tolist()
-    return adv.cpu(), record.as_dict()
+    return adv.cpu(), record.as_dict(), preds["adv"]
 
 
 def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
@@ -275,14 +276,12 @@ def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, 
     for start in range(0, len(indices), batch_size):
         chunk = []  # (sample, perturbed, clean) of this chunk, put back in dataset order for the trajectory
         for batch in load_batch(dataset, indices[start : start + batch_size], model.input_size):
-            if p.kind == "clean":
-                x = batch.images
-            elif p.kind == "corruption":
-                x = corrupt_images(batch, p, seed, workers)
-            else:
-                x, rec = attack_images(model, batch, p, device, loss_config, protocol, seed, checks, tally)
+            if p.kind == "attack":
+                x, rec, preds = attack_images(model, batch, p, device, loss_config, protocol, seed, checks, tally)
                 iterations.append(rec["iterations"])
-            preds = predict_depth(model, x)
+            else:
+                x = batch.images if p.kind == "clean" else corrupt_images(batch, p, seed, workers)
+                preds = predict_depth(model, x)
             if not preview:  # the first images of the card, for the report's qualitative panels
                 k = min(PREVIEW_IMAGES, len(x))
                 preview["inputs"] = (x[:k].permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
