@@ -28,7 +28,7 @@ from corruptions import NAMES as CORRUPTIONS
 from . import figures
 from .aggregates import robustness_table
 from .results import flatten_card, load_cards_list
-from .suites import FLIP_EPSILONS, PGD_EPSILONS
+from .suites import FLIP_EPSILONS
 
 METRIC = "rmse"
 LOWER_IS_BETTER = {"mce_15": True, "mrr_15": False, "a1": False}

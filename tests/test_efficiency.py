@@ -2,7 +2,6 @@
 positive and finite, energy null with a reason where no counter exists."""
 import math
 
-import pytest
 import torch
 
 import robustbench_sfm as rb

@@ -1,7 +1,6 @@
 """`rbsfm report` renders from cards alone; `rbsfm check` fails on regressions."""
 import json
 
-import pandas as pd
 import pytest
 
 from corruptions import NAMES
