@@ -30,7 +30,7 @@ from robustbench_sfm.attack_losses import attack_loss
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.evaluation import predict_depth, protocol_of
 from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.runner import corrupt_images, load_batch
+from robustbench_sfm.measure import corrupt_images, load_batch
 from robustbench_sfm.suites import get_suite
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 

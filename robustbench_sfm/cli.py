@@ -1,12 +1,12 @@
-"""`rbsfm` command line. Exit codes: 0 ok, 1 regression / failed check,
-2 usage or input error (bad name, file, key or value), 130 interrupted."""
+"""`rbsfm` command line. Exit codes: 0 ok, 1 regression / failed check / a
+job that could not finish, 2 usage or input error (bad name, file, key or value), 130 interrupted."""
 from __future__ import annotations
 
 import argparse
 import sys
 from typing import Callable, Optional, Sequence
 
-from .errors import InputError, NotAvailableError
+from .errors import InputError, JobFailedError
 
 EXIT_OK, EXIT_REGRESSION, EXIT_INPUT = 0, 1, 2
 
@@ -38,7 +38,37 @@ def _add_run(sub) -> None:
     p.add_argument("--alignment", default=None, choices=["scale", "7dof"],
                    help="trajectory alignment for t_err / r_err on sequence splits (default scale)")
     p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")
+    _add_executor_args(p)
     p.set_defaults(func=_cmd_run)
+
+
+def _add_executor_args(p, defaults: bool = True) -> None:
+    """Where the jobs (one per card) run. ``defaults``: False for a sweep,
+    whose file may set them (a flag given on the command line wins)."""
+    d = (lambda v: v) if defaults else (lambda v: None)
+    g = p.add_argument_group("where the jobs run")
+    g.add_argument("--executor", default=d("local"), choices=["local", "ray"],
+                   help="local (default: this machine) or ray (a Ray cluster; needs the [ray] extra)")
+    g.add_argument("--jobs", type=int, default=d(1),
+                   help="local: worker processes (one GPU each where several exist; default 1: in-process)")
+    g.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
+    g.add_argument("--address", default=None,
+                   help="ray: the cluster to join (auto, or HOST:PORT; default: start a local instance)")
+    g.add_argument("--gpus-per-job", type=float, default=d(0.0), help="ray: GPUs each job requests (e.g. 1 or 0.5)")
+    g.add_argument("--cpus-per-job", type=float, default=d(1.0), help="ray: CPUs each job requests (default 1)")
+    g.add_argument("--max-retries", type=int, default=d(3),
+                   help="ray: times a job is re-run after its worker or node died (default 3)")
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="run a sweep file: models x datasets x suites x seeds",
+                       description="Run every card of a sweep file (TOML; see `robustbench_sfm.sweep`), skipping "
+                                   "the cards that exist. --plan lists the jobs without running them.")
+    p.add_argument("file", help="the sweep file (.toml)")
+    p.add_argument("--plan", action="store_true", help="list the jobs and how many are done; run nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    _add_executor_args(p, defaults=False)
+    p.set_defaults(func=_cmd_sweep)
 
 
 def _add_report(sub) -> None:
@@ -133,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"rbsfm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for add in (_add_run, _add_report, _add_check, _add_export, _add_train, _add_listing):
+    for add in (_add_run, _add_sweep, _add_report, _add_check, _add_export, _add_train, _add_listing):
         add(sub)
     return parser
 
@@ -206,12 +236,67 @@ def _cmd_run(args) -> int:
     df = benchmark(args.model, suite, args.data, split=args.split, split_file=args.split_file,
                    checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
                    batch_size=args.batch_size, seed=args.seed, workers=args.workers,
-                   random_weights=args.random_weights, progress=not args.quiet, alignment=args.alignment)
+                   random_weights=args.random_weights, progress=not args.quiet, alignment=args.alignment,
+                   **_executor_kwargs(vars(args)))
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
                         "fps_depth_b1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
     print(f"{len(df)} cards in {args.results}/ (render them with `rbsfm report --results {args.results}`)")
+    return EXIT_OK
+
+
+def _executor_kwargs(opts: dict) -> dict:
+    """benchmark()'s executor keywords from the flags (or a sweep's merged
+    options), checked before anything is planned or trained."""
+    from .executors import validate_executor
+
+    out = {"executor": opts.get("executor") or opts.get("kind") or "local",
+           "jobs": 1 if opts.get("jobs") is None else opts["jobs"], "threads": opts.get("threads")}
+    for k, default in (("address", None), ("gpus_per_job", 0.0), ("cpus_per_job", 1.0), ("max_retries", 3)):
+        out[k] = default if opts.get(k) is None else opts[k]
+    validate_executor(out["executor"], out["jobs"], out["address"], out["gpus_per_job"], out["cpus_per_job"])
+    return out
+
+
+def _cmd_sweep(args) -> int:
+    from .plan import plan_run
+    from .runner import run_plans
+    from .sweep import describe_pending, executor_options, read_sweep
+
+    sweep = read_sweep(args.file)
+    flags = {"kind": args.executor, "jobs": args.jobs, "threads": args.threads, "address": args.address,
+             "gpus_per_job": args.gpus_per_job, "cpus_per_job": args.cpus_per_job, "max_retries": args.max_retries}
+    opts = _executor_kwargs(executor_options(sweep, flags))
+    threads = opts.pop("threads")  # a property of the jobs (their setup), not of the executor
+    if threads is not None:
+        for run in sweep.runs:
+            run["threads"] = threads
+    if args.plan:
+        rows, total, done = [], 0, 0
+        for run in sweep.runs:
+            pending = describe_pending(run)
+            perts = [p.label for p in run["suite"].perturbations]
+            if pending:
+                statuses = [f"to run ({pending})"] * len(perts)
+            else:
+                plan = plan_run(**run, progress=False, plan_device="cpu")
+                statuses = ["done" if j.key in plan.done else "to run" for j in plan.jobs]
+            for label, status in zip(perts, statuses):
+                rows.append([run["model"], run["data"], run["split"] or "-", run["suite"].name, label,
+                             str(run["seed"]), status])
+            total += len(perts)
+            done += statuses.count("done")
+        print(_table(rows, ["model", "data", "split", "suite", "perturbation", "seed", "status"]))
+        print(f"{total} jobs in {len(sweep.runs)} runs: {done} done, {total - done} to run "
+              f"(results in {sweep.results}; executor {opts['executor']})")
+        return EXIT_OK
+    local = opts["executor"] == "local" and opts["jobs"] == 1
+    plans = [plan_run(**run, progress=not args.quiet, plan_device=None if local else "cpu") for run in sweep.runs]
+    frames = run_plans(plans, progress=not args.quiet, **opts)
+    n = sum(len(f) for f in frames)
+    print(f"{n} cards of {len(plans)} runs in {sweep.results}/ "
+          f"(render them with `rbsfm report --results {sweep.results}`)")
     return EXIT_OK
 
 
@@ -285,6 +370,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except InputError as exc:
         print(f"rbsfm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except JobFailedError as exc:
+        print(f"rbsfm {args.command}: error: {exc}; finished cards are kept, run it again to resume",
+              file=sys.stderr)
+        return EXIT_REGRESSION
     except KeyboardInterrupt:
         print(f"rbsfm {args.command}: interrupted; finished cards are kept", file=sys.stderr)
         return 130

@@ -17,6 +17,11 @@ class NotAvailableError(InputError):
     """A feature that is part of the contract but cannot run in this setup."""
 
 
+class JobFailedError(RuntimeError):
+    """A job could not finish (its worker kept dying). The cards other jobs
+    wrote are kept: running the same command again resumes. CLI exit code 1."""
+
+
 def unknown_name(kind: str, name: str, valid: Iterable[str]) -> InputError:
     """An error for an unknown `kind` name with suggestions and the valid list."""
     valid = sorted(set(valid))

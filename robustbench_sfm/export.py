@@ -54,7 +54,7 @@ def export_corrupted(data: str, out: str, *, split: Optional[str] = None, limit:
                      severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, workers: int = 0,
                      names: Optional[list[str]] = None, progress: bool = True) -> dict:
     from .data.spec import default_split, open_dataset, parse_spec
-    from .runner import corrupt_images, load_batch
+    from .measure import corrupt_images, load_batch
 
     kind, _ = parse_spec(data)
     split = split or default_split(data)

@@ -1,0 +1,162 @@
+"""Where jobs run: `local` (this process, one after another), `processes`
+(`--jobs N` worker processes) or `ray` (a Ray cluster, local or remote).
+
+Every executor calls `job.run_job` and nothing else, so a card is the same
+whichever ran it; each job writes its own card atomically into the results
+folder, which must therefore be reachable from every worker (one machine, or
+a filesystem shared by the cluster's nodes). Results are reported through
+``on_result(job, result)`` as they finish, in completion order.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any, Callable, Optional, Sequence
+
+from .errors import InputError, JobFailedError
+from .job import run_job
+from .plan import Job
+
+EXECUTORS = ("local", "ray")
+
+RAY_INSTALL = "pip install 'robustbench-sfm[ray]'"
+
+Work = Sequence[tuple[Job, Any]]  # (job, the adapter object of a run given one, else None)
+OnResult = Callable[[Job, dict], None]
+
+
+def execute(work: Work, executor: str = "local", *, jobs: int = 1, on_result: Optional[OnResult] = None,
+            progress: bool = True, address: Optional[str] = None, gpus_per_job: float = 0.0,
+            cpus_per_job: float = 1.0, max_retries: int = 3) -> None:
+    """Run every job of ``work`` on ``executor`` ('local' with ``jobs`` > 1
+    means that many worker processes)."""
+    on_result = on_result or (lambda job, result: None)
+    validate_executor(executor, jobs, address, gpus_per_job, cpus_per_job)
+    if executor == "ray":
+        return run_on_ray(work, on_result, address=address, gpus_per_job=gpus_per_job,
+                          cpus_per_job=cpus_per_job, max_retries=max_retries)
+    if jobs == 1:
+        for job, model in work:
+            on_result(job, run_job(job, model, progress))
+        return None
+    return run_in_processes(work, on_result, jobs)
+
+
+def validate_executor(executor: str, jobs: int = 1, address: Optional[str] = None, gpus_per_job: float = 0.0,
+                      cpus_per_job: float = 1.0) -> None:
+    """Refuse impossible settings before anything is planned or trained."""
+    if executor not in EXECUTORS:
+        raise InputError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"--jobs {jobs}: need at least 1")
+    if executor == "ray":
+        if jobs != 1:
+            raise InputError("--jobs is for the local executor; Ray places jobs by --cpus-per-job / --gpus-per-job")
+        if gpus_per_job < 0 or cpus_per_job < 0:
+            raise InputError(f"--gpus-per-job {gpus_per_job} / --cpus-per-job {cpus_per_job}: must not be negative")
+        import_ray()
+    else:
+        for flag, value, default in (("--address", address, None), ("--gpus-per-job", gpus_per_job, 0.0),
+                                     ("--cpus-per-job", cpus_per_job, 1.0)):
+            if value != default:
+                raise InputError(f"{flag} needs --executor ray")
+
+
+# ----------------------------------------------------------------- worker processes
+def _init_worker(devices, threads: int) -> None:
+    """Runs first in each worker process: one GPU each (before torch touches
+    CUDA), and a share of the cores."""
+    device = devices.get()
+    if device is not None:
+        os.environ["CUDA_VISIBLE_DEVICES"] = str(device)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
+    """N spawned worker processes (spawn, not fork: a forked torch with
+    running threads can deadlock). Where several GPUs exist each worker sees
+    one of them, round robin."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+
+    if any(model is not None for _, model in work):
+        raise InputError("--jobs N needs a registered model name (or package.module:factory): "
+                         "an adapter object cannot be sent to worker processes; use jobs=1")
+    ctx = mp.get_context("spawn")
+    devices = ctx.Queue()
+    gpus = 0
+    if any(job.setup.device.startswith("cuda") for job, _ in work):
+        import torch
+
+        gpus = torch.cuda.device_count()
+    for i in range(n):
+        devices.put(i % gpus if gpus else None)
+    threads = max(1, (os.cpu_count() or 1) // n)
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
+                             initargs=(devices, threads)) as pool:
+        futures = {pool.submit(run_job, job): job for job, _ in work}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_EXCEPTION)
+            for f in finished:
+                if f.exception() is not None:
+                    for other in pending:
+                        other.cancel()
+                    raise f.exception()
+                on_result(futures[f], f.result())
+
+
+# ----------------------------------------------------------------- Ray
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise InputError(f"--executor ray needs Ray, which is an optional extra: {RAY_INSTALL}") from None
+    return ray
+
+
+def _cancel(ray, pending) -> None:
+    for ref in pending:
+        ray.cancel(ref)
+
+
+def _ray_job(job: Job) -> dict:
+    return run_job(job)
+
+
+def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_per_job: float,
+               cpus_per_job: float, max_retries: int) -> None:
+    """One Ray task per job with its resource request. ``max_retries``: a task
+    whose worker or node dies is run again (a job is idempotent: it finds a
+    card written just before the crash). Connects to ``address`` ('auto': the
+    running cluster), or to the instance this process already started, or
+    starts a local one (and stops it afterwards)."""
+    ray = import_ray()
+    if any(model is not None for _, model in work):
+        raise InputError("--executor ray needs a registered model name (or package.module:factory): "
+                         "an adapter object cannot be sent to Ray workers")
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=True)
+    try:
+        task = ray.remote(_ray_job).options(num_cpus=cpus_per_job, num_gpus=gpus_per_job,
+                                            max_retries=max_retries)
+        pending = {task.remote(job): job for job, _ in work}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                job = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except InputError:
+                    _cancel(ray, pending)
+                    raise
+                except ray.exceptions.RayError as exc:
+                    _cancel(ray, pending)
+                    raise JobFailedError(f"job {job.label} of {job.setup.model} failed on Ray after "
+                                         f"{max_retries} retries: {type(exc).__name__}: {exc}") from exc
+                on_result(job, result)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,281 @@
+"""Planning a run: (model, suite, data, options) -> jobs, one per card.
+
+A `Job` is a plain, picklable description of one card: the run's `RunSetup`
+(model name, resolved checkpoint, data, options), the suite and the
+perturbation. It holds no tensors and no open files, so it can cross a
+process or a Ray node; `prepare(setup)` rebuilds the expensive shared parts
+(adapter, dataset, card identity) where the job runs, once per process.
+
+`plan_run` resolves the weights in the calling process (a missing demo
+checkpoint is trained here, once, before any job is submitted), computes
+every card's identity and marks the cards the results folder already holds.
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Optional
+
+import torch
+
+from .adapter import ModelAdapter, as_adapter
+from .errors import InputError
+from .evaluation import protocol_of
+from .losses import LossConfig
+from .results import ResultsStore, make_card
+from .suites import Perturbation, Suite, get_suite
+from .trajectory import has_trajectories
+
+HARNESS_VERSION = "1"
+DEMO_CHECKPOINT = "demo"  # --checkpoint demo: the synthetic-trained demo checkpoint, on any data
+
+
+# ----------------------------------------------------------------- resolving
+def uses_demo_checkpoint(spec, checkpoint: Optional[str], data_kind: str, random_weights: bool) -> bool:
+    """Whether a model (its registry spec) runs on its demo checkpoint: when
+    asked for by name, or by default for a bundled model on synthetic data."""
+    return checkpoint == DEMO_CHECKPOINT or (checkpoint is None and spec.source == "bundled"
+                                             and data_kind == "synthetic" and not random_weights)
+
+
+def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str, progress: bool,
+                  random_weights: bool = False) -> tuple[ModelAdapter, str]:
+    """An adapter from a name or an object, and where its weights come from:
+    'checkpoint' (a file the user named), 'demo' (the cached demo checkpoint:
+    the default on synthetic, `--checkpoint demo` elsewhere), 'random'
+    (a bundled model with --random-weights) or 'plugin' (a plugin's own).
+
+    A bundled model on real data needs its weights named: without them its
+    numbers would come from random initialisation, so that is an input error."""
+    weights = "checkpoint"
+    if isinstance(model, str):
+        from .registry import create_model, get_spec
+
+        spec = get_spec(model)
+        bundled = spec.source == "bundled"
+        if random_weights and checkpoint is not None:
+            raise InputError("--random-weights and --checkpoint exclude each other")
+        if uses_demo_checkpoint(spec, checkpoint, data_kind, random_weights):
+            if not bundled:
+                raise InputError(f"--checkpoint demo: {spec.name} is not a bundled model, it has no demo checkpoint")
+            from .training.demo_zoo import demo_checkpoint
+
+            checkpoint, weights = str(demo_checkpoint(spec.name, progress=progress)), "demo"
+        elif checkpoint is None and bundled and not random_weights:
+            raise InputError(
+                f"{spec.name} is a bundled model and no --checkpoint was given: on {data_kind} data its weights "
+                f"would be random. Pass --checkpoint PATH (a release or your own training), --checkpoint demo "
+                f"(the checkpoint trained on the synthetic world), or --random-weights for a smoke test")
+        elif checkpoint is None:
+            weights = "random" if bundled else "plugin"
+        adapter = create_model(model, checkpoint=checkpoint)
+    else:
+        adapter = as_adapter(model)
+        weights = "checkpoint" if checkpoint is not None else "plugin"
+    if checkpoint is not None and getattr(adapter, "checkpoint_sha256", None) is None:
+        from pathlib import Path
+
+        from .models.checkpoints import file_sha256, paths_sha256
+
+        p = Path(checkpoint)
+        adapter.checkpoint_sha256 = paths_sha256(sorted(p.iterdir())) if p.is_dir() else file_sha256(p)
+        adapter.checkpoint_path = str(p)
+    return adapter.to(device).eval(), weights
+
+
+def dataset_identity(dataset, data: str, split: str, split_file: Optional[str]) -> dict:
+    """What the card says about the data, and the key string that separates
+    different data under the same name (generator version, split file)."""
+    kind = data.partition(":")[0]
+    ident = {"name": kind, "split": split, "spec": data}
+    key = kind
+    if hasattr(dataset, "version"):
+        ident["version"] = dataset.version()
+        ident["size"] = list(dataset.size)
+        key += f"@{ident['version']}@{dataset.size[0]}x{dataset.size[1]}"
+    if split_file:
+        with open(split_file, "rb") as f:
+            ident["split_file_sha256"] = hashlib.sha256(f.read()).hexdigest()
+        key += "@" + ident["split_file_sha256"][:12]
+    ident["key"] = key
+    return ident
+
+
+
+# ----------------------------------------------------------------- what a job carries
+@dataclass(frozen=True)
+class RunSetup:
+    """Everything a worker needs to rebuild a run's shared parts. After
+    planning, ``checkpoint`` is a real path (never 'demo') and ``weights``
+    says where it came from."""
+
+    model: str
+    data: str = "synthetic"
+    split: Optional[str] = None
+    split_file: Optional[str] = None
+    checkpoint: Optional[str] = None
+    weights: Optional[str] = None  # demo | checkpoint | random | plugin (set by planning)
+    random_weights: bool = False
+    limit: Optional[int] = None
+    protocol: Optional[str] = None
+    batch_size: int = 4
+    seed: int = 0
+    workers: int = 0
+    alignment: Optional[str] = None
+    device: str = "cpu"
+    results: str = "results"
+    threads: Optional[int] = None  # torch threads per job (None: leave the process default)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One card to measure."""
+
+    setup: RunSetup
+    suite: tuple[str, str]  # (name, version)
+    perturbation: dict  # Perturbation.as_card()
+    key: str  # the card's key: a finished job is a card with this key
+    index: int  # position in its suite (for progress lines)
+    of: int  # the suite's size
+
+    @property
+    def label(self) -> str:
+        return self.as_perturbation().label
+
+    def as_perturbation(self) -> Perturbation:
+        p = self.perturbation
+        return Perturbation(p["kind"], p["name"], p["level"], dict(p["params"]))
+
+    def as_dict(self) -> dict:
+        return {"key": self.key, "suite": list(self.suite), "perturbation": self.perturbation,
+                "setup": asdict(self.setup)}
+
+
+@dataclass
+class Context:
+    """A run's shared parts in one process: the model, the data, the card identity."""
+
+    setup: RunSetup
+    adapter: ModelAdapter
+    weights: str
+    dataset: Any
+    proto: Any
+    indices: list[int]
+    trajectory: Optional[str]
+    ident: dict
+    model_card: dict
+    loss_config: LossConfig = field(default_factory=LossConfig)
+
+    def protocol_card(self, suite: tuple[str, str]) -> dict:
+        proto = self.proto
+        return {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite[1]};"
+                f"harness:{HARNESS_VERSION}" + (f";pose:{self.trajectory}" if self.trajectory else ""),
+                "params": proto.metric_kwargs(), "resize": proto.resize}
+
+    def stub(self, suite: tuple[str, str], p: Perturbation) -> dict:
+        """The card without outcomes: what identifies it (its key)."""
+        return make_card(model=self.model_card, dataset={"name": self.ident["key"], "split": self.setup.split},
+                         perturbation=p.as_card(), protocol=self.protocol_card(suite), seed=self.setup.seed,
+                         metrics={}, n_images=0)
+
+
+_CONTEXTS: "OrderedDict[tuple, Context]" = OrderedDict()
+_KEEP = 2  # contexts kept per process: a worker usually runs many cards of one or two models
+
+
+def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Context:
+    """The run's shared parts, built once per process (``model``: an adapter
+    object used instead of ``setup.model``; only the local executor has one)."""
+    from .data.spec import open_dataset, parse_spec
+
+    cache_key = (setup, id(model) if model is not None else None)
+    if cache_key in _CONTEXTS:
+        _CONTEXTS.move_to_end(cache_key)
+        return _CONTEXTS[cache_key]
+    kind, _ = parse_spec(setup.data)
+    if setup.device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
+    adapter, weights = resolve_model(model if model is not None else setup.model, setup.checkpoint, kind,
+                                     setup.device, progress, setup.random_weights)
+    weights = setup.weights or weights
+    kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
+    if setup.split_file:
+        kw["split_file"] = setup.split_file
+    dataset = open_dataset(setup.data, setup.split, **kw)
+    proto = protocol_of(dataset, setup.protocol)
+    n = len(dataset) if setup.limit is None else min(int(setup.limit), len(dataset))
+    if n == 0:
+        raise InputError(f"{setup.data} split {setup.split!r} has no samples")
+    trajectory = None
+    if has_trajectories(dataset, n) and "pose" in adapter.capabilities:
+        trajectory = setup.alignment or "scale"
+    elif setup.alignment is not None:
+        why = "the model has no pose" if "pose" not in adapter.capabilities else \
+            f"{setup.data} split {setup.split!r} has no consecutive frames with GT poses (try --split odom on synthetic)"
+        raise InputError(f"--alignment {setup.alignment}: pose metrics need a trajectory, but {why}")
+    model_card = {"name": adapter.name, "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
+                  "checkpoint": getattr(adapter, "checkpoint_path", None), "weights": weights,
+                  "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
+    mt_depth = adapter.config().get("depth", {}).get("type") == "mt"
+    ctx = Context(setup, adapter, weights, dataset, proto, list(range(n)), trajectory,
+                  dataset_identity(dataset, setup.data, setup.split, setup.split_file), model_card,
+                  LossConfig(upsample="nearest" if mt_depth else "bilinear"))
+    _CONTEXTS[cache_key] = ctx
+    while len(_CONTEXTS) > _KEEP:
+        _CONTEXTS.popitem(last=False)
+    return ctx
+
+
+# ----------------------------------------------------------------- plans
+@dataclass
+class Plan:
+    """The jobs of one (model, suite, data, seed) run, in suite order, and
+    which of them the results folder already holds."""
+
+    jobs: list[Job]
+    done: set[str]
+    stubs: list[dict]
+    model: Any = None  # the adapter object of a run given one (local executor only)
+    store: Optional[ResultsStore] = None  # the results folder, listed once per run
+
+    @property
+    def todo(self) -> list[Job]:
+        return [j for j in self.jobs if j.key not in self.done]
+
+
+def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
+             split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
+             results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
+             protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
+             alignment: Optional[str] = None, threads: Optional[int] = None, store: Optional[ResultsStore] = None,
+             plan_device: Optional[str] = None) -> Plan:
+    """The jobs of running ``suite`` on ``model`` over ``data`` (arguments as
+    `benchmark`). Resolves the weights here (trains a missing demo
+    checkpoint once). ``plan_device``: where to build the model for planning
+    (default ``device``; a Ray driver without a GPU plans on 'cpu')."""
+    from .data.spec import default_split, parse_spec
+
+    suite = get_suite(suite) if isinstance(suite, str) else suite
+    parse_spec(data)
+    obj = None if isinstance(model, str) else model
+    setup = RunSetup(model=model if isinstance(model, str) else getattr(model, "name", "model"), data=data,
+                     split=split or default_split(data), split_file=split_file, checkpoint=checkpoint,
+                     random_weights=random_weights, limit=limit, protocol=protocol, batch_size=batch_size,
+                     seed=seed, workers=workers, alignment=alignment, device=device, results=str(results),
+                     threads=threads)
+    ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
+    # the jobs carry the resolved weights: a real path, and where it came from
+    setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights, random_weights=random_weights)
+    suite_card = (suite.name, suite.version)
+    store = store or ResultsStore(results)
+    jobs, stubs, done = [], [], set()
+    for i, p in enumerate(suite.perturbations, 1):
+        stub = ctx.stub(suite_card, p)
+        stubs.append(stub)
+        jobs.append(Job(setup, suite_card, p.as_card(), stub["key"], i, len(suite.perturbations)))
+        if store.lookup(stub) is not None:
+            done.add(stub["key"])
+    if (plan_device or device) == device:  # the local executor reuses this context under the jobs' setup
+        _CONTEXTS[(setup, id(obj) if obj is not None else None)] = replace(ctx, setup=setup)
+    return Plan(jobs, done, stubs, obj, store)
