@@ -1,0 +1,210 @@
+"""The CI gate's rules, in process: per-metric tolerances and directions at
+their boundaries, every finding kind and its exit code, baseline validation
+and the rendered verdict."""
+import json
+
+import pytest
+
+from robustbench_sfm import check as C
+from robustbench_sfm import results as R
+from robustbench_sfm.errors import InputError
+
+
+def card(model="m", level=None, metrics=None, sha="a" * 64, version="p:1;suite:1", weights="checkpoint",
+         name=None, seed=0):
+    kind = "clean" if level is None else "corruption"
+    return R.make_card(model={"name": model, "checkpoint_sha256": sha, "weights": weights},
+                       dataset={"name": "synthetic", "split": "test"},
+                       perturbation={"kind": kind, "name": name or ("clean" if level is None else "fog"), "level": level},
+                       protocol={"name": "p", "version": version}, seed=seed,
+                       metrics=metrics or {"abs_rel": 0.5, "rmse": 4.0, "a1": 0.5}, n_images=4,
+                       suite={"name": "s", "version": "1"})
+
+
+def statuses(findings):
+    return sorted((f.status, f.metric) for f in findings if f.status != "ok")
+
+
+# ----------------------------------------------------------------- rules
+def test_the_default_rule_of_each_metric_family():
+    assert C.METRICS["abs_rel"] == C.METRICS["rmse_log"] == C.MetricRule("lower", "rel", 0.02)
+    assert C.METRICS["a1"] == C.METRICS["a3"] == C.MetricRule("higher", "abs", 0.005)
+    assert C.METRICS["t_err"] == C.METRICS["ate_std"] == C.MetricRule("lower", "rel", 0.05)
+    assert C.METRICS["fx_err"] == C.MetricRule("closer_to_zero", "abs", 0.5)
+    assert C.METRICS["cy_abs_err"] == C.MetricRule("lower", "abs", 0.5)
+    assert C.METRICS["pgd_auc"] == C.METRICS["mu_rmse_flip_v"] == C.MetricRule("lower", "rel", 0.02)
+    assert C.METRICS["t_err_natural"] == C.METRICS["t_err"]
+    assert C.METRICS["mrr_15"] == C.MetricRule("higher", "abs", 0.5)
+    assert C.METRICS["mce_15"] == C.MetricRule("lower", "abs", 0.5)
+
+
+@pytest.mark.parametrize("rule, base, cur, expected", [
+    (C.MetricRule("lower", "rel", 0.25), 4.0, 5.0, "ok"),  # exactly at the margin: ok
+    (C.MetricRule("lower", "rel", 0.25), 4.0, 5.0001, "regression"),
+    (C.MetricRule("lower", "rel", 0.25), 4.0, 3.0, "ok"),
+    (C.MetricRule("lower", "rel", 0.25), 4.0, 2.9999, "improvement"),
+    (C.MetricRule("lower", "rel", 0.25), -4.0, -2.9, "regression"),  # the margin is relative to |base|
+    (C.MetricRule("higher", "abs", 0.25), 0.5, 0.25, "ok"),
+    (C.MetricRule("higher", "abs", 0.25), 0.5, 0.2499, "regression"),
+    (C.MetricRule("higher", "abs", 0.25), 0.5, 0.7501, "improvement"),
+    (C.MetricRule("higher", "abs", 0.0), 0.5, 0.5, "ok"),
+    (C.MetricRule("higher", "abs", 0.0), 0.5, 0.4999, "regression"),
+    (C.MetricRule("closer_to_zero", "abs", 0.5), -2.0, 2.0, "ok"),  # the sign does not matter
+    (C.MetricRule("closer_to_zero", "abs", 0.5), -2.0, -2.5001, "regression"),
+    (C.MetricRule("closer_to_zero", "abs", 0.5), 2.0, -1.4999, "improvement"),
+])
+def test_verdict_at_the_boundaries(rule, base, cur, expected):
+    assert C.verdict(rule, base, cur) == expected
+
+
+def test_tolerance_specs():
+    assert C.parse_tolerance(None) == {} and C.parse_tolerance("  ") == {}
+    everything = C.parse_tolerance("0.1")
+    assert set(everything) == set(C.METRICS) and set(everything.values()) == {0.1}
+    assert C.parse_tolerance(" rmse=0.5, a1 = 0.25") == {"rmse": 0.5, "a1": 0.25}
+    assert C.parse_tolerance("0") == {m: 0.0 for m in C.METRICS}
+    for bad, message in (("-1", "finite number >= 0"), ("inf", "finite number >= 0"), ("rmse", "METRIC=VALUE"),
+                         ("rmse=x", "not a number"), ("rmse=-1", "must be a finite number"),
+                         ("rmse=nan", "must be a finite number"), ("rmsee=1", "Did you mean 'rmse'")):
+        with pytest.raises(InputError, match=message):
+            C.parse_tolerance(bad)
+
+
+def test_command_line_tolerances_override_the_file_and_keep_the_direction():
+    r = C.rules({"rmse": 0.1, "a1": 0.2}, {"rmse": 0.3})
+    assert r["rmse"] == C.MetricRule("lower", "rel", 0.3) and r["a1"] == C.MetricRule("higher", "abs", 0.2)
+    assert r["abs_rel"] == C.METRICS["abs_rel"] and C.METRICS["rmse"].tolerance == 0.02  # defaults untouched
+
+
+# ----------------------------------------------------------------- comparison
+@pytest.fixture
+def base_cards():
+    return [card(), card(level=3.0, metrics={"abs_rel": 0.6, "rmse": 5.0, "a1": 0.4})]
+
+
+def test_same_cards_pass_and_worse_ones_fail(base_cards):
+    b = C.make_baseline(base_cards)
+    f = C.compare(b, base_cards)
+    assert statuses(f) == [] and C.exit_code(f) == C.EXIT_OK
+    assert sum(x.status == "ok" for x in f) == 6 + len(b["aggregates"])
+    worse = [card(metrics={"abs_rel": 0.5, "rmse": 4.2, "a1": 0.5}), base_cards[1]]
+    f = C.compare(b, worse)
+    assert ("regression", "rmse") in statuses(f) and C.exit_code(f) == C.EXIT_FAIL
+    reg = next(x for x in f if x.status == "regression" and x.metric == "rmse" and "clean" in x.what)
+    assert (reg.baseline, reg.current, reg.tolerance) == (4.0, 4.2, 0.02)
+    assert C.compare(b, worse, tolerance="rmse=0.06") and C.exit_code(C.compare(b, worse, tolerance="rmse=0.06")) == 0
+    better = [card(metrics={"abs_rel": 0.5, "rmse": 3.0, "a1": 0.5}), base_cards[1]]
+    f = C.compare(b, better)
+    assert ("improvement", "rmse") in statuses(f) and C.exit_code(f) == C.EXIT_OK
+
+
+def test_missing_cards_and_metrics_fail(base_cards):
+    b = C.make_baseline(base_cards)
+    f = C.compare(b, base_cards[:1])
+    missing = [x for x in f if x.status == "missing"]
+    assert missing and missing[0].note == "no result card" and C.exit_code(f) == C.EXIT_FAIL
+    f = C.compare(b, [card(metrics={"abs_rel": 0.5, "rmse": 4.0}), base_cards[1]])
+    gone = [x for x in f if x.status == "missing" and x.metric == "a1"]
+    assert gone and gone[0].note == "metric absent from the card" and gone[0].baseline == 0.5
+
+
+def test_other_protocol_versions_are_stale_and_other_checkpoints_changed(base_cards):
+    b = C.make_baseline(base_cards)
+    f = C.compare(b, [card(version="p:2;suite:1"), card(level=3.0, version="p:2;suite:1")])
+    assert {x.status for x in f} == {"stale"} and C.exit_code(f) == C.EXIT_STALE
+    assert "baseline protocol p:1;suite:1, cards have p:2;suite:1" in f[0].note
+    retrained = [card(sha="b" * 64), card(level=3.0, sha="b" * 64, metrics={"abs_rel": 0.6, "rmse": 5.0, "a1": 0.4})]
+    f = C.compare(b, retrained)
+    assert {x.status for x in f} == {"checkpoint_changed", "new"} and C.exit_code(f) == C.EXIT_FAIL
+    assert [x.status for x in f].count("new") == 2  # the retrained cards have no entry of their own
+    assert "aaaaaaaaaaaa" in f[0].note and "bbbbbbbbbbbb" in f[0].note
+    f = C.compare(b, retrained, match="model")
+    assert statuses(f) == [] and C.exit_code(f) == C.EXIT_OK
+    assert C.exit_code([C.Finding("stale", "x"), C.Finding("regression", "y")]) == C.EXIT_FAIL
+
+
+def test_random_weights_never_enter_a_baseline_or_a_comparison(base_cards):
+    rnd = card(model="r", weights="random")
+    b = C.make_baseline(base_cards + [rnd])
+    assert [e["model"] for e in b["entries"]] == ["m", "m"]
+    assert b["excluded"] == [{"key": rnd["key"], "model": "r", "perturbation": "clean", "level": None,
+                              "reason": "random weights (--random-weights)"}]
+    f = C.compare(b, base_cards + [rnd, card(model="new")])
+    assert [x.what for x in f if x.status == "new"] == ["new synthetic/test clean"]
+
+
+def test_nothing_matching_is_an_input_error(base_cards):
+    b = C.make_baseline(base_cards)
+    with pytest.raises(InputError, match="none of the 2 entries of baseline <baseline> match"):
+        C.compare(b, [card(model="other")])
+    with pytest.raises(InputError, match="--match"):
+        C.compare(b, base_cards, match="loose")
+
+
+def test_incomplete_runs_report_their_aggregates_missing():
+    from corruptions import NAMES
+
+    cards = [card()] + [card(level=5.0, name=n, metrics={"abs_rel": 0.6, "rmse": 5.0, "a1": 0.4}) for n in NAMES]
+    b = C.make_baseline(cards)
+    assert b["aggregates"], "the corruption cards give aggregate scores"
+    f = C.compare(b, cards[:-1])
+    agg = [x for x in f if x.status == "missing" and x.note.startswith("incomplete")]
+    assert agg and {x.metric for x in agg} <= {a["aggregate"] for a in b["aggregates"]}
+
+
+# ----------------------------------------------------------------- baseline files
+def test_baseline_files_are_validated(tmp_path, base_cards):
+    good = C.make_baseline(base_cards)
+    path = C.write_baseline(tmp_path / "b.json", good)
+    assert C.read_baseline(path)["entries"] == json.loads(json.dumps(good["entries"]))
+    cases = {
+        "missing.json": (None, "does not exist"),
+        "bad.json": ("{", "cannot read baseline"),
+        "other.json": (json.dumps({"format": "x"}), "is not an rbsfm baseline"),
+        "schema.json": (json.dumps({**good, "schema_version": 2}), "schema version 2"),
+        "entry.json": (json.dumps({**good, "entries": [{"key": "k"}]}), "entry 0 lacks"),
+        "metric.json": (json.dumps({**good, "entries": [{**good["entries"][0], "metrics": {"zz": 1}}]}),
+                        "unknown metric\\(s\\) zz"),
+        "tol.json": (json.dumps({**good, "tolerances": {"zz": 1}}), "tolerance for unknown metric 'zz'"),
+    }
+    for name, (text, message) in cases.items():
+        if text is not None:
+            (tmp_path / name).write_text(text)
+        with pytest.raises(InputError, match=message):
+            C.read_baseline(tmp_path / name)
+
+
+def test_saving_needs_real_cards(tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        C.save_baseline(str(tmp_path / "none"), str(tmp_path / "b.json"))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no result cards"):
+        C.save_baseline(str(tmp_path / "empty"), str(tmp_path / "b.json"))
+    R.write_card(card(weights="random"), tmp_path / "rnd")
+    with pytest.raises(InputError, match="random weights"):
+        C.save_baseline(str(tmp_path / "rnd"), str(tmp_path / "b.json"))
+    R.write_card(card(), tmp_path / "ok")
+    b = C.save_baseline(str(tmp_path / "ok"), str(tmp_path / "b.json"), "rmse=0.5", keep_tolerances={"a1": 0.1})
+    assert b["tolerances"] == {"a1": 0.1, "rmse": 0.5} and (tmp_path / "b.json").exists()
+    code, findings = C.run_check(str(tmp_path / "b.json"), str(tmp_path / "ok"))
+    assert code == 0 and all(f.status == "ok" for f in findings)
+
+
+# ----------------------------------------------------------------- verdicts
+def test_rendered_verdicts(base_cards):
+    b = C.make_baseline(base_cards)
+    worse = [card(metrics={"abs_rel": 0.5, "rmse": 5.0, "a1": 0.25}), card(model="x|y")]
+    f = C.compare(b, worse)
+    text = C.render(f, "text")
+    assert text.splitlines()[0].split() == ["status", "card", "metric", "baseline", "current", "change",
+                                             "tolerance", "note"]
+    assert "+25.0%" in text and "-0.25" in text  # relative change for rmse, absolute for a1
+    assert text.splitlines()[-1].startswith("rbsfm check: ") and "2 regression" in text and "1 missing" in text
+    md = C.render(f, "md")
+    assert "x\\|y" in md and md.rstrip().endswith(text.splitlines()[-1].replace("rbsfm check", "**rbsfm check**"))
+    js = json.loads(C.render(f, "json"))
+    assert js["exit_code"] == 1 and js["counts"]["regression"] == 2 and js["counts"]["new"] == 1
+    assert [x["status"] for x in js["findings"]][:3] == ["regression", "regression", "missing"]
+    assert C.render([C.Finding("ok", "a")], "text") == "rbsfm check: 1 ok"
+    with pytest.raises(InputError, match="--format"):
+        C.render(f, "html")
