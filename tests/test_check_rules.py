@@ -208,3 +208,128 @@ def test_rendered_verdicts(base_cards):
     assert C.render([C.Finding("ok", "a")], "text") == "rbsfm check: 1 ok"
     with pytest.raises(InputError, match="--format"):
         C.render(f, "html")
+
+
+def test_every_finding_names_its_card_and_says_why(base_cards):
+    b = C.make_baseline(base_cards)
+    two_gone = [card(metrics={"rmse": 4.0}), base_cards[1]]  # abs_rel and a1 absent: two findings, not one
+    f = [x for x in C.compare(b, two_gone) if x.status == "missing"]
+    assert sorted(x.metric for x in f) == ["a1", "abs_rel"]
+    assert all(x.what == "m synthetic/test clean" and x.current is None for x in f)
+    stale = C.compare(b, [card(version="p:2;suite:1"), card(level=3.0, version="p:3;suite:1")])
+    assert [x.what for x in stale] == ["m synthetic/test clean", "m synthetic/test fog@3"]
+    assert stale[0].note == "baseline protocol p:1;suite:1, cards have p:2;suite:1"
+    both = C.compare(b, [card(version="p:2;suite:1"), card(version="p:3;suite:1"), base_cards[1]])
+    assert next(x for x in both if x.status == "stale").note.endswith("cards have p:2;suite:1, p:3;suite:1")
+    changed = C.compare(b, [card(sha="b" * 64), card(sha="c" * 64), base_cards[1]])
+    cc = next(x for x in changed if x.status == "checkpoint_changed")
+    assert cc.what == "m synthetic/test clean"
+    assert cc.note == ("baseline checkpoint aaaaaaaaaaaa, cards have bbbbbbbbbbbb, cccccccccccc "
+                       "(--match model compares a retrained checkpoint)")
+
+
+def test_aggregate_findings_carry_their_values():
+    from corruptions import NAMES
+
+    cards = [card()] + [card(level=5.0, name=n, metrics={"abs_rel": 0.6, "rmse": 5.0, "a1": 0.4}) for n in NAMES]
+    b = C.make_baseline(cards)
+    agg = {a["aggregate"]: a for a in b["aggregates"]}
+    assert "mu_rmse_natural" in agg and agg["mu_rmse_natural"]["value"] == 5.0
+    worse = cards[:1] + [card(level=5.0, name=n, metrics={"abs_rel": 0.6, "rmse": 6.0, "a1": 0.4}) for n in NAMES]
+    f = next(x for x in C.compare(b, worse) if x.metric == "mu_rmse_natural")
+    assert (f.status, f.what, f.baseline, f.current, f.tolerance) == (
+        "regression", "m synthetic/test mu_rmse_natural", 5.0, 6.0, 0.02)
+    gone = next(x for x in C.compare(b, cards[:-1]) if x.metric == "mu_rmse_natural")
+    assert (gone.status, gone.what, gone.baseline, gone.note) == (
+        "missing", "m synthetic/test mu_rmse_natural", 5.0, "incomplete: some of its cards are missing")
+
+
+def test_minimal_baselines_and_their_files(tmp_path, base_cards):
+    minimal = {"format": C.BASELINE_FORMAT, "schema_version": C.BASELINE_SCHEMA}
+    (tmp_path / "min.json").write_text(json.dumps(minimal))
+    assert C.read_baseline(tmp_path / "min.json") == minimal  # no entries, tolerances or aggregates: fine
+    assert [x.status for x in C.compare(minimal, base_cards)] == ["new", "new"]
+    good = C.make_baseline(base_cards)
+    no_metrics = {**good, "entries": [{**good["entries"][0], "metrics": [1]}]}
+    (tmp_path / "nm.json").write_text(json.dumps(no_metrics))
+    with pytest.raises(InputError, match="entry 0 lacks a metrics object"):
+        C.read_baseline(tmp_path / "nm.json")
+    # written where asked (folders made), sorted and indented so that a committed baseline diffs line by line
+    path = C.write_baseline(tmp_path / "ci" / "gate" / "b.json", good)
+    assert path.read_text() == json.dumps(good, indent=1, sort_keys=True) + "\n"
+    assert not list(path.parent.glob(".*.tmp"))
+
+
+def test_the_verdict_table_shows_every_number(base_cards):
+    b = C.make_baseline(base_cards)
+    f = C.compare(b, [card(metrics={"abs_rel": 0.5, "rmse": 5.0}), card(level=3.0, sha="b" * 64)])
+    text = C.render(f, "text")
+    row = next(line for line in text.splitlines() if line.startswith("regression")).split()
+    assert row == ["regression", "m", "synthetic/test", "clean", "rmse", "4", "5", "+25.0%", "0.02"]
+    absent = next(line for line in text.splitlines() if "metric absent" in line).split()
+    assert absent[:6] == ["missing", "m", "synthetic/test", "clean", "a1", "0.5"] and "XXXX" not in text
+    assert text.splitlines()[-1] == "rbsfm check: 1 ok, 1 regression, 1 missing, 1 checkpoint changed, 1 new"
+
+
+def test_what_a_baseline_entry_records(tmp_path):
+    from corruptions import NAMES
+
+    c = card(metrics={"abs_rel": 0.5, "rmse": 4.0, "a1": None, "seconds": 3.0})
+    e = C.make_baseline([c])["entries"][0]
+    assert (e["weights"], e["suite"], e["suite_version"], e["protocol_version"]) == ("checkpoint", "s", "1", "p:1;suite:1")
+    assert e["metrics"] == {"abs_rel": 0.5, "rmse": 4.0}  # only gated metrics, and no nulls
+    assert e["checkpoint_sha256"] == "a" * 64 and e["n_images"] == 4
+    bare = dict(card())
+    bare.pop("suite")
+    assert C._entry(bare)["suite"] is None and C._entry(bare)["suite_version"] is None
+    b = C.make_baseline([card(), card(level=3.0, weights="random")])
+    assert b["excluded"][0]["level"] == 3.0
+    assert __import__("re").fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d[+-]\d{4}", b["created"])
+    # a plugin model has no checkpoint hash: its aggregates still make a valid (NaN-free) baseline file
+    plugin = [card(sha=None)] + [card(level=5.0, name=n, sha=None) for n in NAMES]
+    pb = C.make_baseline(plugin)
+    assert pb["aggregates"] and all(a["checkpoint_sha256"] is None for a in pb["aggregates"])
+    C.write_baseline(tmp_path / "plugin.json", pb)
+    assert C.read_baseline(tmp_path / "plugin.json")["aggregates"] == pb["aggregates"]
+
+
+def test_tolerance_spec_errors_name_the_problem():
+    with pytest.raises(InputError, match="not a number: '=0.5'"):
+        C.parse_tolerance("rmse==0.5")
+    with pytest.raises(InputError, match="unknown metric 'rmsee'"):
+        C.parse_tolerance("rmsee=1")
+
+
+def test_no_match_names_the_baseline_file(tmp_path, base_cards):
+    C.write_baseline(tmp_path / "b.json", C.make_baseline(base_cards))
+    R.write_card(card(model="other"), tmp_path / "r")
+    with pytest.raises(InputError, match=f"entries of baseline {tmp_path / 'b.json'} match"):
+        C.run_check(str(tmp_path / "b.json"), str(tmp_path / "r"))
+    new = [x for x in C.compare(C.make_baseline(base_cards), base_cards + [card(model="n")]) if x.status == "new"]
+    assert new[0].note == "no baseline entry"
+
+
+def test_the_verdict_tables_to_the_character(base_cards):
+    b = C.make_baseline(base_cards)
+    f = C.compare(b, [card(metrics={"abs_rel": 0.5, "rmse": 5.0, "a1": 0.5}), base_cards[1], card(model="<b>")])
+    md = C.render(f, "md").splitlines()
+    assert md[0] == "| status | card | metric | baseline | current | change | tolerance | note |"
+    assert md[1] == "|---|---|---|---|---|---|---|---|"
+    assert md[2] == "| regression | m synthetic/test clean | rmse | 4 | 5 | +25.0% | 0.02 |  |"
+    assert md[3] == "| new | &lt;b&gt; synthetic/test clean |  |  |  |  |  | no baseline entry |"
+    assert md[4] == "" and md[5].startswith("**rbsfm check**: ")
+    assert C.render([C.Finding("ok", "a")], "md") == "**rbsfm check**: 1 ok"
+    text = C.render(f, "text").splitlines()
+    assert text[0] == "status      card                      metric  baseline  current  change  tolerance  note"
+    assert text[1] == "regression  m synthetic/test clean    rmse    4         5        +25.0%  0.02"
+    assert text[2] == "new         <b> synthetic/test clean" + " " * 48 + "no baseline entry"  # empty cells padded
+
+
+def test_defaults_text_verdict_and_the_results_folder(tmp_path, monkeypatch, base_cards):
+    f = C.compare(C.make_baseline(base_cards), base_cards[:1])
+    assert C.render(f) == C.render(f, "text")
+    monkeypatch.chdir(tmp_path)
+    for c in base_cards:
+        R.write_card(c, tmp_path / "results")  # ./results, where `rbsfm run` writes by default
+    C.write_baseline(tmp_path / "b.json", C.make_baseline(base_cards))
+    assert C.run_check("b.json")[0] == C.EXIT_OK

@@ -99,8 +99,8 @@ def test_projection_normalises_to_align_corners_coordinates():
     assert torch.allclose(grid[0, 1, 3], torch.tensor([2 * 3 / 5 - 1, 2 * 1 / 3 - 1]), atol=1e-5)
 
 
-def ramp(h, w, slope=0.01, offset=0.2):
-    x = torch.arange(w, dtype=torch.float32)
+def ramp(h, w, slope=0.01, offset=0.2, dtype=torch.float32):
+    x = torch.arange(w, dtype=dtype)
     return (offset + slope * x).expand(1, 3, h, w).clone()
 
 
@@ -160,7 +160,7 @@ def ref_photometric(a, b, alpha=0.85):
     return alpha * ref_ssim_loss(a, b).mean(1, keepdim=True) + (1 - alpha) * (a - b).abs().mean(1, keepdim=True)
 
 
-def ref_warp(src, depth, T, K):
+def ref_warp(src, depth, T, K, padding="border"):
     """Per-pixel projection written out: X = D K^-1 p, p' = K (R X + t), normalised for align_corners."""
     b, _, h, w = depth.shape
     ys, xs = torch.meshgrid(torch.arange(h, dtype=src.dtype), torch.arange(w, dtype=src.dtype), indexing="ij")
@@ -172,10 +172,10 @@ def ref_warp(src, depth, T, K):
         Z = depth[i, 0]
         P = torch.stack([X, Y, Z], 0).reshape(3, -1)
         Q = T[i, :3, :3] @ P + T[i, :3, 3:]
-        u = fx * Q[0] / (Q[2] + 1e-7) + cx
-        v = fy * Q[1] / (Q[2] + 1e-7) + cy
+        u = (fx * Q[0] + cx * Q[2]) / (Q[2] + 1e-7)  # the homogeneous K Q, divided by z + eps
+        v = (fy * Q[1] + cy * Q[2]) / (Q[2] + 1e-7)
         grid = torch.stack([u / (w - 1) * 2 - 1, v / (h - 1) * 2 - 1], -1).reshape(1, h, w, 2)
-        out.append(F.grid_sample(src[i : i + 1], grid.clamp(-2, 2), padding_mode="border", align_corners=True))
+        out.append(F.grid_sample(src[i : i + 1], grid.clamp(-2, 2), padding_mode=padding, align_corners=True))
     return torch.cat(out)
 
 
@@ -190,21 +190,29 @@ def ref_smoothness(disp, img):
     return torch.stack(out)
 
 
-def ref_appearance_loss(target, sources, disps, poses, K, automask=True, smooth=1e-3, upsample="bilinear"):
+def ref_appearance_loss(target, sources, disps, poses, K, automask=True, smooth=1e-3, upsample="bilinear",
+                        alpha=0.85, padding="border", noise=None):
+    """The loss and the share of scale-0 pixels won by an unwarped neighbour.
+    noise: a generator for the 1e-5 identity noise (drawn as the loss draws it)."""
     h, w = target.shape[-2:]
     offsets = sorted(sources)
-    total = 0
+    total, share = 0, None
+    ident = [ref_photometric(sources[o], target, alpha) for o in offsets] if automask else []
+    if ident and noise is not None:
+        n = torch.randn((target.shape[0], len(offsets), h, w), generator=noise, dtype=target.dtype) * 1e-5
+        ident = [e + n[:, i : i + 1] for i, e in enumerate(ident)]
     for s, disp in enumerate(disps):
         up = F.interpolate(disp, size=(h, w), mode=upsample, **({} if upsample == "nearest" else {"align_corners": False}))
         depth = 1 / (0.01 + (10 - 0.01) * up)
-        errs = [ref_photometric(ref_warp(sources[o], depth, poses[o], K), target) for o in offsets]
-        if automask:
-            errs += [ref_photometric(sources[o], target) for o in offsets]
-        best = torch.cat(errs, 1).min(1).values.mean(dim=(1, 2))
+        errs = [ref_photometric(ref_warp(sources[o], depth, poses[o], K, padding), target, alpha) for o in offsets]
+        stacked = torch.cat(errs + ident, 1)
+        best, idx = stacked.min(1)
+        if s == 0 and ident:
+            share = (idx >= len(errs)).float().mean().item()
         small = target if disp.shape[-2:] == (h, w) else F.interpolate(
             target, size=disp.shape[-2:], mode="bilinear", align_corners=False, antialias=True)
-        total = total + best + smooth / 2**s * ref_smoothness(disp, small)
-    return total / len(disps)
+        total = total + best.mean(dim=(1, 2)) + smooth / 2**s * ref_smoothness(disp, small)
+    return total / len(disps), share
 
 
 def loss_inputs(seed=0, b=2, h=12, w=20):
@@ -224,17 +232,34 @@ def loss_inputs(seed=0, b=2, h=12, w=20):
     return target, sources, disps, poses, K
 
 
-@pytest.mark.parametrize("automask, smooth, upsample", [
-    (True, 1e-3, "bilinear"), (False, 1e-3, "bilinear"), (True, 0.0, "nearest"), (False, 0.5, "nearest")])
-def test_appearance_loss_equals_the_formula_written_again(automask, smooth, upsample):
+@pytest.mark.parametrize("automask, smooth, upsample, alpha, padding", [
+    (True, 1e-3, "bilinear", 0.85, "border"), (False, 1e-3, "bilinear", 0.85, "border"),
+    (True, 0.0, "nearest", 0.85, "border"), (False, 0.5, "nearest", 0.85, "border"),
+    (True, 1e-3, "bilinear", 0.5, "zeros")])
+def test_appearance_loss_equals_the_formula_written_again(automask, smooth, upsample, alpha, padding):
     target, sources, disps, poses, K = loss_inputs()
-    cfg = L.LossConfig(automask=automask, smoothness_weight=smooth, upsample=upsample)
+    cfg = L.LossConfig(automask=automask, smoothness_weight=smooth, upsample=upsample, ssim_alpha=alpha,
+                       padding=padding)
     got, info = L.appearance_loss(target, sources, disps, poses, K, config=cfg)
-    want = ref_appearance_loss(target, sources, disps, poses, K, automask, smooth, upsample)
+    want, share = ref_appearance_loss(target, sources, disps, poses, K, automask, smooth, upsample, alpha, padding)
     assert got.shape == (2,)
     assert torch.allclose(got, want, rtol=1e-5, atol=1e-6), (got, want)
-    share = info["automasked_fraction"]
-    assert (share is None) == (not automask) and (share is None or 0.0 < share < 1.0)
+    assert info["automasked_fraction"] == share and (share is None or 0.0 < share < 1.0)
+
+
+def test_the_identity_noise_is_the_generators_draw_in_the_inputs_precision():
+    target, sources, disps, poses, K = (x.double() if torch.is_tensor(x) else
+                                        ({k: v.double() for k, v in x.items()} if isinstance(x, dict) else
+                                         [d.double() for d in x]) for x in loss_inputs(seed=6))
+    # neighbours close to the target: the unwarped (noised) errors win most pixels
+    g = torch.Generator().manual_seed(8)
+    sources = {o: (target + 0.01 * torch.rand(target.shape, generator=g, dtype=torch.float64)) for o in sources}
+    got, info = L.appearance_loss(target, sources, disps, poses, K, identity_noise=torch.Generator().manual_seed(7))
+    want, share = ref_appearance_loss(target, sources, disps, poses, K, noise=torch.Generator().manual_seed(7))
+    plain, _ = ref_appearance_loss(target, sources, disps, poses, K)
+    assert got.dtype == torch.float64 and share > 0.5
+    assert (got - want).abs().max() < 1e-12 < (got - plain).abs().max() / 1e4  # the noise is there, and is that draw
+    assert info["automasked_fraction"] == share
 
 
 def test_automasked_fraction_counts_pixels_where_a_neighbour_unwarped_wins():
@@ -253,9 +278,10 @@ def test_appearance_loss_from_metric_depths_uses_their_inverse():
     assert torch.allclose(a, b, rtol=1e-4)  # the same geometry (depths resized as inverse depth)
 
 
-def test_native_scales_score_each_scale_at_its_own_size():
+@pytest.mark.parametrize("automask, alpha", [(True, 0.85), (False, 0.85), (True, 0.4)])
+def test_native_scales_score_each_scale_at_its_own_size(automask, alpha):
     target, sources, disps, poses, K = loss_inputs(seed=2)
-    cfg = L.LossConfig(scales_at="native", smoothness_weight=0.0)
+    cfg = L.LossConfig(scales_at="native", smoothness_weight=0.0, automask=automask, ssim_alpha=alpha)
     got, _ = L.appearance_loss(target, sources, disps[:2], poses, K, config=cfg)
     down = lambda x, size: F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)  # noqa
     parts = []
@@ -265,8 +291,9 @@ def test_native_scales_score_each_scale_at_its_own_size():
         srcs = {o: down(v, size) if size != target.shape[-2:] else v for o, v in sources.items()}
         Ks = G.scale_intrinsics(K, size[1] / target.shape[-1], size[0] / target.shape[-2])
         depth = 1 / (0.01 + 9.99 * disp)
-        errs = [ref_photometric(ref_warp(srcs[o], depth, poses[o], Ks), t) for o in sorted(srcs)]
-        errs += [ref_photometric(srcs[o], t) for o in sorted(srcs)]
+        errs = [ref_photometric(ref_warp(srcs[o], depth, poses[o], Ks), t, alpha) for o in sorted(srcs)]
+        if automask:
+            errs += [ref_photometric(srcs[o], t, alpha) for o in sorted(srcs)]
         parts.append(torch.cat(errs, 1).min(1).values.mean(dim=(1, 2)))
     assert torch.allclose(got, sum(parts) / 2, rtol=1e-5, atol=1e-6)
 
@@ -285,6 +312,8 @@ def test_photometric_error_and_smoothness_equal_their_formulas():
     assert torch.allclose(L.photometric_error(a, b, alpha=0.3), ref_photometric(a, b, 0.3), atol=1e-6)
     disp = torch.rand(2, 1, 7, 9, generator=g)
     assert torch.allclose(L.smoothness(disp, a), ref_smoothness(disp, a), atol=1e-6)
+    d64, a64 = disp.double(), a.double()
+    assert (L.smoothness(d64, a64) - ref_smoothness(d64, a64)).abs().max() < 1e-14  # the 1e-7 of the normalisation
     # by hand: a disparity step between the last two columns under a flat image (two equal rows)
     d = torch.tensor([[[[1.0, 1.0, 3.0], [1.0, 1.0, 3.0]]]])
     # normalised d = (0.6, 0.6, 1.8) per row: |dx| = (0, 1.2) -> mean 0.6; |dy| = 0
@@ -301,3 +330,73 @@ def test_loss_inputs_are_checked():
         L.appearance_loss(target, {}, disps, poses, K)
     with pytest.raises(ValueError, match="exactly one"):
         L.appearance_loss(target, sources, disps, poses, K, depths=disps)
+
+
+# ----------------------------------------------------------------- float64, batches, 4x4 K, edge pixels
+def test_geometry_keeps_float64_and_any_batch_size():
+    rng = np.random.default_rng(7)
+    aa, t = rng.normal(size=(3, 1, 3)), rng.normal(size=(3, 1, 3))
+    M = G.transformation_from_parameters(torch.tensor(aa), torch.tensor(t))
+    assert M.dtype == torch.float64 and M.shape == (3, 4, 4)
+    ref = np.tile(np.eye(4), (3, 1, 1))
+    ref[:, :3, :3] = Rotation.from_rotvec(aa[:, 0]).as_matrix()
+    ref[:, :3, 3] = t[:, 0]
+    np.testing.assert_allclose(M.numpy(), ref, atol=1e-6)  # the 1e-7 of the axis normalisation
+    vec = torch.tensor(rng.normal(size=(3, 6)))
+    T = G.pose_vec2mat(vec)
+    assert T.dtype == torch.float64 and T.shape == (3, 4, 4)
+    np.testing.assert_allclose(T[:, :3, :3].numpy(), Rotation.from_euler("XYZ", vec[:, 3:].numpy()).as_matrix(),
+                               atol=1e-12)
+    K = G.intrinsics_from_predictions(torch.tensor(rng.uniform(0.5, 1, (3, 2))), torch.tensor(rng.uniform(-0.1, 0.1, (3, 2))),
+                                      height=10, width=30)
+    assert K.dtype == torch.float64 and K.shape == (3, 3, 3)
+    assert G.translation_matrix(torch.tensor([[1.0, 2, 3]], dtype=torch.float64)).dtype == torch.float64
+
+
+def test_warp_in_float64_is_exact_and_takes_a_4x4_K():
+    h, w, f, d, tx = 8, 40, 20.0, 4.0, 0.6
+    K = torch.tensor([[[f, 0, w / 2], [0, f, h / 2], [0, 0, 1]]], dtype=torch.float64).repeat(3, 1, 1)
+    T = torch.eye(4, dtype=torch.float64).repeat(3, 1, 1)
+    T[:, 0, 3] = tx
+    src = ramp(h, w, dtype=torch.float64).repeat(3, 1, 1, 1)
+    depth = torch.full((3, 1, h, w), d, dtype=torch.float64)
+    out, valid = G.warp(src, depth, T, K)
+    assert out.dtype == torch.float64 and valid.shape == (3, 1, h, w)
+    x = torch.arange(w, dtype=torch.float64)
+    u = (x * d + f * tx) / (d + 1e-7)  # the projection divides K (X + t) by z + 1e-7
+    inside = u <= w - 1
+    expected = 0.2 + 0.01 * u
+    assert (out[:, 0, 0, inside] - expected[inside]).abs().max() < 1e-12
+    K4 = G._as4(K)
+    assert K4.shape == (3, 4, 4) and K4.dtype == torch.float64 and torch.equal(G._as4(K4), K4)
+    out4, valid4 = G.warp(src, depth, T, K4)
+    assert torch.allclose(out4, out, atol=1e-12) and torch.equal(valid4, valid)
+
+
+def test_near_points_are_valid_and_undefined_ones_sample_the_border():
+    h, w = 4, 6
+    K = torch.tensor([[[4.0, 0, 2.5], [0, 4.0, 1.5], [0, 0, 1]]])
+    src = ramp(h, w)
+    depth = torch.full((1, 1, h, w), 0.5)  # half a metre: in front of the camera
+    _, valid = G.warp(src, depth, torch.eye(4).unsqueeze(0), K)
+    assert valid[..., 1:-1, 1:-1].all()
+    depth[0, 0, 2, 3] = float("nan")  # an undefined depth samples the border at +2 (bottom right), not the centre
+    out, valid = G.warp(src, depth, torch.eye(4).unsqueeze(0), K)
+    assert torch.allclose(out[0, :, 2, 3], src[0, :, -1, -1]) and not valid[0, 0, 2, 3]
+    T = torch.eye(4).unsqueeze(0)
+    T[0, 0, 3] = -1e20  # everything projects far to the left: the left border
+    out, valid = G.warp(src, torch.ones(1, 1, h, w), T, K)
+    assert torch.allclose(out, src[..., :1].expand_as(out)) and not valid.any()
+
+
+def test_axis_angle_to_the_last_digit():
+    vecs = np.array([[0.3, -0.2, 0.9], [1e-3, 2e-3, -1e-3]])
+    R = G.rot_from_axisangle(torch.tensor(vecs).unsqueeze(1))[:, :3, :3].numpy()
+    # Monodepth2 divides by |v| + 1e-7: written here with that epsilon, to 1e-12
+    ref = []
+    for v in vecs:
+        angle = np.linalg.norm(v)
+        k = v / (angle + 1e-7)
+        Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        ref.append(np.cos(angle) * np.eye(3) + np.sin(angle) * Kx + (1 - np.cos(angle)) * np.outer(k, k))
+    np.testing.assert_allclose(R, np.array(ref), atol=1e-12)
