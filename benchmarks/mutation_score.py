@@ -57,7 +57,7 @@ def main() -> int:
     ap.add_argument("modules", nargs="*", help=f"modules (default: all {len(MODULES)} configured)")
     ap.add_argument("--report-only", action="store_true", help="print the last run's table, run nothing")
     ap.add_argument("--survivors", action="store_true",
-                    help="re-test only the modules' surviving mutants (after adding tests)")
+                    help="re-test only the modules' surviving (and untested) mutants, after adding tests")
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 2)
     args = ap.parse_args()
     modules = args.modules or list(MODULES)
@@ -65,7 +65,7 @@ def main() -> int:
         # one torch thread per mutant process: forked OpenMP pools can hang, and the children run in parallel
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         if args.survivors:
-            targets = [n for n, st in results().items() if st == "survived" and module_of(n) in modules]
+            targets = [n for n, st in results().items() if st in ("survived", "no tests") and module_of(n) in modules]
             # mutmut maps tests to functions once (its stats); drop them so that new tests are seen
             (ROOT / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
         else:
