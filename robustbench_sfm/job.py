@@ -29,8 +29,6 @@ from .results import CardError, card_path, make_card, read_card, write_card
 
 def write_preview(card_file, arrays: dict) -> str:
     """`<card>.preview.npz` beside the card (compressed, atomic); returns its name."""
-    import os
-
     card_file.parent.mkdir(parents=True, exist_ok=True)
     target = card_file.with_name(card_file.name[: -len(".json")] + ".preview.npz")
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
@@ -104,7 +102,8 @@ def finished_card(job: Job, stub: dict) -> Optional[dict]:
 
 def run_job(job: Job, model: Any = None, progress: bool = False) -> dict:
     """Measure ``job``'s card and write it; returns {key, path, line, flags,
-    skipped}. ``model``: the adapter object of a run given one."""
+    skipped, pid} (plain data, for any executor). ``model``: the adapter
+    object of a run given one."""
     if job.setup.threads:
         torch.set_num_threads(int(job.setup.threads))
     ctx = prepare(job.setup, model, progress)
