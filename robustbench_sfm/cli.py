@@ -261,10 +261,17 @@ def _executor_kwargs(opts: dict) -> dict:
 
 def _cmd_sweep(args) -> int:
     from .plan import plan_run
+    from .results import ResultsStore
     from .runner import run_plans
     from .sweep import describe_pending, executor_options, read_sweep
 
     sweep = read_sweep(args.file)
+    stores: dict = {}
+
+    def store(run):  # one listing of each results folder for the whole sweep, not one per run
+        if run["results"] not in stores:
+            stores[run["results"]] = ResultsStore(run["results"])
+        return stores[run["results"]]
     flags = {"kind": args.executor, "jobs": args.jobs, "threads": args.threads, "address": args.address,
              "gpus_per_job": args.gpus_per_job, "cpus_per_job": args.cpus_per_job, "max_retries": args.max_retries}
     opts = _executor_kwargs(executor_options(sweep, flags))
@@ -280,7 +287,7 @@ def _cmd_sweep(args) -> int:
             if pending:
                 statuses = [f"to run ({pending})"] * len(perts)
             else:
-                plan = plan_run(**run, progress=False, plan_device="cpu")
+                plan = plan_run(**run, progress=False, plan_device="cpu", store=store(run))
                 statuses = ["done" if j.key in plan.done else "to run" for j in plan.jobs]
             for label, status in zip(perts, statuses):
                 rows.append([run["model"], run["data"], run["split"] or "-", run["suite"].name, label,
@@ -292,7 +299,8 @@ def _cmd_sweep(args) -> int:
               f"(results in {sweep.results}; executor {opts['executor']})")
         return EXIT_OK
     local = opts["executor"] == "local" and opts["jobs"] == 1
-    plans = [plan_run(**run, progress=not args.quiet, plan_device=None if local else "cpu") for run in sweep.runs]
+    plans = [plan_run(**run, progress=not args.quiet, plan_device=None if local else "cpu", store=store(run))
+             for run in sweep.runs]
     frames = run_plans(plans, progress=not args.quiet, **opts)
     n = sum(len(f) for f in frames)
     print(f"{n} cards of {len(plans)} runs in {sweep.results}/ "
