@@ -295,6 +295,16 @@ class ResultsStore:
                 self._damaged[key] = path
         return None
 
+    def drop_replaced_damaged(self) -> None:
+        """Delete the damaged copies (found under other names) of cards that
+        jobs have since written at their own path; `write` does this for the
+        cards it writes itself."""
+        for key, old in list(self._damaged.items()):
+            fresh = self.root.glob(f"**/*-{key}{CARD_SUFFIX}")
+            if any(p != old for p in fresh):
+                old.unlink(missing_ok=True)
+                del self._damaged[key]
+
     def write(self, card: dict) -> Path:
         path = write_card(card, self.root)
         old = self._damaged.pop(card["key"], None)

@@ -96,6 +96,8 @@ def run_plans(plans: list[Plan], *, executor: str = "local", jobs: int = 1, prog
     frames = []
     for plan in plans:
         store = plan.store or ResultsStore(plan.jobs[0].setup.results) if plan.jobs else None
+        if store is not None:
+            store.drop_replaced_damaged()  # a damaged copy under another name, now measured again
         cards = add_monotone_checks(store, plan.stubs) if store is not None else []
         warn_flags(cards)
         frames.append(pd.DataFrame([flatten_card(c) for c in cards]))

@@ -185,3 +185,18 @@ def test_sweep_paths_are_relative_to_the_file(tmp_path):
     assert run["data"] == f"kitti:{f.parent / 'data/kitti'}" and run["split_file"] == str(f.parent / "eigen.txt")
     pgd = [r["suite"] for r in sweep.runs if r["suite"].name == "pgd"][0]
     assert [p.level for p in pgd.perturbations if p.kind == "attack"] == [1.0, 4.0]
+
+
+def test_a_damaged_copy_under_another_name_is_replaced_not_kept(checkpoints, tmp_path):
+    kw = dict(checkpoint=checkpoints["monodepth2"], limit=1, results=str(tmp_path), progress=False)
+    benchmark("monodepth2", "clean", **kw)
+    (path,) = R.iter_card_files(tmp_path)
+    good = R.read_card(path)
+    copied = tmp_path / "elsewhere" / path.name
+    copied.parent.mkdir()
+    path.rename(copied)
+    copied.write_text("{")  # a truncated copy, the only one left
+    with pytest.warns(UserWarning, match="damaged card"):
+        benchmark("monodepth2", "clean", jobs=2, **kw)
+    assert R.iter_card_files(tmp_path) == [path]  # the damaged copy is gone, the card is back at its path
+    assert R.read_card(path)["metrics"] == pytest.approx(good["metrics"], rel=1e-6)  # (1 thread vs the default)
