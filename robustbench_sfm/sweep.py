@@ -152,11 +152,11 @@ def describe_pending(run: dict) -> Optional[str]:
     from .data.spec import parse_spec
     from .plan import uses_demo_checkpoint
     from .registry import get_spec
-    from .training.demo_zoo import demo_path
+    from .training.demo_zoo import demo_available
 
     spec = get_spec(run["model"])
     kind, _ = parse_spec(run["data"])
     if uses_demo_checkpoint(spec, run.get("checkpoint"), kind, run.get("random_weights", False)) \
-            and spec.source == "bundled" and not demo_path(spec.name).exists():
+            and spec.source == "bundled" and not demo_available(spec.name):
         return f"demo checkpoint of {spec.name} not trained yet"
     return None

@@ -45,9 +45,6 @@ def test_bundled_model_counts_follow_its_config():
 
 
 def test_efficiency_suite_writes_one_card_on_the_embedded_default(tmp_path):
-    from robustbench_sfm.training.demo_zoo import demo_path
-
-    rb.create_model("monodepth2").save(demo_path("monodepth2"))
     assert main(["run", "--model", "monodepth2", "--suite", "efficiency", "--results", str(tmp_path), "--quiet"]) == 0
     (card,) = R.load_cards_list(tmp_path)
     assert card["perturbation"]["kind"] == "efficiency" and card["efficiency"]["throughput_batch"] == 8

@@ -115,13 +115,14 @@ def test_unknown_and_impossible_requests(ckpt, tmp_path):
 
 
 def test_run_uses_the_cached_demo_checkpoint(tmp_path, rbsfm_env):
+    """A bundled model without shipped weights (tt_deit_k, alias tt_k) uses the one the cache holds."""
     from robustbench_sfm.training.demo_zoo import demo_path
 
     import os
 
     os.environ["RBSFM_CACHE"] = rbsfm_env["RBSFM_CACHE"]
-    path = rb.create_model("tt_deit").save(demo_path("tt_deit"))
-    out = run_cli(["run", "--model", "tt", "--suite", "clean", "--limit", "2", "--results", str(tmp_path / "r")],
+    path = rb.create_model("tt_deit_k").save(demo_path("tt_deit_k"))
+    out = run_cli(["run", "--model", "tt_k", "--suite", "clean", "--limit", "2", "--results", str(tmp_path / "r")],
                   env=rbsfm_env)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "training it" not in out.stderr
@@ -136,8 +137,8 @@ def test_missing_demo_checkpoint_is_trained_first(tmp_path, monkeypatch):
     monkeypatch.setattr(recipes, "DEMO_STEPS", 2)
     monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(recipes.Recipe, "val_limit", 2)
-    df = benchmark("monodepth2", "clean", limit=1, results=str(tmp_path / "r"), progress=False)
-    assert demo_zoo.demo_path("monodepth2").exists()
+    df = benchmark("cc", "clean", limit=1, results=str(tmp_path / "r"), progress=False)  # cc: not shipped
+    assert demo_zoo.demo_path("cc").exists()
     card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
-    assert card["model"]["checkpoint_sha256"] == R.file_sha256(demo_zoo.demo_path("monodepth2"))
+    assert card["model"]["checkpoint_sha256"] == R.file_sha256(demo_zoo.demo_path("cc"))
     assert len(df) == 1

@@ -72,9 +72,9 @@ def test_random_weights_and_checkpoint_exclude_each_other(folder_data, ckpt, tmp
 
 
 def test_demo_checkpoint_elsewhere_only_when_named(folder_data, tmp_path):
-    from robustbench_sfm.training.demo_zoo import demo_path
+    from robustbench_sfm.training.demo_zoo import demo_checkpoint
 
-    path = rb.create_model("monodepth2").save(demo_path("monodepth2"))
+    path = demo_checkpoint("monodepth2")  # the shipped file
     df = benchmark("monodepth2", "clean", folder_data, checkpoint="demo", results=str(tmp_path), progress=False)
     card = R.load_cards_list(tmp_path)[0]
     assert card["model"]["weights"] == "demo" and card["model"]["checkpoint_sha256"] == R.file_sha256(path)
