@@ -14,7 +14,9 @@ FILE --results DIR` compares the current cards with it:
   **stale** (its numbers answer another question): never compared;
 - each metric has its own tolerance (METRICS: errors relative, accuracies
   and %-errors of K absolute), overridable in the baseline file and with
-  `--tolerance rmse=0.02,a1=0.005` (a bare number sets all); 0 is exact.
+  `--tolerance rmse=0.02,a1=0.005` (a bare number sets all; 0 is exact),
+  also per perturbation kind (`attack:0.01`: attack cards, whose sign
+  gradients amplify float round-off, get a looser rule than the rest).
 
 Exit codes: 0 ok (improvements are listed, not failures), 1 a regression, a
 missing card or a changed checkpoint, 2 an input error (unreadable baseline
@@ -33,9 +35,10 @@ from typing import Optional
 
 import pandas as pd
 
-from .aggregates import GROUP, group_aggregates
+from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
 from .errors import InputError
 from .results import CardError, load_cards_list
+from .suites import perturbation_kind
 
 BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 1
 EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
@@ -68,45 +71,83 @@ IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "perturbation", "l
 
 
 # ----------------------------------------------------------------- tolerances
+#: perturbation kinds a tolerance can be scoped to (`attack:rmse=0.01`, `attack:0.01`)
+SCOPES = ("clean", "corruption", "attack")
+
+
+def _tolerance_value(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--tolerance {what}: not a number: {text!r}") from None
+    if value < 0 or not math.isfinite(value):
+        raise InputError(f"--tolerance {what}: must be a finite number >= 0, got {text}")
+    return value
+
+
 def parse_tolerance(spec: Optional[str]) -> dict[str, float]:
-    """'rmse=0.02,a1=0.005' -> {metric: tolerance}; a bare number sets every metric."""
+    """'rmse=0.02,a1=0.005' -> {metric: tolerance}; a bare number sets every
+    metric. A part may be scoped to the cards of one perturbation kind:
+    'attack:rmse=0.01' or 'attack:0.01' (every metric of attack cards), stored
+    as 'attack:rmse'. A scoped tolerance wins over an unscoped one of the same
+    source (file or command line)."""
     if spec is None or not str(spec).strip():
         return {}
-    spec = str(spec).strip()
-    try:
-        value = float(spec)
-    except ValueError:
-        value = None
-    if value is not None:
-        if value < 0 or not math.isfinite(value):
-            raise InputError(f"--tolerance must be a finite number >= 0, got {spec}")
-        return {m: value for m in METRICS}
-    out = {}
-    for part in spec.split(","):
-        name, sep, val = part.partition("=")
+    out: dict[str, float] = {}
+    for part in str(spec).split(","):
+        part = part.strip()
+        scope, colon, rest = part.partition(":")
+        if not colon:
+            scope, rest = "", part
+        elif scope not in SCOPES:
+            raise InputError(f"--tolerance {part!r}: a scope is one of {', '.join(SCOPES)}, got {scope!r}")
+        prefix = f"{scope}:" if scope else ""
+        name, sep, val = rest.partition("=")
         name = name.strip()
         if not sep:
-            raise InputError(f"--tolerance: expected METRIC=VALUE, got {part!r}")
+            try:
+                float(name)
+            except ValueError:
+                raise InputError(f"--tolerance: expected METRIC=VALUE or a number, got {part!r}") from None
+            value = _tolerance_value(name, part)
+            out.update({prefix + m: value for m in METRICS})
+            continue
         if name not in METRICS:
             from .errors import unknown_name
 
             raise unknown_name("metric", name, METRICS)
-        try:
-            out[name] = float(val)
-        except ValueError:
-            raise InputError(f"--tolerance {name}: not a number: {val!r}") from None
-        if out[name] < 0 or not math.isfinite(out[name]):
-            raise InputError(f"--tolerance {name}: must be a finite number >= 0, got {val}")
+        out[prefix + name] = _tolerance_value(val.strip(), name)
     return out
 
 
-def rules(file_tolerances: dict, cli_tolerances: dict) -> dict[str, MetricRule]:
+def check_tolerance_keys(tolerances: dict, source: str) -> None:
+    for key in tolerances:
+        scope, _, metric = key.rpartition(":")
+        if metric not in METRICS or (scope and scope not in SCOPES):
+            raise InputError(f"{source}: tolerance for unknown metric {key!r}")
+
+
+class Rules(dict):
+    """metric -> its MetricRule for cards of any kind (defaults, then the
+    baseline file's tolerances, then the command line's), and `for_kind`
+    with the tolerances scoped to a perturbation kind."""
+
+    def __init__(self, *layers: dict):
+        self._layers = layers
+        super().__init__({m: self.for_kind(m, None) for m in METRICS})
+
+    def for_kind(self, metric: str, kind: Optional[str]) -> MetricRule:
+        rule, tol = METRICS[metric], METRICS[metric].tolerance
+        for layer in self._layers:
+            tol = layer.get(metric, tol)
+            if kind is not None:
+                tol = layer.get(f"{kind}:{metric}", tol)
+        return MetricRule(rule.better, rule.mode, float(tol))
+
+
+def rules(file_tolerances: dict, cli_tolerances: dict) -> Rules:
     """Defaults, then the baseline file's tolerances, then the command line's."""
-    out = dict(METRICS)
-    for source in (file_tolerances, cli_tolerances):
-        for name, tol in source.items():
-            out[name] = MetricRule(out[name].better, out[name].mode, float(tol))
-    return out
+    return Rules(file_tolerances, cli_tolerances)
 
 
 def verdict(rule: MetricRule, base: float, cur: float) -> str:
@@ -140,8 +181,8 @@ def _entry(card: dict) -> dict:
         "key": card["key"], "model": card["model"].get("name"),
         "checkpoint_sha256": card["model"].get("checkpoint_sha256"), "weights": card["model"].get("weights"),
         "dataset": card["dataset"].get("name"), "split": card["dataset"].get("split"),
-        "perturbation": card["perturbation"].get("name"), "level": card["perturbation"].get("level"),
-        "seed": card["seed"], "protocol_version": card["protocol"].get("version"),
+        "perturbation": card["perturbation"].get("name"), "kind": card["perturbation"].get("kind"),
+        "level": card["perturbation"].get("level"), "seed": card["seed"], "protocol_version": card["protocol"].get("version"),
         "suite": (card.get("suite") or {}).get("name"), "suite_version": (card.get("suite") or {}).get("version"),
         "n_images": card["n_images"],
         "metrics": {k: v for k, v in card["metrics"].items() if k in METRICS and v is not None},
@@ -202,9 +243,7 @@ def read_baseline(path: str | os.PathLike) -> dict:
         if unknown:
             raise InputError(f"baseline {path}: entry {i} ({e['model']} {e['perturbation']}@{e['level']}) has "
                              f"unknown metric(s) {', '.join(unknown)}")
-    for name in data.get("tolerances", {}):
-        if name not in METRICS:
-            raise InputError(f"baseline {path}: tolerance for unknown metric {name!r}")
+    check_tolerance_keys(data.get("tolerances", {}), f"baseline {path}")
     return data
 
 
@@ -257,7 +296,7 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: Optional[str] = Non
                 if now is None:
                     findings.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
                     continue
-                r = rule_of[m]
+                r = rule_of.for_kind(m, e.get("kind") or perturbation_kind(e["perturbation"]))
                 findings.append(Finding(verdict(r, base, now), _what(e), m, base, now, r.tolerance))
         elif by_ident.get(tuple(e[k] for k in ident)):
             others = by_ident[tuple(e[k] for k in ident)]
@@ -282,7 +321,7 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: Optional[str] = Non
         k = tuple(a[g] for g in GROUP if g != "checkpoint_sha256" or match == "full") + (a["aggregate"],)
         what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
         if k in current_aggs:
-            r = rule_of[a["aggregate"]]
+            r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
             now = current_aggs[k]["value"]
             findings.append(Finding(verdict(r, a["value"], now), what, a["aggregate"], a["value"], now, r.tolerance))
         elif used:

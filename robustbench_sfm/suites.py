@@ -152,6 +152,14 @@ def with_levels(suite: Suite, severities: Optional[str] = None, eps: Optional[st
     return Suite(suite.name, suite.version, suite.description, tuple(out))
 
 
+def perturbation_kind(name: str) -> str:
+    """clean | corruption | attack | efficiency, from a perturbation's name
+    (for records that carry only the name, such as older baselines)."""
+    if name in ("clean", "efficiency"):
+        return name
+    return "corruption" if name in CORRUPTION_NAMES else "attack"
+
+
 def get_suite(name: str) -> Suite:
     if name not in SUITES:
         raise unknown_name("suite", name, SUITES)

@@ -76,6 +76,38 @@ def test_command_line_tolerances_override_the_file_and_keep_the_direction():
     assert r["abs_rel"] == C.METRICS["abs_rel"] and C.METRICS["rmse"].tolerance == 0.02  # defaults untouched
 
 
+def test_tolerances_scoped_to_a_perturbation_kind():
+    spec = C.parse_tolerance("1e-5,attack:0.01,attack:a1=0.002")
+    assert spec["rmse"] == 1e-5 and spec["attack:rmse"] == 0.01 and spec["attack:a1"] == 0.002
+    r = C.rules({"rmse": 0.1, "corruption:rmse": 0.2}, {"attack:rmse": 0.3})
+    assert r["rmse"].tolerance == 0.1 and r.for_kind("rmse", "clean").tolerance == 0.1
+    assert r.for_kind("rmse", "corruption").tolerance == 0.2 and r.for_kind("rmse", "attack").tolerance == 0.3
+    assert C.rules({"attack:rmse": 0.3}, {"rmse": 0.05}).for_kind("rmse", "attack").tolerance == 0.05  # CLI wins
+    assert r.for_kind("a1", "attack") == C.METRICS["a1"]
+    with pytest.raises(InputError, match="scope is one of"):
+        C.parse_tolerance("atack:0.01")
+    with pytest.raises(InputError, match="unknown metric"):
+        C.check_tolerance_keys({"attack:rmsee": 1.0}, "b.json")
+
+
+def test_a_scoped_tolerance_judges_only_its_kind_of_card():
+    attack = R.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+                         dataset={"name": "synthetic", "split": "test"},
+                         perturbation={"kind": "attack", "name": "pgd", "level": 4.0},
+                         protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
+                         metrics={"abs_rel": 0.5, "rmse": 4.0, "a1": 0.5}, n_images=4)
+    base = C.make_baseline([card(level=5.0), attack], {"rmse": 1e-4, "attack:rmse": 0.01})
+    moved = [json.loads(json.dumps(c)) for c in (card(level=5.0), attack)]
+    for c in moved:
+        c["metrics"]["rmse"] *= 1.005  # +0.5 %: round-off for an attack card, a change for a corruption card
+    found = {(f.what.split()[-1], f.status) for f in C.compare(base, moved) if f.metric == "rmse"}
+    assert found == {("fog@5", "regression"), ("pgd@4", "ok")}
+    # older baselines carry no kind: it is read off the perturbation's name
+    for e in base["entries"]:
+        e.pop("kind")
+    assert {(f.what.split()[-1], f.status) for f in C.compare(base, moved) if f.metric == "rmse"} == found
+
+
 # ----------------------------------------------------------------- comparison
 @pytest.fixture
 def base_cards():
