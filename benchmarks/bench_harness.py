@@ -1,21 +1,34 @@
-"""Harness overhead: wall time of `--suite corruptions` and `--suite pgd` on a
-demo model against the work the measurement cannot avoid, timed in the same
-run: data loading (read + LANCZOS resize), the corruptions, and the model
-compute (forward; for attacks every PGD iteration's forward + backward).
-Overhead = run - (loading + corruptions + model compute); target <= 10 %.
-The attack cards' checks (sanity checks on the first batch, effect checks
-on every batch: clean / attacked / uniform-noise predictions and losses) are
-extra measured work by design; their share is shown apart.
+"""Harness overhead and overlap: the wall time of whole runs against the work
+they cannot avoid, measured side by side in one process.
 
-Peak RSS of a whole `--suite corruptions` run at two --limit sizes (each in
-its own process) must not grow with the number of images.
+For each configuration (model, suite, --limit) it runs the suite twice into
+fresh results folders, with the same torch threads:
 
-    python benchmarks/bench_harness.py [--model monodepth2] [--limit 16] [--rss-limits 8,64]
+- sequentially (`--workers 0`: load, corrupt, predict, score one after the
+  other); its cards' `timings.stages` give the stage times: loading (read +
+  LANCZOS resize, once per run: a pass shares it), corrupting (every
+  corruption card's draws), predicting (forward passes; K and pose where the
+  model has them), scoring (resize to GT + metrics), attacking (PGD and the
+  attack cards' checks);
+- pipelined (the default `--workers 1`: the next chunk is loaded and
+  corrupted by a worker thread while the model predicts the current one).
+
+It prints the sum of the stages and the slowest stage, and each wall time
+against both: over-sum = wall / sum - 1 (target <= +10 % for both paths),
+and for the pipelined run wall / slowest stage (target <= 1.2 with
+--threads 1 and one worker on a 2-core machine, `--suite corruptions`: the
+two stages on different cores overlap). What is in neither stage (planning,
+writing cards and previews, the energy meter) is the fixed cost, shown per
+card. Peak RSS of a whole pipelined `--suite corruptions` run at two --limit
+sizes (each in its own process) must not grow with the number of images.
+
+    python benchmarks/bench_harness.py [--threads 1] [--quick]
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -24,80 +37,88 @@ import time
 
 import torch
 
-import attacks
 import robustbench_sfm as rb
-from robustbench_sfm.attack_losses import attack_loss
 from robustbench_sfm.data.spec import open_dataset
-from robustbench_sfm.evaluation import predict_depth, protocol_of
-from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.measure import corrupt_images, load_batch
-from robustbench_sfm.suites import get_suite
+from robustbench_sfm.results import load_cards_list
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 
+STAGES = ("load", "corrupt", "predict", "score", "attack")
 
-def run_suite(name, suite, limit, batch):
+
+def paper_monodepth2():
+    """Monodepth2 ResNet-18 at its paper size (192x640), random weights: what
+    a released checkpoint costs per frame."""
+    torch.manual_seed(0)
+    return rb.create_model("monodepth2", size="paper").eval()
+
+
+def make_model(spec: str):
+    return paper_monodepth2() if spec == "monodepth2@paper" else spec
+
+
+def run(model_spec: str, suite: str, limit: int, workers: int, threads: int) -> tuple[float, list[dict]]:
+    model = make_model(model_spec)
     with tempfile.TemporaryDirectory() as res:
         t = time.perf_counter()
-        rb.benchmark(name, suite, limit=limit, results=res, progress=False, batch_size=batch)
-        return time.perf_counter() - t
+        rb.benchmark(model, suite, limit=limit, results=res, progress=False, workers=workers, threads=threads,
+                     random_weights=model_spec == "monodepth2@paper")
+        wall = time.perf_counter() - t
+        return wall, load_cards_list(res)
 
 
-def parts(name, suite_name, limit, batch):
-    """(loading, corruptions, model compute, check-only compute) seconds for the suite's cards."""
-    model = rb.create_model(name, checkpoint=str(demo_checkpoint(name)))
-    ds = open_dataset("synthetic", "test", size=model.input_size)
-    proto = protocol_of(ds)
-    loss_cfg = LossConfig(upsample="nearest" if model.config()["depth"]["type"] == "mt" else "bilinear")
-    load = corr = compute = 0.0
-    for p in get_suite(suite_name).perturbations:
-        for start in range(0, limit, batch):
-            t = time.perf_counter()
-            batches = load_batch(ds, list(range(start, min(start + batch, limit))), model.input_size)
-            load += time.perf_counter() - t
-            for b in batches:
-                x = b.images
-                if p.kind == "corruption":
-                    t = time.perf_counter()
-                    x = corrupt_images(b, p, 0, 0)
-                    corr += time.perf_counter() - t
-                t = time.perf_counter()
-                if p.kind == "attack":
-                    loss_fn, targeted = attack_loss(model, b, p.name, p.params, "cpu", loss_cfg, proto)
-                    x, _ = attacks.pgd(x, loss_fn, p.level, targeted=targeted, models=model.modules())
-                predict_depth(model, x)
-                compute += time.perf_counter() - t
-    return load, corr, compute
+def stage_sums(cards: list[dict]) -> dict:
+    out = dict.fromkeys(STAGES, 0.0)
+    for c in cards:
+        for k, v in (c["timings"].get("stages") or {}).items():
+            out[k if k in out else "load"] += v  # "inputs" (clean / attack cards): preparing them
+    return out
 
 
-def child(name, limit):
-    run_suite(name, "corruptions", limit, 4)
+def child(model: str, limit: int, threads: int) -> None:
+    run(model, "corruptions", limit, 1, threads)
     print(json.dumps({"maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="monodepth2")
-    ap.add_argument("--limit", type=int, default=16)
-    ap.add_argument("--batch-size", type=int, default=4)
-    ap.add_argument("--rss-limits", default="8,64")
-    ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the target is stated for 1)")
+    ap.add_argument("--quick", action="store_true", help="only the demo model's corruptions at --limit 16")
+    ap.add_argument("--rss-limits", default="16,200")
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
-        return child(args.model, args.child)
-    torch.manual_seed(0)
-    demo_checkpoint(args.model)
-    open_dataset("synthetic", "test")  # rendered before timing
-    print(f"{args.model}, {args.limit} images, batch {args.batch_size}, {torch.get_num_threads()} threads")
-    print("| suite | run s | loading s | corruptions s | model compute s | overhead |\n|---|---|---|---|---|---|")
-    for suite in ("corruptions", "pgd"):
-        wall = run_suite(args.model, suite, args.limit, args.batch_size)
-        load, corr, compute = parts(args.model, suite, args.limit, args.batch_size)
-        over = wall - (load + corr + compute)
-        print(f"| {suite} | {wall:.1f} | {load:.1f} | {corr:.1f} | {compute:.1f} | {100 * over / wall:+.1f} % |",
+        model, limit = args.child.rsplit(",", 1)
+        return child(model, int(limit), args.threads)
+    torch.set_num_threads(args.threads)
+    demo = "monodepth2"
+    demo_checkpoint(demo)
+    open_dataset("synthetic", "test")  # rendered before anything is timed
+    configs = [(demo, "corruptions", 16)]
+    if not args.quick:
+        open_dataset("synthetic", "test", size=(192, 640))
+        configs += [(demo, "corruptions", 200), (demo, "pgd", 16), ("monodepth2@paper", "corruptions", 8),
+                    ("monodepth2@paper", "pgd", 2)]
+    print(f"{os.cpu_count()} cores, torch threads {args.threads}, one preparing worker thread; "
+          f"demo model {demo} (96x320), paper-size model monodepth2 ResNet-18 (192x640)\n")
+    print("| model | suite | --limit | load s | corrupt s | predict s | score s | attack s | sum s | slowest |"
+          " sequential s (over sum) | pipelined s (over sum) | pipelined / slowest | fixed ms/card |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for model, suite, limit in configs:
+        run(model, "corruptions", 4, 1, args.threads)  # warm-up: JIT caches, textures, first allocations
+        seq_wall, seq_cards = run(model, suite, limit, 0, args.threads)
+        pipe_wall, _ = run(model, suite, limit, 1, args.threads)
+        st = stage_sums(seq_cards)
+        total = sum(st.values())
+        slow_name, slow = max(st.items(), key=lambda kv: kv[1])
+        fixed = 1000 * (seq_wall - total) / len(seq_cards)
+        label = "monodepth2 (paper size)" if model.endswith("@paper") else f"{model} (demo)"
+        print(f"| {label} | {suite} | {limit} | " + " | ".join(f"{st[k]:.1f}" for k in STAGES)
+              + f" | {total:.1f} | {slow_name} {slow:.1f} | {seq_wall:.1f} ({100 * (seq_wall / total - 1):+.1f} %) | "
+              f"{pipe_wall:.1f} ({100 * (pipe_wall / total - 1):+.1f} %) | {pipe_wall / slow:.2f} | {fixed:.0f} |",
               flush=True)
-    print("\n| --limit | peak RSS MB |\n|---|---|")
+    print("\n| --limit | peak RSS MB (pipelined corruptions, demo model) |\n|---|---|")
     for lim in (int(v) for v in args.rss_limits.split(",")):
-        out = subprocess.run([sys.executable, __file__, "--model", args.model, "--child", str(lim)],
+        out = subprocess.run([sys.executable, __file__, "--child", f"{demo},{lim}", "--threads", str(args.threads)],
                              capture_output=True, text=True, check=True).stdout
         print(f"| {lim} | {json.loads(out.strip().splitlines()[-1])['maxrss_mb']:.0f} |", flush=True)
 

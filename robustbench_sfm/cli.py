@@ -34,7 +34,9 @@ def _add_run(sub) -> None:
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--seed", type=int, default=0, help="seeds every random draw (with the sample id)")
-    p.add_argument("--workers", type=int, default=0, help="processes for corrupting images")
+    p.add_argument("--workers", type=int, default=1,
+                   help="threads that load and corrupt the next images while the model predicts (default 1; "
+                        "0: one step after the other)")
     p.add_argument("--alignment", default=None, choices=["scale", "7dof"],
                    help="trajectory alignment for t_err / r_err on sequence splits (default scale)")
     p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")

@@ -1,8 +1,13 @@
 """Where jobs run: `local` (this process, one after another), `processes`
 (`--jobs N` worker processes) or `ray` (a Ray cluster, local or remote).
 
-Every executor calls `job.run_job` and nothing else, so a card is the same
-whichever ran it; each job writes its own card atomically into the results
+Jobs travel in *passes* (`passes`): the cheap cards of one run (clean and
+corruptions: their cost is mostly loading and corrupting) share one walk
+over the data, so the samples are loaded and resized once for all of them;
+every attack card (its compute dwarfs the loading, and a crash should cost
+one card at most) and the efficiency card is a pass of its own. Every
+executor calls `job.run_jobs` on a pass and nothing else, so a card is the
+same whichever ran it; each card is written atomically into the results
 folder, which must therefore be reachable from every worker (one machine, or
 a filesystem shared by the cluster's nodes). Results are reported through
 ``on_result(job, result)`` as they finish, in completion order.
@@ -13,7 +18,7 @@ import os
 from typing import Any, Callable, Optional, Sequence
 
 from .errors import InputError, JobFailedError
-from .job import run_job
+from .job import run_jobs
 from .plan import Job
 
 EXECUTORS = ("local", "ray")
@@ -22,6 +27,38 @@ RAY_INSTALL = "pip install 'robustbench-sfm[ray]'"
 
 Work = Sequence[tuple[Job, Any]]  # (job, the adapter object of a run given one, else None)
 OnResult = Callable[[Job, dict], None]
+RAY_CARDS_PER_PASS = 4  # a Ray task measures at most this many cards: a lost node costs little
+
+
+def shares_a_pass(job: Job) -> bool:
+    """Cards whose cost is mostly loading and corrupting share a pass."""
+    return job.perturbation["kind"] in ("clean", "corruption")
+
+
+def passes(work: Work, parts: int = 1, max_cards: Optional[int] = None) -> list[list[tuple[Job, Any]]]:
+    """The passes of ``work``, in the order of their first job: per run (same
+    setup and model), its clean and corruption cards split into ``parts``
+    passes (round robin, so expensive corruptions spread out), each of at
+    most ``max_cards``; every other card alone."""
+    groups: dict = {}
+    singles = []
+    for job, model in work:
+        if shares_a_pass(job):
+            groups.setdefault((job.setup, id(model)), []).append((job, model))
+        else:
+            singles.append([(job, model)])
+    out = []
+    for items in groups.values():
+        n = max(1, min(parts, len(items)))
+        if max_cards:
+            n = max(n, -(-len(items) // max_cards))
+        out += [items[i::n] for i in range(n)]
+    first = {id(job): i for i, (job, _) in enumerate(work)}
+    return sorted(out + singles, key=lambda p: first[id(p[0][0])])
+
+
+def _run_pass(items, progress: bool = False) -> list[dict]:
+    return run_jobs([job for job, _ in items], items[0][1], progress)
 
 
 def execute(work: Work, executor: str = "local", *, jobs: int = 1, on_result: Optional[OnResult] = None,
@@ -35,8 +72,9 @@ def execute(work: Work, executor: str = "local", *, jobs: int = 1, on_result: Op
         return run_on_ray(work, on_result, address=address, gpus_per_job=gpus_per_job,
                           cpus_per_job=cpus_per_job, max_retries=max_retries)
     if jobs == 1:
-        for job, model in work:
-            on_result(job, run_job(job, model, progress))
+        for items in passes(work):
+            for (job, _), result in zip(items, _run_pass(items, progress)):
+                on_result(job, result)
         return None
     return run_in_processes(work, on_result, jobs)
 
@@ -95,7 +133,7 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
     threads = max(1, (os.cpu_count() or 1) // n)
     with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
                              initargs=(devices, threads)) as pool:
-        futures = {pool.submit(run_job, job): job for job, _ in work}
+        futures = {pool.submit(run_jobs, [job for job, _ in items]): items for items in passes(work, n)}
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, return_when=FIRST_EXCEPTION)
@@ -104,7 +142,8 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
                     for other in pending:
                         other.cancel()
                     raise f.exception()
-                on_result(futures[f], f.result())
+                for (job, _), result in zip(futures[f], f.result()):
+                    on_result(job, result)
 
 
 # ----------------------------------------------------------------- Ray
@@ -121,15 +160,16 @@ def _cancel(ray, pending) -> None:
         ray.cancel(ref)
 
 
-def _ray_job(job: Job) -> dict:
-    return run_job(job)
+def _ray_pass(jobs: list[Job]) -> list[dict]:
+    return run_jobs(jobs)
 
 
 def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_per_job: float,
                cpus_per_job: float, max_retries: int) -> None:
-    """One Ray task per job with its resource request. ``max_retries``: a task
-    whose worker or node dies is run again (a job is idempotent: it finds a
-    card written just before the crash). Connects to ``address`` ('auto': the
+    """One Ray task per pass (of at most RAY_CARDS_PER_PASS cards) with its
+    resource request. ``max_retries``: a task whose worker or node dies is
+    run again (a job is idempotent: it finds a card written just before the
+    crash). Connects to ``address`` ('auto': the
     running cluster), or to the instance this process already started, or
     starts a local one (and stops it afterwards)."""
     ray = import_ray()
@@ -140,15 +180,17 @@ def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=True)
     try:
-        task = ray.remote(_ray_job).options(num_cpus=cpus_per_job, num_gpus=gpus_per_job,
-                                            max_retries=max_retries)
-        pending = {task.remote(job): job for job, _ in work}
+        task = ray.remote(_ray_pass).options(num_cpus=cpus_per_job, num_gpus=gpus_per_job,
+                                             max_retries=max_retries)
+        pending = {task.remote([job for job, _ in items]): items
+                   for items in passes(work, max_cards=RAY_CARDS_PER_PASS)}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                job = pending.pop(ref)
+                items = pending.pop(ref)
+                job = items[0][0]
                 try:
-                    result = ray.get(ref)
+                    results = ray.get(ref)
                 except InputError:
                     _cancel(ray, pending)
                     raise
@@ -156,7 +198,8 @@ def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_
                     _cancel(ray, pending)
                     raise JobFailedError(f"job {job.label} of {job.setup.model} failed on Ray after "
                                          f"{max_retries} retries: {type(exc).__name__}: {exc}") from exc
-                on_result(job, result)
+                for (done, _), result in zip(items, results):
+                    on_result(done, result)
     finally:
         if started:
             ray.shutdown()

@@ -1,10 +1,12 @@
-"""Running one job: measure one card and write it (with its preview) atomically.
+"""Running jobs: measure their cards and write each (with its preview) atomically.
 
-`run_job` is what every executor calls, in-process, in a worker process or
-as a Ray task. It is idempotent: a job whose card already exists (a retry
-after the worker died just after writing it) returns that card unchanged, and
-a card is only ever written whole (temporary file, then rename), so a killed
-job leaves either no card or a complete one.
+`run_jobs` is what every executor calls, in-process, in a worker process or
+as a Ray task, with the jobs of one *pass* (executors.passes: cards of one
+run that share one walk over the data; `run_job` is a pass of one). It is
+idempotent: a job whose card already exists (a retry after the worker died
+just after writing it) returns that card unchanged, and a card is only ever
+written whole (temporary file, then rename), so a killed pass leaves the
+cards it wrote complete and the others absent.
 """
 from __future__ import annotations
 
@@ -22,58 +24,96 @@ import corruptions
 from . import efficiency
 from .energy import energy_meter
 from .errors import InputError
-from .measure import run_perturbation
+from .measure import measure_pass
 from .plan import Context, Job, prepare
 from .results import CardError, card_path, make_card, read_card, write_card
 
 
 def write_preview(card_file, arrays: dict) -> str:
-    """`<card>.preview.npz` beside the card (compressed, atomic); returns its name."""
+    """`<card>.preview.npz` beside the card (atomic); returns its name. Deflate
+    at level 1: a fifth of numpy's default cost (which was 11 ms of a 96x320
+    card's fixed cost), nearly the same size for images and disparities."""
+    import zipfile
+
     card_file.parent.mkdir(parents=True, exist_ok=True)
     target = card_file.with_name(card_file.name[: -len(".json")] + ".preview.npz")
     tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        for name, arr in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
     os.replace(tmp, target)
     return target.name
 
 
-def measure_card(ctx: Context, job: Job, progress: bool = False) -> dict:
-    """The card of ``job`` (not yet written)."""
+def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
+    """The card of ``job`` from its measurements (not yet written)."""
+    setup = ctx.setup
     p = job.as_perturbation()
-    setup, adapter = ctx.setup, ctx.adapter
-    meter = energy_meter(setup.device)
-    meter.start()
-    if p.kind == "efficiency":
-        t0 = time.perf_counter()
-        metrics, details = efficiency.measure(adapter, setup.device, batch=p.params["throughput_batch"],
-                                              min_seconds=p.params["min_seconds"])
-        out = {"metrics": metrics, "n_images": 0, "seconds": time.perf_counter() - t0, "efficiency": details}
-    else:
-        quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
-        with tqdm(total=len(ctx.indices), desc=p.label, unit="img", leave=False, disable=quiet) as bar:
-            out = run_perturbation(adapter, ctx.dataset, ctx.indices, p, protocol=ctx.proto,
-                                   batch_size=setup.batch_size, seed=setup.seed, device=setup.device,
-                                   workers=setup.workers, loss_config=ctx.loss_config,
-                                   trajectory=ctx.trajectory, bar=bar)
-    energy = meter.stop()
     extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency") if k in out}
     pert = p.as_card()
     if "attack" in out:
         pert["params"] = {**pert["params"], **out["attack"]}
     n = len(ctx.indices)
+    timings = {"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(n, 1),
+               "device": str(setup.device), "threads": torch.get_num_threads()}
+    if "stages" in out:
+        timings["stages"] = out["stages"]
+    if "pass" in out:
+        timings["pass"] = out["pass"]
     card = make_card(
         model=ctx.model_card, dataset={**ctx.ident, "name": ctx.ident["key"], "kind": ctx.ident["name"]},
         perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=setup.seed, metrics=out["metrics"],
         n_images=out["n_images"], suite={"name": job.suite[0], "version": job.suite[1]},
-        timings={"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(n, 1),
-                 "device": str(setup.device), "threads": torch.get_num_threads()},
-        energy={**energy, "n_frames": n}, extra=extra,
+        timings=timings, energy={**energy, "n_frames": n}, extra=extra,
     )
     card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == "corruption" else None
     if out.get("preview"):  # written first: a card never names a missing preview
         card["preview"] = write_preview(card_path(setup.results, card), out["preview"])
     return card
+
+
+def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list[dict]:
+    """The cards of ``jobs`` (all of ``ctx``'s run; not yet written): an
+    efficiency card on its own, every other card in one pass over the data.
+    The energy of a pass is shared equally by its cards."""
+    setup, adapter = ctx.setup, ctx.adapter
+    cards: dict[int, dict] = {}
+    data_jobs = []
+    for i, job in enumerate(jobs):
+        p = job.as_perturbation()
+        if p.kind != "efficiency":
+            data_jobs.append((i, job))
+            continue
+        meter = energy_meter(setup.device)
+        meter.start()
+        t0 = time.perf_counter()
+        metrics, details = efficiency.measure(adapter, setup.device, batch=p.params["throughput_batch"],
+                                              min_seconds=p.params["min_seconds"])
+        out = {"metrics": metrics, "n_images": 0, "seconds": time.perf_counter() - t0, "efficiency": details}
+        cards[i] = _card(ctx, job, out, meter.stop())
+    if data_jobs:
+        perts = [job.as_perturbation() for _, job in data_jobs]
+        quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
+        desc = perts[0].label if len(perts) == 1 else f"{len(perts)} cards"
+        meter = energy_meter(setup.device)
+        meter.start()
+        with tqdm(total=len(ctx.indices) * len(perts), desc=desc, unit="img", leave=False, disable=quiet) as bar:
+            outs = measure_pass(adapter, ctx.dataset, ctx.indices, perts, protocol=ctx.proto,
+                                batch_size=setup.batch_size, seed=setup.seed, device=setup.device,
+                                workers=setup.workers, loss_config=ctx.loss_config, trajectory=ctx.trajectory,
+                                bar=bar)
+        energy = meter.stop()
+        if energy.get("joules") is not None:
+            energy = {**energy, "joules": energy["joules"] / len(perts), "shared_by_cards": len(perts)}
+        for (i, job), out in zip(data_jobs, outs):
+            cards[i] = _card(ctx, job, out, energy)
+    return [cards[i] for i in range(len(jobs))]
+
+
+def measure_card(ctx: Context, job: Job, progress: bool = False) -> dict:
+    """The card of one ``job`` (not yet written)."""
+    return measure_cards(ctx, [job], progress)[0]
 
 
 def summary_line(job: Job, card: dict) -> str:
@@ -100,23 +140,39 @@ def finished_card(job: Job, stub: dict) -> Optional[dict]:
     return card if card.get("key") == job.key else None
 
 
+def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list[dict]:
+    """Measure the cards of ``jobs`` (jobs of one run: the same setup) in one
+    pass and write each; returns, per job, {key, path, line, flags, skipped,
+    pid} (plain data, for any executor). A job whose card is already on disk
+    is skipped. ``model``: the adapter object of a run given one."""
+    setup = jobs[0].setup
+    if any(j.setup != setup for j in jobs):
+        raise ValueError("run_jobs: the jobs of one pass must share their setup")
+    if setup.threads:
+        torch.set_num_threads(int(setup.threads))
+    ctx = prepare(setup, model, progress)
+    results: dict[int, dict] = {}
+    todo = []
+    for i, job in enumerate(jobs):
+        stub = ctx.stub(job.suite, job.as_perturbation())
+        if stub["key"] != job.key:  # e.g. a node whose checkpoint file or data differ from the planner's
+            raise InputError(f"job {job.label} of {job.setup.model}: this worker computes card key {stub['key']}, "
+                             f"the plan said {job.key}; the checkpoint ({ctx.model_card['checkpoint']}) or the data "
+                             f"({job.setup.data}) differ between the planning machine and this one")
+        done = finished_card(job, stub)
+        if done is not None:
+            results[i] = {"key": job.key, "path": str(card_path(setup.results, done)), "line": None,
+                          "flags": done.get("flags", []), "skipped": True, "pid": os.getpid()}
+        else:
+            todo.append((i, job))
+    if todo:
+        for (i, job), card in zip(todo, measure_cards(ctx, [j for _, j in todo], progress)):
+            path = write_card(card, setup.results)
+            results[i] = {"key": job.key, "path": str(path), "line": summary_line(job, card),
+                          "flags": card.get("flags", []), "skipped": False, "pid": os.getpid()}
+    return [results[i] for i in range(len(jobs))]
+
+
 def run_job(job: Job, model: Any = None, progress: bool = False) -> dict:
-    """Measure ``job``'s card and write it; returns {key, path, line, flags,
-    skipped, pid} (plain data, for any executor). ``model``: the adapter
-    object of a run given one."""
-    if job.setup.threads:
-        torch.set_num_threads(int(job.setup.threads))
-    ctx = prepare(job.setup, model, progress)
-    stub = ctx.stub(job.suite, job.as_perturbation())
-    if stub["key"] != job.key:  # e.g. a node whose checkpoint file or data differ from the planner's
-        raise InputError(f"job {job.label} of {job.setup.model}: this worker computes card key {stub['key']}, "
-                         f"the plan said {job.key}; the checkpoint ({ctx.model_card['checkpoint']}) or the data "
-                         f"({job.setup.data}) differ between the planning machine and this one")
-    done = finished_card(job, stub)
-    if done is not None:
-        return {"key": job.key, "path": str(card_path(job.setup.results, done)), "line": None,
-                "flags": done.get("flags", []), "skipped": True, "pid": os.getpid()}
-    card = measure_card(ctx, job, progress)
-    path = write_card(card, job.setup.results)
-    return {"key": job.key, "path": str(path), "line": summary_line(job, card), "flags": card.get("flags", []),
-            "skipped": False, "pid": os.getpid()}
+    """Measure one ``job``'s card and write it (`run_jobs` of one job)."""
+    return run_jobs([job], model, progress)[0]

@@ -1,28 +1,35 @@
-"""One card's measurements: perturb the samples, predict, score.
+"""Cards' measurements: perturb the samples, predict, score.
 
-For a perturbation (clean, a corruption at a severity, an attack at an eps)
-the samples are resized to the model's input size (before corrupting, as
-RoboDepth does), perturbed, predicted, brought to GT size by the dataset's
-protocol and scored per image (`run_perturbation`). Nothing here writes
-files or knows about jobs; job.py turns the result into a card.
+A *pass* measures one or more cards of one run (the same model and data) on
+one walk over the samples (`measure_pass`): each chunk of ``batch_size``
+samples is loaded and resized to the model's input size once (before
+corrupting, as RoboDepth does) and shared by every card of the pass; each
+card perturbs it (clean, a corruption at a severity, an attack at an eps),
+predicts, brings the prediction to GT size by the dataset's protocol and
+scores it per image (`CardTally`). pipeline.py prepares the chunks and the
+corrupted images in worker threads while the model works on earlier ones.
+Nothing here writes files or knows about jobs; job.py turns the result into
+a card.
 
 Randomness: every corruption draw uses a generator derived from (seed,
 sample id, corruption, severity), so results do not depend on order,
-batching or worker; attacks are deterministic (no random start).
-Attack losses (attack_losses.py): `pgd` ascends the appearance loss with the
-networks reading the perturbed target and the loss comparing clean frames;
-`pgd_gt` ascends the scale-invariant log error to GT; `flip_h` / `flip_v`
-descend the RMSE to the mirrored clean depth. Every attack card carries
-sanity checks (non-zero gradients, determinism, loss vs noise) and effect
-checks (attack_checks.py: did the prediction get worse, more than uniform
-noise); failed ones are listed in its `flags`.
+batching, worker count or which cards share a pass; attacks are
+deterministic (no random start). Attack losses (attack_losses.py): `pgd`
+ascends the appearance loss with the networks reading the perturbed target
+and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
+error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
+depth. Every attack card carries sanity checks (non-zero gradients,
+determinism, loss vs noise) and effect checks (attack_checks.py: did the
+prediction get worse, more than uniform noise); failed ones are listed in
+its `flags`.
 """
 from __future__ import annotations
 
 import hashlib
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -37,6 +44,7 @@ from .data.sample import Sample, resize_sample
 from .evaluation import mean_metrics, predict_depth, score_depth
 from .losses import LossConfig
 from .metrics import METRIC_NAMES, intrinsics_errors
+from .pipeline import StageClock, chunk_bounds, prepared
 from .suites import Perturbation
 from .trajectory import TrajectoryTally
 
@@ -66,12 +74,12 @@ def load_batch(dataset, idx: list[int], size) -> list[Batch]:
     return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
 
 
-def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int, offset: int = 0) -> torch.Tensor:
+def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, offset: int = 0) -> torch.Tensor:
     """The batch's targets (offset 0), or their neighbours at `offset`,
     corrupted. A target is drawn from its own id; a neighbour from the
     target's id and the offset (ids of neighbours are not known to every
     dataset; trajectories use each frame as a target, so there every frame
-    is drawn from its own id)."""
+    is drawn from its own id). ``workers``: processes (corruptions.corrupt_batch)."""
     if offset:
         imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
         rngs = [sample_rng(seed, f"{s.id}@{offset:+d}", p) for s in batch.samples]
@@ -82,18 +90,25 @@ def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int, offse
     return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
 
 
-def predict_intrinsics(model: ModelAdapter, batch: Batch, x: torch.Tensor, p: Perturbation, seed: int,
-                       workers: int) -> torch.Tensor:
-    """K from the perturbed target and its neighbour (+1 where it exists, as
-    MT-SfMLearner takes K from the (target, next) pair): a corruption
-    corrupts the neighbour too, an attack keeps it clean."""
-    offset = max(batch.offsets)
-    if p.kind == "corruption":
-        src = corrupt_images(batch, p, seed, workers, offset)
-    else:
-        src = torch.stack([s.context[offset] for s in batch.samples])
-    with torch.no_grad():
-        return model.intrinsics(x.to(model.device), src.to(model.device)).cpu()
+def k_source_offset(batch: Batch) -> int:
+    """The neighbour K is predicted with: +1 where it exists (MT-SfMLearner
+    takes K from the (target, next) pair)."""
+    return max(batch.offsets)
+
+
+def card_inputs(batch: Batch, p: Perturbation, seed: int, with_source: bool) -> dict:
+    """What a card's model reads for one batch, before any attack: the
+    targets (clean, or corrupted) and, for a model that predicts K, the
+    neighbour K comes from (a corruption corrupts it too, with a draw
+    derived from the target's id; clean and attacks keep it clean)."""
+    corrupted = p.kind == "corruption"
+    x = corrupt_images(batch, p, seed) if corrupted else batch.images
+    source = None
+    if with_source and batch.offsets:
+        offset = k_source_offset(batch)
+        source = corrupt_images(batch, p, seed, 0, offset) if corrupted else \
+            torch.stack([s.context[offset] for s in batch.samples])
+    return {"x": x, "source": source}
 
 
 def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
@@ -135,58 +150,148 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
     return adv.cpu(), record.as_dict(), preds["adv"]
 
 
-def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
-                     workers, loss_config, trajectory: Optional[str] = None, bar=None) -> dict:
-    """One card's measurements: depth errors per image, K errors for a model
-    that learns K, the trajectory errors when ``trajectory`` (an alignment
-    mode) is given, and for attacks the iterations and checks. ``bar``: a
-    progress bar advanced by images."""
-    rows, iterations, checks, k_rows, tally = [], [], {}, [], EffectTally()
-    traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
-    preview: dict = {}
+class CardTally:
+    """One card's measurements, batch by batch: depth errors per image, K
+    errors for a model that learns K, the trajectory when ``trajectory`` (an
+    alignment mode) is given, and for attacks the iterations and checks."""
+
+    def __init__(self, model: ModelAdapter, p: Perturbation, *, protocol, seed: int, device, loss_config,
+                 trajectory: Optional[str] = None, finisher: Optional[ThreadPoolExecutor] = None):
+        self.model, self.p, self.protocol, self.seed = model, p, protocol, seed
+        self.finisher = finisher  # a thread that scores predictions while the model predicts the next batch
+        self.device, self.loss_config = device, loss_config
+        self.rows: list = []  # per batch: metric rows, or the finisher's future of them
+        self.k_rows: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self.iterations: list[int] = []
+        self.checks: dict = {}
+        self.effect = EffectTally()
+        self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
+        self.preview: dict = {}
+        self.chunk: list = []  # (sample, perturbed, clean) of the current chunk, for the trajectory
+        self.clock = StageClock()
+
+    def add(self, batch: Batch, inputs: dict) -> None:
+        """Measure one batch (``inputs``: card_inputs of it)."""
+        model, p = self.model, self.p
+        t = time.perf_counter()
+        if p.kind == "attack":
+            x, rec, preds = attack_images(model, batch, p, self.device, self.loss_config, self.protocol, self.seed,
+                                          self.checks, self.effect)
+            self.iterations.append(rec["iterations"])
+            self.clock.add("attack", time.perf_counter() - t)
+        else:
+            x = inputs["x"]
+            preds = predict_depth(model, x)
+            self.clock.add("predict", time.perf_counter() - t)
+        t = time.perf_counter()
+        if not self.preview:  # the first images of the card, for the report's qualitative panels
+            k = min(PREVIEW_IMAGES, len(x))
+            self.preview["inputs"] = (x[:k].permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
+            self.preview["disparity"] = (1.0 / preds[:k, 0].clamp(min=1e-3)).numpy().astype(np.float16)
+        self.clock.add("score", time.perf_counter() - t)
+        if all(s.depth_gt is not None for s in batch.samples):
+            score = (self.clock.timed, "score", score_depth, preds, batch.samples, self.protocol)
+            self.rows.append(self.finisher.submit(*score) if self.finisher else score[0](*score[1:]))
+        if "intrinsics" in model.capabilities and batch.offsets:
+            t = time.perf_counter()
+            with torch.no_grad():
+                K = model.intrinsics(x.to(model.device), inputs["source"].to(model.device)).cpu()
+            self.k_rows.append((torch.stack([s.K for s in batch.samples]), K))
+            self.clock.add("predict", time.perf_counter() - t)
+        self.chunk += list(zip(batch.samples, x, batch.images))
+
+    def end_chunk(self) -> int:
+        """The chunk's samples go to the trajectory in dataset order; returns their number."""
+        n, chunk = len(self.chunk), self.chunk
+        if self.traj is not None and chunk:
+            t = time.perf_counter()
+            order = {sample_id: i for i, sample_id in enumerate(s.id for s, _, _ in chunk)}
+            chunk.sort(key=lambda c: (c[0].sequence, c[0].frame, order[c[0].id]))
+            self.traj.add([c[0] for c in chunk], torch.stack([c[1] for c in chunk]), torch.stack([c[2] for c in chunk]))
+            self.clock.add("predict", time.perf_counter() - t)
+        self.chunk = []
+        return n
+
+    def result(self, n_indices: int) -> dict:
+        p = self.p
+        rows = [r.result() if isinstance(r, Future) else r for r in self.rows]  # in batch order
+        metrics, n = mean_metrics(rows)
+        if self.k_rows:
+            metrics.update(intrinsics_errors(torch.cat([a for a, _ in self.k_rows]),
+                                             torch.cat([b for _, b in self.k_rows])))
+        out = {"metrics": metrics, "n_images": n or n_indices, "stages": dict(self.clock.seconds)}
+        if self.traj is not None:
+            pose = self.traj.metrics()
+            if pose:
+                metrics.update(pose["metrics"])
+                out["pose"] = pose["info"]
+                self.preview.update(self.traj.preview() or {})
+        out["preview"] = self.preview
+        if self.iterations:
+            out["attack"] = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
+                             "eps_01": p.level / 255.0}
+        if self.checks:
+            self.checks.update(self.effect.checks(p.name))
+            out["checks"] = self.checks
+            out["flags"] = failed_checks(self.checks)
+        return out
+
+
+def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,
+                 protocol, batch_size: int, seed: int, device, loss_config, trajectory: Optional[str] = None,
+                 workers: int = 1, bar=None) -> list[dict]:
+    """The measurements of several cards (one per perturbation) in one walk
+    over ``indices``; one result dict per perturbation, as `run_perturbation`
+    returns. ``workers``: threads preparing chunks and corruptions ahead of
+    the model, plus one scoring its predictions behind it (0: everything
+    inline, the sequential path). ``bar``: advanced by images
+    per card. Each result's ``seconds`` is the card's own work (its
+    prediction, scoring or attack, and its corruption draws) plus an equal
+    share of the loading; ``stages`` splits it."""
+    indices = list(indices)
+    bounds = chunk_bounds(len(indices), batch_size)
+    with_source = "intrinsics" in model.capabilities
+    finisher = ThreadPoolExecutor(1, thread_name_prefix="rbsfm-score") if workers > 0 else None
+    tallies = [CardTally(model, p, protocol=protocol, seed=seed, device=device, loss_config=loss_config,
+                         trajectory=trajectory, finisher=finisher) for p in perturbations]
+    load_clock = StageClock()
+
+    def load_chunk(k: int) -> list[Batch]:
+        start, stop = bounds[k]
+        return load_batch(dataset, indices[start:stop], model.input_size)
+
+    def prepare_card(c: int, batches: list[Batch]) -> list[dict]:
+        stage = "corrupt" if perturbations[c].kind == "corruption" else "inputs"
+        return tallies[c].clock.timed(stage, lambda: [card_inputs(b, perturbations[c], seed, with_source)
+                                                      for b in batches])
+
     t0 = time.perf_counter()
-    for start in range(0, len(indices), batch_size):
-        chunk = []  # (sample, perturbed, clean) of this chunk, put back in dataset order for the trajectory
-        for batch in load_batch(dataset, indices[start : start + batch_size], model.input_size):
-            if p.kind == "attack":
-                x, rec, preds = attack_images(model, batch, p, device, loss_config, protocol, seed, checks, tally)
-                iterations.append(rec["iterations"])
-            else:
-                x = batch.images if p.kind == "clean" else corrupt_images(batch, p, seed, workers)
-                preds = predict_depth(model, x)
-            if not preview:  # the first images of the card, for the report's qualitative panels
-                k = min(PREVIEW_IMAGES, len(x))
-                preview["inputs"] = (x[:k].permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
-                preview["disparity"] = (1.0 / preds[:k, 0].clamp(min=1e-3)).numpy().astype(np.float16)
-            if all(s.depth_gt is not None for s in batch.samples):
-                rows.append(score_depth(preds, batch.samples, protocol))
-            if "intrinsics" in model.capabilities and batch.offsets:
-                k_rows.append((torch.stack([s.K for s in batch.samples]),
-                               predict_intrinsics(model, batch, x, p, seed, workers)))
-            chunk += list(zip(batch.samples, x, batch.images))
-        if traj is not None:
-            order = {dataset_id: i for i, dataset_id in enumerate(s.id for s, _, _ in chunk)}
-            chunk.sort(key=lambda t: (t[0].sequence, t[0].frame, order[t[0].id]))
-            traj.add([c[0] for c in chunk], torch.stack([c[1] for c in chunk]), torch.stack([c[2] for c in chunk]))
-        if bar is not None:
-            bar.update(len(chunk))
-    seconds = time.perf_counter() - t0
-    metrics, n = mean_metrics(rows)
-    if k_rows:
-        metrics.update(intrinsics_errors(torch.cat([a for a, _ in k_rows]), torch.cat([b for _, b in k_rows])))
-    out = {"metrics": metrics, "n_images": n or len(indices), "seconds": seconds}
-    if traj is not None:
-        pose = traj.metrics()
-        if pose:
-            metrics.update(pose["metrics"])
-            out["pose"] = pose["info"]
-            preview.update(traj.preview() or {})
-    out["preview"] = preview
-    if iterations:
-        out["attack"] = {"iterations": int(max(iterations)), "step": p.params.get("step", 1.0),
-                         "eps_01": p.level / 255.0}
-    if checks:
-        checks.update(tally.checks(p.name))
-        out["checks"] = checks
-        out["flags"] = failed_checks(checks)
+    try:
+        for item in prepared(len(bounds), len(perturbations), load_chunk, prepare_card, workers=workers,
+                             clock=load_clock):
+            tally = tallies[item.card]
+            for batch, inputs in zip(item.batches, item.inputs):
+                tally.add(batch, inputs)
+            done = tally.end_chunk()
+            if bar is not None:
+                bar.update(done)
+        results = [tally.result(len(indices)) for tally in tallies]
+    finally:
+        if finisher is not None:
+            finisher.shutdown(wait=True, cancel_futures=True)
+    wall = time.perf_counter() - t0
+    load_share = load_clock.seconds.get("load", 0.0) / max(len(perturbations), 1)
+    out = []
+    for res in results:
+        res["stages"]["load"] = load_share
+        res["seconds"] = sum(res["stages"].values())
+        res["pass"] = {"seconds": wall, "cards": len(perturbations), "workers": workers}
+        out.append(res)
     return out
+
+
+def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
+                     workers: int = 0, loss_config, trajectory: Optional[str] = None, bar=None) -> dict:
+    """One card's measurements (a pass of one card, prepared inline)."""
+    return measure_pass(model, dataset, indices, [p], protocol=protocol, batch_size=batch_size, seed=seed,
+                        device=device, loss_config=loss_config, trajectory=trajectory, workers=workers, bar=bar)[0]

@@ -121,7 +121,7 @@ class RunSetup:
     protocol: Optional[str] = None
     batch_size: int = 4
     seed: int = 0
-    workers: int = 0
+    workers: int = 1  # threads preparing chunks and corruptions ahead of the model (0: inline)
     alignment: Optional[str] = None
     device: str = "cpu"
     results: str = "results"
@@ -246,7 +246,7 @@ class Plan:
 
 def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
              split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
-             results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
+             results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 1,
              protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
              alignment: Optional[str] = None, threads: Optional[int] = None, store: Optional[ResultsStore] = None,
              plan_device: Optional[str] = None) -> Plan:

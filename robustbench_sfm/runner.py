@@ -106,7 +106,7 @@ def run_plans(plans: list[Plan], *, executor: str = "local", jobs: int = 1, prog
 
 def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
               split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
-              results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 0,
+              results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 1,
               protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
               alignment: Optional[str] = None, executor: str = "local", jobs: int = 1,
               threads: Optional[int] = None, address: Optional[str] = None, gpus_per_job: float = 0.0,
