@@ -1,9 +1,9 @@
 """L-inf PGD (untargeted / targeted) over any differentiable per-sample loss,
 flip targets, and attack sanity checks. Knows nothing of depth or datasets:
 the harness hands it loss closures."""
-from .checks import check_beats_random_noise, check_deterministic, check_nonzero_gradients
 from .flip import flip_horizontal, flip_target_loss, flip_vertical, rmse_per_sample
 from .pgd import PGDRecord, PGDResult, eval_mode, kurakin_iterations, pgd, project
+from .sanity import check_beats_random_noise, check_deterministic, check_nonzero_gradients
 
 __all__ = [
     "kurakin_iterations", "pgd", "PGDResult", "PGDRecord", "project", "eval_mode",

@@ -7,7 +7,7 @@ and that target; a targeted PGD descends it.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 

@@ -9,9 +9,10 @@ clean input and onto [0, 1].
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, NamedTuple, Optional
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -57,7 +58,7 @@ def eval_mode(models: Iterable[nn.Module]):
             m.eval()
         yield
     finally:
-        for m, mode in zip(models, modes):
+        for m, mode in zip(models, modes, strict=True):
             m.train(mode)
 
 
@@ -92,10 +93,10 @@ def pgd(
     eps: float,
     *,
     step: float = 1.0,
-    iterations: Optional[int] = None,
+    iterations: int | None = None,
     targeted: bool = False,
     random_start: bool = False,
-    generator: Optional[torch.Generator] = None,
+    generator: torch.Generator | None = None,
     models: Iterable[nn.Module] = (),
 ) -> PGDResult:
     """Attack the batch ``x`` (BxCxHxW in [0, 1]) on ``loss_fn(x_adv) -> (B,)``.

@@ -61,9 +61,9 @@ def main() -> None:
     rows, ours_total, ref_total = [], 0.0, 0.0
     for name in NAMES:
         seeds = iter(range(10**6))
-        ours = median_ms(lambda: corrupt(image, name, 5, next(seeds)), args.repeats)
+        ours = median_ms(lambda name=name, seeds=seeds: corrupt(image, name, 5, next(seeds)), args.repeats)
         ref_repeats = 1 if name == "glass_blur" else args.reference_repeats
-        ref = median_ms(lambda: reference.corrupt(image, name, 5), ref_repeats)
+        ref = median_ms(lambda name=name: reference.corrupt(image, name, 5), ref_repeats)
         rows.append((name, ref, ours))
         ours_total += ours
         ref_total += ref

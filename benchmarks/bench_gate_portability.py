@@ -22,7 +22,6 @@ difference of the accuracies (a1-a3), and which card moved most.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -33,9 +32,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from robustbench_sfm.check import METRICS, read_baseline  # noqa: E402
-from robustbench_sfm.aggregates import GROUP  # noqa: E402
-from robustbench_sfm.check import _aggregate_rows, _entry  # noqa: E402
+from robustbench_sfm.reporting.aggregates import GROUP  # noqa: E402
+from robustbench_sfm.reporting.gate import METRICS, _aggregate_rows, _entry, read_baseline  # noqa: E402  # noqa: E402
 from robustbench_sfm.results import load_cards_list  # noqa: E402
 from robustbench_sfm.suites import perturbation_kind  # noqa: E402
 

@@ -19,8 +19,10 @@ and for the pipelined run wall / slowest stage (target <= 1.2 with
 --threads 1 and one worker on a 2-core machine, `--suite corruptions`: the
 two stages on different cores overlap). What is in neither stage (planning,
 writing cards and previews, the energy meter) is the fixed cost, shown per
-card. Peak RSS of a whole pipelined `--suite corruptions` run at two --limit
-sizes (each in its own process) must not grow with the number of images.
+card. Peak memory of a whole pipelined `--suite corruptions` run at two
+--limit sizes (each in its own process) must not grow with the number of
+images: the anonymous part (what the harness holds) is the flat one; total
+RSS also counts the memory-mapped dataset pages it has read.
 
     python benchmarks/bench_harness.py [--threads 1] [--quick]
 """
@@ -29,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -74,9 +75,38 @@ def stage_sums(cards: list[dict]) -> dict:
     return out
 
 
+def status_mb(*fields: str) -> dict:
+    """Fields of /proc/self/status in MB. Not getrusage: Linux carries
+    ru_maxrss over from the parent through fork and exec."""
+    out = {}
+    with open("/proc/self/status") as f:
+        for line in f:
+            name = line.split(":")[0]
+            if name in fields:
+                out[name] = int(line.split()[1]) / 1024
+    return out
+
+
 def child(model: str, limit: int, threads: int) -> None:
+    """Peak RSS of one run (VmHWM), and the peak of its anonymous part (sampled
+    at 50 Hz): the dataset is memory-mapped, so its pages count in RSS as they
+    are read (file-backed, reclaimable), while what the harness itself holds
+    is anonymous memory."""
+    import threading
+
+    peak, done = [0.0], threading.Event()
+
+    def sample():
+        while not done.wait(0.02):
+            peak[0] = max(peak[0], status_mb("RssAnon")["RssAnon"])
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
     run(model, "corruptions", limit, 1, threads)
-    print(json.dumps({"maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    done.set()
+    sampler.join()
+    peak[0] = max(peak[0], status_mb("RssAnon")["RssAnon"])
+    print(json.dumps({"peak_rss_mb": status_mb("VmHWM")["VmHWM"], "peak_anon_mb": peak[0]}))
 
 
 def main():
@@ -116,11 +146,12 @@ def main():
               + f" | {total:.1f} | {slow_name} {slow:.1f} | {seq_wall:.1f} ({100 * (seq_wall / total - 1):+.1f} %) | "
               f"{pipe_wall:.1f} ({100 * (pipe_wall / total - 1):+.1f} %) | {pipe_wall / slow:.2f} | {fixed:.0f} |",
               flush=True)
-    print("\n| --limit | peak RSS MB (pipelined corruptions, demo model) |\n|---|---|")
+    print("\n| --limit | peak RSS MB | of it anonymous (not the memory-mapped data) MB |\n|---|---|---|")
     for lim in (int(v) for v in args.rss_limits.split(",")):
         out = subprocess.run([sys.executable, __file__, "--child", f"{demo},{lim}", "--threads", str(args.threads)],
                              capture_output=True, text=True, check=True).stdout
-        print(f"| {lim} | {json.loads(out.strip().splitlines()[-1])['maxrss_mb']:.0f} |", flush=True)
+        mem = json.loads(out.strip().splitlines()[-1])
+        print(f"| {lim} | {mem['peak_rss_mb']:.0f} | {mem['peak_anon_mb']:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from robustbench_sfm import results as R
-from robustbench_sfm.report import render_report
+from robustbench_sfm.reporting.report import render_report
 from robustbench_sfm.suites import get_suite
 
 

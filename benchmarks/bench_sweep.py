@@ -23,8 +23,8 @@ import tempfile
 import time
 
 from robustbench_sfm import results as R
-from robustbench_sfm.plan import plan_run
-from robustbench_sfm.runner import run_plans
+from robustbench_sfm.harness.plan import plan_run
+from robustbench_sfm.harness.runner import run_plans
 from robustbench_sfm.suites import get_suite, with_levels
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 

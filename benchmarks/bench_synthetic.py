@@ -34,7 +34,7 @@ def main() -> None:
         K = np.array([[0.58 * w, 0, 0.5 * w], [0, 0.58 * w, 0.5 * h], [0, 0, 1.0]])
         render.render_frame(world, poses[0], distances[0], K, h, w)  # compile / load the cached kernel
         times = []
-        for pose, s in zip(poses, distances):
+        for pose, s in zip(poses, distances, strict=True):
             t = time.perf_counter()
             render.render_frame(world, pose, float(s), K, h, w)
             times.append(time.perf_counter() - t)

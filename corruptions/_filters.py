@@ -88,7 +88,7 @@ def motion_blur(x: np.ndarray, radius: int, sigma: float, angle: float, dtype=np
     pad = ((py, py), (px, px)) + ((0, 0),) * (x.ndim - 2)
     padded = np.pad(x.astype(dtype, copy=False), pad, mode="edge")
     out = np.zeros(x.shape, dtype=dtype)
-    for dy, dx, ki in zip(dys, dxs, k):
+    for dy, dx, ki in zip(dys, dxs, k, strict=True):
         view = padded[py - dy : py - dy + h, px - dx : px - dx + w]
         out = cv2.scaleAdd(view, float(ki), out)
     return out

@@ -7,15 +7,13 @@ imagecorruptions makes, in the same order, so outputs can be compared.
 """
 from __future__ import annotations
 
-from typing import Union
-
 import numpy as np
 
 DEFAULT_SEED = 0
-RngLike = Union[None, int, np.integer, np.random.Generator, np.random.RandomState]
+RngLike = int | np.integer | np.random.Generator | np.random.RandomState | None
 
 
-def as_rng(rng: RngLike) -> Union[np.random.Generator, np.random.RandomState]:
+def as_rng(rng: RngLike) -> np.random.Generator | np.random.RandomState:
     if rng is None:
         return np.random.default_rng(DEFAULT_SEED)
     if isinstance(rng, (np.random.Generator, np.random.RandomState)):

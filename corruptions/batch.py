@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -42,7 +42,7 @@ def corrupt_batch(
     severity: int = 5,
     *,
     seed: int = 0,
-    rngs: Optional[Sequence] = None,
+    rngs: Sequence | None = None,
     workers: int = 0,
 ) -> list[np.ndarray] | np.ndarray:
     """Corrupt every image with ``name`` at ``severity``.
@@ -60,7 +60,7 @@ def corrupt_batch(
         rngs = [image_rng(seed, i) for i in range(len(items))]
     elif len(rngs) != len(items):
         raise ValueError(f"rngs: got {len(rngs)} generators for {len(items)} images")
-    jobs = [(img, name, severity, r) for img, r in zip(items, rngs)]
+    jobs = [(img, name, severity, r) for img, r in zip(items, rngs, strict=True)]
     if workers and workers > 0 and len(items) > 1:
         n = min(int(workers), len(items), os.cpu_count() or 1)
         ctx = mp.get_context("spawn")

@@ -4,7 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ._filters import gaussian, motion_blur as _motion_blur
+from ._filters import gaussian
+from ._filters import motion_blur as _motion_blur
 from ._rng import integers
 from .params import PARAMS, zoom_factors
 

@@ -12,7 +12,7 @@ from .registry import create_model, list_models, register_model  # noqa: E402
 def benchmark(model, suite="clean", data="synthetic", **kwargs):
     """Run a suite on a model over a dataset; one result card per perturbation.
     Returns a pandas DataFrame of the cards (see robustbench_sfm.runner)."""
-    from .runner import benchmark as _benchmark
+    from .harness.runner import benchmark as _benchmark
 
     return _benchmark(model, suite, data, **kwargs)
 

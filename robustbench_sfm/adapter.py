@@ -12,7 +12,8 @@ that resolution; pose maps target-camera points into the source camera.
 """
 from __future__ import annotations
 
-from typing import Any, Callable, Iterable, Optional
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import torch
 from torch import nn
@@ -58,20 +59,20 @@ class ModelAdapter:
         return {"name": self.name, "input_size": list(self.input_size)}
 
     #: sha256 of the weights the model was loaded from (None: no checkpoint)
-    checkpoint_sha256: Optional[str] = None
-    checkpoint_path: Optional[str] = None
+    checkpoint_sha256: str | None = None
+    checkpoint_path: str | None = None
 
-    def to(self, device: torch.device | str) -> "ModelAdapter":
+    def to(self, device: torch.device | str) -> ModelAdapter:
         for m in self.modules():
             m.to(device)
         return self
 
-    def eval(self) -> "ModelAdapter":
+    def eval(self) -> ModelAdapter:
         for m in self.modules():
             m.eval()
         return self
 
-    def train(self, mode: bool = True) -> "ModelAdapter":
+    def train(self, mode: bool = True) -> ModelAdapter:
         for m in self.modules():
             m.train(mode)
         return self
@@ -104,8 +105,8 @@ class CallableAdapter(ModelAdapter):
         self,
         depth: Callable[[torch.Tensor], torch.Tensor],
         *,
-        pose: Optional[Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = None,
-        intrinsics: Optional[Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = None,
+        pose: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+        intrinsics: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
         input_size: tuple[int, int] = (192, 640),
         name: str = "model",
         modules: Iterable[nn.Module] = (),

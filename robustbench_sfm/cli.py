@@ -4,41 +4,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
-from .errors import InputError, JobFailedError
-
-EXIT_OK, EXIT_REGRESSION, EXIT_INPUT = 0, 1, 2
+from .errors import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, JobFailedError
 
 
 def _add_run(sub) -> None:
+    from .options import RunOptions, add_arguments
+
     p = sub.add_parser("run", help="benchmark a model on a suite, writing one card per perturbation",
                        description="Benchmark a model on a suite of perturbations; writes result cards "
                                    "and skips cards that already exist.")
-    p.add_argument("--model", required=True, help="registered name (see `rbsfm models`) or package.module:factory")
-    p.add_argument("--suite", default="clean", help="clean, corruptions, pgd, pgd-gt, flip or all (see `rbsfm suites`)")
-    p.add_argument("--data", default="synthetic", help="dataset spec: synthetic (default), kitti:/path, "
-                                                      "kitti-odom:/path, ddad:/path, folder:/path")
-    p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
-    p.add_argument("--split-file", default=None, help="Monodepth2-format split file (kitti)")
-    p.add_argument("--checkpoint", default=None,
-                   help="weights to load: a path, or 'demo' for a bundled model's demo checkpoint (the default on "
-                        "synthetic; required for bundled models on other data)")
-    p.add_argument("--random-weights", action="store_true",
-                   help="run a bundled model with random initialisation (smoke tests; such cards are never ranked "
-                        "or accepted into a baseline)")
-    p.add_argument("--severities", default=None, help="corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)")
-    p.add_argument("--eps", default=None, help="attack eps in 0-255 units, e.g. 1,4 (default: the suite's)")
-    p.add_argument("--limit", type=int, default=None, help="evaluate only the first N samples")
-    p.add_argument("--results", default="results", help="folder for result cards (default: ./results)")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0, help="seeds every random draw (with the sample id)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="threads that load and corrupt the next images while the model predicts (default 1; "
-                        "0: one step after the other)")
-    p.add_argument("--alignment", default=None, choices=["scale", "7dof"],
-                   help="trajectory alignment for t_err / r_err on sequence splits (default scale)")
+    p.add_argument("--model", required=True, help=RunOptions.__dataclass_fields__["model"].metadata["help"])
+    add_arguments(p, RunOptions, skip=("model",))
     p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")
     _add_executor_args(p)
     p.set_defaults(func=_cmd_run)
@@ -47,24 +25,14 @@ def _add_run(sub) -> None:
 def _add_executor_args(p, defaults: bool = True) -> None:
     """Where the jobs (one per card) run. ``defaults``: False for a sweep,
     whose file may set them (a flag given on the command line wins)."""
-    d = (lambda v: v) if defaults else (lambda v: None)
-    g = p.add_argument_group("where the jobs run")
-    g.add_argument("--executor", default=d("local"), choices=["local", "ray"],
-                   help="local (default: this machine) or ray (a Ray cluster; needs the [ray] extra)")
-    g.add_argument("--jobs", type=int, default=d(1),
-                   help="local: worker processes (one GPU each where several exist; default 1: in-process)")
-    g.add_argument("--threads", type=int, default=None, help="torch threads per job (default: cores / jobs)")
-    g.add_argument("--address", default=None,
-                   help="ray: the cluster to join (auto, or HOST:PORT; default: start a local instance)")
-    g.add_argument("--gpus-per-job", type=float, default=d(0.0), help="ray: GPUs each job requests (e.g. 1 or 0.5)")
-    g.add_argument("--cpus-per-job", type=float, default=d(1.0), help="ray: CPUs each job requests (default 1)")
-    g.add_argument("--max-retries", type=int, default=d(3),
-                   help="ray: times a job is re-run after its worker or node died (default 3)")
+    from .options import ExecutionOptions, add_arguments
+
+    add_arguments(p.add_argument_group("where the jobs run"), ExecutionOptions, defaults=defaults)
 
 
 def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="run a sweep file: models x datasets x suites x seeds",
-                       description="Run every card of a sweep file (TOML; see `robustbench_sfm.sweep`), skipping "
+                       description="Run every card of a sweep file (TOML; see `robustbench_sfm.harness.sweep`), skipping "
                                    "the cards that exist. --plan lists the jobs without running them.")
     p.add_argument("file", help="the sweep file (.toml)")
     p.add_argument("--plan", action="store_true", help="list the jobs and how many are done; run nothing")
@@ -115,7 +83,7 @@ def _add_export(sub) -> None:
 
 def _cmd_export(args) -> int:
     from .data.spec import parse_spec
-    from .export import export_corrupted, parse_size
+    from .harness.export import export_corrupted, parse_size
 
     kind, _ = parse_spec(args.data)
     size = parse_size(args.size) if args.size else ((96, 320) if kind == "synthetic" else (192, 640))
@@ -227,83 +195,65 @@ def _cmd_datasets(args) -> int:
 
 def _cmd_run(args) -> int:
     from .data.spec import parse_spec
+    from .harness import benchmark
+    from .harness.plan import run_suite
+    from .options import ExecutionOptions, RunOptions, from_args
     from .registry import get_spec
-    from .runner import benchmark
-    from .suites import get_suite, with_levels
 
-    # Validate every name before anything heavy starts.
-    get_spec(args.model)
-    suite = with_levels(get_suite(args.suite), args.severities, args.eps)
-    parse_spec(args.data)
-    df = benchmark(args.model, suite, args.data, split=args.split, split_file=args.split_file,
-                   checkpoint=args.checkpoint, limit=args.limit, results=args.results, device=args.device,
-                   batch_size=args.batch_size, seed=args.seed, workers=args.workers,
-                   random_weights=args.random_weights, progress=not args.quiet, alignment=args.alignment,
-                   **_executor_kwargs(vars(args)))
+    run, execution = from_args(RunOptions, args), from_args(ExecutionOptions, args)
+    # validate every name before anything heavy starts
+    get_spec(run.model)
+    run_suite(run)
+    parse_spec(run.data)
+    execution.validate()
+    df = benchmark(run.model, run.suite, run.data, progress=not args.quiet,
+                   **{k: v for k, v in vars(run).items() if k not in ("model", "suite", "data")}, **vars(execution))
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
                         "fps_depth_b1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
-    print(f"{len(df)} cards in {args.results}/ (render them with `rbsfm report --results {args.results}`)")
+    print(f"{len(df)} cards in {run.results}/ (render them with `rbsfm report --results {run.results}`)")
     return EXIT_OK
 
 
-def _executor_kwargs(opts: dict) -> dict:
-    """benchmark()'s executor keywords from the flags (or a sweep's merged
-    options), checked before anything is planned or trained."""
-    from .executors import validate_executor
-
-    out = {"executor": opts.get("executor") or opts.get("kind") or "local",
-           "jobs": 1 if opts.get("jobs") is None else opts["jobs"], "threads": opts.get("threads")}
-    for k, default in (("address", None), ("gpus_per_job", 0.0), ("cpus_per_job", 1.0), ("max_retries", 3)):
-        out[k] = default if opts.get(k) is None else opts[k]
-    validate_executor(out["executor"], out["jobs"], out["address"], out["gpus_per_job"], out["cpus_per_job"])
-    return out
-
-
 def _cmd_sweep(args) -> int:
-    from .plan import plan_run
+    from .harness.plan import plan, run_suite
+    from .harness.runner import run_plans
+    from .harness.sweep import describe_pending, executor_options, read_sweep
+    from .options import ExecutionOptions, names
     from .results import ResultsStore
-    from .runner import run_plans
-    from .sweep import describe_pending, executor_options, read_sweep
 
     sweep = read_sweep(args.file)
     stores: dict = {}
 
     def store(run):  # one listing of each results folder for the whole sweep, not one per run
-        if run["results"] not in stores:
-            stores[run["results"]] = ResultsStore(run["results"])
-        return stores[run["results"]]
-    flags = {"kind": args.executor, "jobs": args.jobs, "threads": args.threads, "address": args.address,
-             "gpus_per_job": args.gpus_per_job, "cpus_per_job": args.cpus_per_job, "max_retries": args.max_retries}
-    opts = _executor_kwargs(executor_options(sweep, flags))
-    threads = opts.pop("threads")  # a property of the jobs (their setup), not of the executor
-    if threads is not None:
-        for run in sweep.runs:
-            run["threads"] = threads
+        if run.results not in stores:
+            stores[run.results] = ResultsStore(run.results)
+        return stores[run.results]
+
+    execution = executor_options(sweep, {k: getattr(args, k, None) for k in names(ExecutionOptions)})
     if args.plan:
         rows, total, done = [], 0, 0
         for run in sweep.runs:
             pending = describe_pending(run)
-            perts = [p.label for p in run["suite"].perturbations]
+            perts = [p.label for p in run_suite(run).perturbations]
             if pending:
                 statuses = [f"to run ({pending})"] * len(perts)
             else:
-                plan = plan_run(**run, progress=False, plan_device="cpu", store=store(run))
-                statuses = ["done" if j.key in plan.done else "to run" for j in plan.jobs]
-            for label, status in zip(perts, statuses):
-                rows.append([run["model"], run["data"], run["split"] or "-", run["suite"].name, label,
-                             str(run["seed"]), status])
+                planned = plan(run, execution, progress=False, plan_device="cpu", store=store(run))
+                statuses = ["done" if j.key in planned.done else "to run" for j in planned.jobs]
+            for label, status in zip(perts, statuses, strict=True):
+                rows.append([run.model, run.data, run.split or "-", run_suite(run).name, label, str(run.seed), status])
             total += len(perts)
             done += statuses.count("done")
         print(_table(rows, ["model", "data", "split", "suite", "perturbation", "seed", "status"]))
         print(f"{total} jobs in {len(sweep.runs)} runs: {done} done, {total - done} to run "
-              f"(results in {sweep.results}; executor {opts['executor']})")
+              f"(results in {sweep.results}; executor {execution.executor})")
         return EXIT_OK
-    local = opts["executor"] == "local" and opts["jobs"] == 1
-    plans = [plan_run(**run, progress=not args.quiet, plan_device=None if local else "cpu", store=store(run))
+    local = execution.executor == "local" and execution.jobs == 1
+    plans = [plan(run, execution, progress=not args.quiet, plan_device=None if local else "cpu", store=store(run))
              for run in sweep.runs]
-    frames = run_plans(plans, progress=not args.quiet, **opts)
+    frames = run_plans(plans, execution, progress=not args.quiet)
     n = sum(len(f) for f in frames)
     print(f"{n} cards of {len(plans)} runs in {sweep.results}/ "
           f"(render them with `rbsfm report --results {sweep.results}`)")
@@ -319,7 +269,7 @@ def _fmt(v) -> str:
 
 
 def _cmd_report(args) -> int:
-    from .report import render_report
+    from .reporting.report import render_report
 
     written = render_report(args.results, args.out, baseline_model=args.baseline_model)
     print(f"wrote {len(written)} files to {args.out}/ (open {args.out}/index.html; {args.out}/leaderboard.md)")
@@ -327,7 +277,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from . import check
+    from .reporting import gate as check
 
     if args.save_baseline:
         b = check.save_baseline(args.results, args.save_baseline, args.tolerance)
@@ -368,10 +318,10 @@ def _cmd_train(args) -> int:
     return EXIT_OK
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)  # argparse exits 2 on usage errors
-    func: Optional[Callable] = getattr(args, "func", None)
+    func: Callable | None = getattr(args, "func", None)
     if func is None:
         parser.print_help()
         return EXIT_INPUT
@@ -383,10 +333,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except JobFailedError as exc:
         print(f"rbsfm {args.command}: error: {exc}; finished cards are kept, run it again to resume",
               file=sys.stderr)
-        return EXIT_REGRESSION
+        return EXIT_FAIL
     except KeyboardInterrupt:
         print(f"rbsfm {args.command}: interrupted; finished cards are kept", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,4 +1,5 @@
-"""Errors the CLI turns into exit codes, and the "did you mean" helper.
+"""Errors the CLI turns into exit codes, the exit codes themselves, and the
+"did you mean" helper.
 
 Every error a user can cause (a bad name, a bad file, a bad value) is an
 `InputError`: the CLI prints its message and exits 2, never a traceback.
@@ -6,7 +7,14 @@ Every error a user can cause (a bad name, a bad file, a bad value) is an
 from __future__ import annotations
 
 import difflib
-from typing import Iterable
+from collections.abc import Iterable
+
+#: exit codes of every `rbsfm` command (the CLI and the gate share them)
+EXIT_OK = 0  # done; for `rbsfm check`: every baseline value within tolerance
+EXIT_FAIL = 1  # a regression, a missing card, a changed checkpoint, or a job that could not finish
+EXIT_INPUT = 2  # usage or input error: a bad name, file, key or value
+EXIT_STALE = 3  # `rbsfm check`: the baseline's cards exist only under other protocol / suite versions
+EXIT_INTERRUPTED = 130  # Ctrl-C (finished cards are kept)
 
 
 class InputError(ValueError):

@@ -13,8 +13,8 @@ Everything is per sample (shape B), so attacks can treat samples independently.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Optional, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -76,13 +76,13 @@ class LossConfig:
 def appearance_loss(
     target: torch.Tensor,
     sources: Mapping[int, torch.Tensor],
-    disps: Optional[Sequence[torch.Tensor]],
+    disps: Sequence[torch.Tensor] | None,
     poses: Mapping[int, torch.Tensor],
     K: torch.Tensor,
     *,
-    depths: Optional[Sequence[torch.Tensor]] = None,
+    depths: Sequence[torch.Tensor] | None = None,
     config: LossConfig = LossConfig(),
-    identity_noise: Optional[torch.Generator] = None,
+    identity_noise: torch.Generator | None = None,
 ) -> tuple[torch.Tensor, dict]:
     """Per-sample loss (B,) and a dict of diagnostics.
 
@@ -114,7 +114,7 @@ def appearance_loss(
         tgt, srcs, Ks, ident = target, sources, K, identity
         if config.scales_at == "native" and disp.shape[-2:] != (h, w):
             size = disp.shape[-2:]
-            down = lambda x: F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)  # noqa: E731
+            down = lambda x, size=size: F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)  # noqa: E731
             tgt, srcs = down(target), {o: down(sources[o]) for o in offsets}
             Ks = geometry.scale_intrinsics(K, size[1] / w, size[0] / h)
             ident = None if identity is None else torch.cat(

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
-import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any
 
 from .adapter import ModelAdapter, as_adapter
 from .errors import InputError, unknown_name
@@ -41,12 +41,12 @@ _discovered = False
 
 
 def register_model(
-    fn: Optional[Callable] = None,
+    fn: Callable | None = None,
     *,
-    name: Optional[str] = None,
+    name: str | None = None,
     aliases: tuple[str, ...] = (),
     description: str = "",
-    info: Optional[dict[str, Any]] = None,
+    info: dict[str, Any] | None = None,
     overwrite: bool = False,
     source: str = "registered",
 ):
@@ -141,7 +141,7 @@ def _import_factory(path: str) -> Callable:
     return target
 
 
-def create_model(name: str, checkpoint: Optional[str] = None, **kwargs) -> ModelAdapter:
+def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAdapter:
     """Build a registered model (or ``package.module:factory``) as an adapter."""
     spec = get_spec(name)
     try:

@@ -13,12 +13,13 @@ import json
 import math
 import os
 import platform
-import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any
 
 from .errors import InputError
+from .files import write_atomic
 
 SCHEMA_VERSION = 1
 CARD_SUFFIX = ".json"
@@ -52,7 +53,7 @@ class NewerSchemaError(CardError):
 def job_key(
     *,
     model: str,
-    checkpoint_sha256: Optional[str],
+    checkpoint_sha256: str | None,
     dataset: str,
     split: str,
     perturbation: str,
@@ -73,14 +74,6 @@ def job_key(
     }
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
-
-
-def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def library_versions() -> dict[str, str]:
@@ -120,10 +113,10 @@ def make_card(
     seed: int,
     metrics: dict,
     n_images: int,
-    suite: Optional[dict] = None,
-    timings: Optional[dict] = None,
-    energy: Optional[dict] = None,
-    extra: Optional[dict] = None,
+    suite: dict | None = None,
+    timings: dict | None = None,
+    energy: dict | None = None,
+    extra: dict | None = None,
 ) -> dict:
     """Assemble a card. ``model`` needs 'name' and 'checkpoint_sha256';
     ``dataset`` 'name' and 'split'; ``perturbation`` 'name' and 'level';
@@ -200,23 +193,8 @@ def write_card(card: dict, results_dir: str | os.PathLike) -> Path:
     """Write atomically: a temp file in the target folder, fsync, rename.
     A reader (or a crash) sees the old state or the whole new card, never half."""
     validate_card(card)
-    path = card_path(results_dir, card)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = json.dumps(card, indent=2, sort_keys=True, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return write_atomic(card_path(results_dir, card), json.dumps(card, indent=2, sort_keys=True, allow_nan=False),
+                        fsync=True)
 
 
 def iter_card_files(results_dir: str | os.PathLike) -> Iterable[Path]:
@@ -238,7 +216,7 @@ def read_card(path: str | os.PathLike) -> dict:
     return validate_card(card, str(path))
 
 
-def load_cards_list(results_dir: str | os.PathLike, errors: Optional[list] = None,
+def load_cards_list(results_dir: str | os.PathLike, errors: list | None = None,
                     with_paths: bool = False) -> list[dict]:
     """Every card under ``results_dir``. With ``errors`` (a list), unreadable
     cards are skipped and recorded there as (path, reason); without, the
@@ -277,7 +255,7 @@ class ResultsStore:
         self._listed = {key_of_path(p): p for p in iter_card_files(self.root)}
         self._damaged: dict[str, Path] = {}
 
-    def lookup(self, stub: dict) -> Optional[dict]:
+    def lookup(self, stub: dict) -> dict | None:
         """The finished card of the job ``stub`` describes (a card without
         outcomes: model, dataset, perturbation, key), or None."""
         key = stub["key"]
@@ -314,7 +292,7 @@ class ResultsStore:
         return path
 
 
-def find_card(results_dir: str | os.PathLike, key: str) -> Optional[Path]:
+def find_card(results_dir: str | os.PathLike, key: str) -> Path | None:
     """The card file with this job key, if one exists (one listing; a run uses ResultsStore)."""
     root = Path(results_dir)
     if not root.exists():
@@ -361,7 +339,7 @@ def flatten_card(card: dict) -> dict:
     return row
 
 
-def load_cards(results_dir: str | os.PathLike, errors: Optional[list] = None):
+def load_cards(results_dir: str | os.PathLike, errors: list | None = None):
     """All cards under ``results_dir`` as a pandas DataFrame, one row per card,
     metrics as float columns (``errors``: as for load_cards_list)."""
     import pandas as pd

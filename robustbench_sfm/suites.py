@@ -7,7 +7,7 @@ longer count as results of the new suite.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from corruptions import NAMES as CORRUPTION_NAMES
 
@@ -23,7 +23,7 @@ class Perturbation:
 
     kind: str  # clean | corruption | attack | efficiency
     name: str  # clean, gaussian_noise, ..., pgd, flip_h, flip_v
-    level: Optional[float] = None  # severity (corruption) or eps in 0-255 units (attack)
+    level: float | None = None  # severity (corruption) or eps in 0-255 units (attack)
     params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
 
     @property
@@ -127,7 +127,7 @@ def parse_levels(spec: str, what: str) -> tuple[float, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def with_levels(suite: Suite, severities: Optional[str] = None, eps: Optional[str] = None) -> Suite:
+def with_levels(suite: Suite, severities: str | None = None, eps: str | None = None) -> Suite:
     """The suite with its corruptions at these severities and / or its attacks
     at these eps (same name and version: a card's identity carries its level)."""
     from .errors import InputError

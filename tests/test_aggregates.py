@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 
 from corruptions import NAMES
-from robustbench_sfm import aggregates as A
+from robustbench_sfm.reporting import aggregates as A
 
 # RoboDepth docs/RESULT.md, KITTI-C DEE2 per corruption (commit 3b63d25), in its column order:
 # Bright Dark Fog Frost Snow Contrast Defocus Glass Motion Zoom Elastic Quant Gaussian Impulse Shot ISO Pixelate JPEG
@@ -18,8 +18,8 @@ MONOVIT = (0.099, [0.106, 0.243, 0.116, 0.213, 0.275, 0.119, 0.180, 0.204, 0.163
 
 
 def test_mrr_and_mce_reproduce_robodepths_published_scores():
-    md2 = dict(zip(ROBODEPTH_COLUMNS, MONODEPTH2[1]))
-    vit = dict(zip(ROBODEPTH_COLUMNS, MONOVIT[1]))
+    md2 = dict(zip(ROBODEPTH_COLUMNS, MONODEPTH2[1], strict=True))
+    vit = dict(zip(ROBODEPTH_COLUMNS, MONOVIT[1], strict=True))
     assert A.mrr(md2, MONODEPTH2[0], names=ROBODEPTH_COLUMNS) == pytest.approx(84.456, abs=5e-4)
     assert A.mrr(vit, MONOVIT[0], names=ROBODEPTH_COLUMNS) == pytest.approx(89.148, abs=5e-4)
     ce = 100 * np.mean([vit[c] / md2[c] for c in ROBODEPTH_COLUMNS])

@@ -2,7 +2,7 @@
 concludes from the measured errors, per attack family."""
 import math
 
-from robustbench_sfm.attack_checks import EffectTally, failed_checks, monotone_check
+from robustbench_sfm.measure.attack_effects import EffectTally, failed_checks, monotone_check
 
 
 def tally(**kw):

@@ -8,14 +8,15 @@ import torch
 import attacks
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
-from robustbench_sfm.attack_checks import EffectTally, failed_checks, monotone_check
-from robustbench_sfm.attack_losses import appearance_closure, gt_error_closure, scale_invariant_log_error
 from robustbench_sfm.data.sample import relative_pose
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.evaluation import protocol_of
+from robustbench_sfm.harness import benchmark
 from robustbench_sfm.losses import LossConfig, appearance_loss
-from robustbench_sfm.runner import benchmark, load_batch
+from robustbench_sfm.measure.attack_effects import EffectTally, failed_checks, monotone_check
+from robustbench_sfm.measure.attack_losses import appearance_closure, gt_error_closure, scale_invariant_log_error
+from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.inputs import load_batch
 from robustbench_sfm.suites import CLEAN, FLIP_PARAMS, PGD_GT_PARAMS, PGD_PARAMS, Perturbation, Suite
 
 

@@ -5,8 +5,14 @@ from torch import nn
 
 import attacks
 from attacks import (
-    check_beats_random_noise, check_deterministic, check_nonzero_gradients, flip_horizontal,
-    flip_target_loss, flip_vertical, kurakin_iterations, pgd,
+    check_beats_random_noise,
+    check_deterministic,
+    check_nonzero_gradients,
+    flip_horizontal,
+    flip_target_loss,
+    flip_vertical,
+    kurakin_iterations,
+    pgd,
 )
 
 EPS_GRID = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)

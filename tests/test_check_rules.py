@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from robustbench_sfm import check as C
+from robustbench_sfm.reporting import gate as C
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
 

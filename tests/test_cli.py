@@ -1,10 +1,9 @@
 """CLI spine: help for every verb, listings, exit codes, did-you-mean."""
 import pytest
+from conftest import run_cli
 
 from robustbench_sfm.cli import main
 from robustbench_sfm.errors import InputError
-
-from conftest import run_cli
 
 VERBS = ["run", "report", "check", "train", "models", "suites", "datasets"]
 

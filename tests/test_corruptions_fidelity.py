@@ -11,14 +11,13 @@ then consume the same draws in the same order and must agree to the same
 tolerance. impulse_noise is the exception (see its tests).
 """
 import functools
-import warnings
 
 import cv2
 import numpy as np
 import pytest
+import reference_imagecorruptions as reference
 from skimage import data
 
-import reference_imagecorruptions as reference
 from corruptions import NAMES, RANDOM, corrupt
 
 DETERMINISTIC = [n for n in NAMES if n not in RANDOM]
@@ -33,7 +32,7 @@ def ic():
         pytest.fail(f"imagecorruptions (the fidelity reference) is not installed: {exc}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def photo(w, h, which="astronaut"):
     img = getattr(data, which)()
     return np.ascontiguousarray(cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA))
@@ -111,7 +110,7 @@ def test_impulse_noise_exact_when_the_reference_gets_a_seeded_generator(ic, monk
         seed = 40 + severity
         monkeypatch.setattr(
             ic.corruptions.sk.util, "random_noise",
-            lambda img, **kw: original(img, rng=np.random.default_rng(seed), **kw),
+            lambda img, seed=seed, **kw: original(img, rng=np.random.default_rng(seed), **kw),
         )
         ref = reference.corrupt(image, "impulse_noise", severity)
         assert_close(corrupt(image, "impulse_noise", severity, np.random.default_rng(seed)), ref, f"impulse@{severity}")

@@ -17,7 +17,7 @@ K = {"fx": 100.0, "fy": 100.0, "cx": 50.0, "cy": 40.0, "skew": 0.0, "k1": 0.0, "
 
 def pose(t=(0, 0, 0), yaw=0.0):
     # rotation about the camera's y axis by `yaw`, as a quaternion
-    return {"translation": dict(zip("xyz", map(float, t))),
+    return {"translation": dict(zip("xyz", map(float, t), strict=True)),
             "rotation": {"qw": math.cos(yaw / 2), "qx": 0.0, "qy": math.sin(yaw / 2), "qz": 0.0}}
 
 

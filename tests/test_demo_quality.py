@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from robustbench_sfm.data.spec import open_dataset
-from robustbench_sfm.evaluation import protocol_of
+from robustbench_sfm.harness.runner import benchmark
+from robustbench_sfm.measure.depth import protocol_of
 from robustbench_sfm.registry import create_model
-from robustbench_sfm.runner import benchmark
 
 pytestmark = pytest.mark.slow
 

@@ -6,15 +6,14 @@ import sys
 
 import pytest
 import torch
+from conftest import run_cli
 
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.plan import plan_run
-from robustbench_sfm.runner import benchmark
+from robustbench_sfm.harness.plan import plan_run
+from robustbench_sfm.harness.runner import benchmark
 from robustbench_sfm.suites import CLEAN, PGD_PARAMS, Perturbation, Suite
-
-from conftest import run_cli
 
 # a small suite with every kind of card: clean, a seeded random corruption,
 # a deterministic one, an attack (with its effect checks)
@@ -161,7 +160,7 @@ def test_sweep_plan_lists_the_jobs_and_what_is_done(checkpoints, tmp_path, rbsfm
     ('suites = [\n', "not valid TOML"),
 ])
 def test_a_bad_sweep_file_names_the_file_and_key(tmp_path, text, message):
-    from robustbench_sfm.sweep import read_sweep
+    from robustbench_sfm.harness.sweep import read_sweep
 
     f = tmp_path / "bad.toml"
     f.write_text(text)
@@ -171,7 +170,8 @@ def test_a_bad_sweep_file_names_the_file_and_key(tmp_path, text, message):
 
 
 def test_sweep_paths_are_relative_to_the_file(tmp_path):
-    from robustbench_sfm.sweep import read_sweep
+    from robustbench_sfm.harness.plan import run_suite
+    from robustbench_sfm.harness.sweep import read_sweep
 
     f = tmp_path / "sub" / "s.toml"
     (f.parent / "data" / "kitti").mkdir(parents=True)
@@ -181,9 +181,9 @@ def test_sweep_paths_are_relative_to_the_file(tmp_path):
     sweep = read_sweep(f)
     assert len(sweep.runs) == 4  # 1 model x 1 dataset x 2 suites x 2 seeds
     run = sweep.runs[0]
-    assert run["results"] == str(f.parent / "res") and run["checkpoint"] == str(f.parent / "../w.ckpt")
-    assert run["data"] == f"kitti:{f.parent / 'data/kitti'}" and run["split_file"] == str(f.parent / "eigen.txt")
-    pgd = [r["suite"] for r in sweep.runs if r["suite"].name == "pgd"][0]
+    assert run.results == str(f.parent / "res") and run.checkpoint == str(f.parent / "../w.ckpt")
+    assert run.data == f"kitti:{f.parent / 'data/kitti'}" and run.split_file == str(f.parent / "eigen.txt")
+    pgd = [run_suite(r) for r in sweep.runs if r.suite.name == "pgd"][0]
     assert [p.level for p in pgd.perturbations if p.kind == "attack"] == [1.0, 4.0]
 
 

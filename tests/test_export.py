@@ -7,7 +7,7 @@ from PIL import Image
 
 from robustbench_sfm.cli import main
 from robustbench_sfm.data.spec import open_dataset
-from robustbench_sfm.runner import corrupt_images, load_batch
+from robustbench_sfm.measure.inputs import corrupt_images, load_batch
 from robustbench_sfm.suites import Perturbation
 
 
@@ -24,7 +24,7 @@ def test_export_round_trips_to_the_harness_bytes_and_resumes(tmp_path, capsys):
         for sev in (1, 5):
             scored = torch.cat([corrupt_images(b, Perturbation("corruption", name, float(sev)), 0, 0) for b in batch])
             ids = [s.id for b in batch for s in b.samples]
-            for sid, img in zip(ids, scored):
+            for sid, img in zip(ids, scored, strict=True):
                 path = out / name / str(sev) / (sid.split("/", 1)[1] + ".png")
                 exported = np.asarray(Image.open(path))
                 assert np.array_equal(exported, (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8))

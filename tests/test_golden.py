@@ -15,12 +15,11 @@ shape); a convention error (swapped pose channels, a wrong LayerNorm eps on
 PVT) moves outputs by 1e-5 (eps) to order 1 (pose order)."""
 from __future__ import annotations
 
+import golden
 import pytest
 import torch
 
 import robustbench_sfm as rb
-
-import golden
 
 TOL = 1e-4
 LN_EPS_TOL = 2e-6  # the PVT eps error moves depth by 3e-5: this is what catches it (README: 2e-7 with the right eps)

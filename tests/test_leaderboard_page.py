@@ -7,7 +7,7 @@ import pytest
 
 from corruptions import NAMES
 from robustbench_sfm import results as R
-from robustbench_sfm.report import render_report
+from robustbench_sfm.reporting.report import render_report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium installed (apt-get install -y chromium)")

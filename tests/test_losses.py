@@ -99,7 +99,6 @@ def test_degenerate_projections_do_not_crash_the_warp():
     """Points at z ~ 0 and NaN depth give huge / NaN sampling coordinates, on
     which torch's CPU grid_sample reads out of bounds; the warp must survive
     them, keep finite output there and mark those pixels invalid."""
-    from robustbench_sfm import geometry
 
     src = torch.rand(1, 3, 8, 10)
     depth = torch.full((1, 1, 8, 10), 5.0)

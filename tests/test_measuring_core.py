@@ -8,7 +8,7 @@ import corruptions
 from robustbench_sfm.data.sample import resize_image
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.losses import ssim
-from robustbench_sfm.runner import corrupt_images, load_batch
+from robustbench_sfm.measure.inputs import corrupt_images, load_batch
 from robustbench_sfm.suites import Perturbation
 
 RANDOM = ("gaussian_noise", "shot_noise", "impulse_noise", "glass_blur", "motion_blur", "snow", "frost", "fog",
@@ -47,7 +47,7 @@ def test_images_are_resized_before_they_are_corrupted():
     (b,) = load_batch(big, [0], (96, 320))  # the runner's path: resized at load time
     p = Perturbation("corruption", "gaussian_noise", 5.0)
     scored = corrupt_images(b, p, 0, 0)[0]
-    from robustbench_sfm.runner import sample_rng
+    from robustbench_sfm.measure.inputs import sample_rng
 
     sample = big[0]
     resized_first = corruptions.corrupt(b.samples[0].image_uint8(resize_image(sample.image, (96, 320))),

@@ -7,8 +7,14 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from robustbench_sfm.metrics import (chain_relative_poses, five_frame_ate, intrinsics_errors, kitti_odometry_errors,
-                                     pooled_odometry_errors, resize_depth)
+from robustbench_sfm.metrics import (
+    chain_relative_poses,
+    five_frame_ate,
+    intrinsics_errors,
+    kitti_odometry_errors,
+    pooled_odometry_errors,
+    resize_depth,
+)
 from robustbench_sfm.metrics import depth as D
 from robustbench_sfm.metrics import pose as P
 

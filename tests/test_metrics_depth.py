@@ -6,7 +6,11 @@ import pytest
 import torch
 
 from robustbench_sfm.metrics import (
-    PROTOCOLS, depth_errors, garg_crop_mask, per_image_depth_errors, resize_depth,
+    PROTOCOLS,
+    depth_errors,
+    garg_crop_mask,
+    per_image_depth_errors,
+    resize_depth,
 )
 
 NO_CROP = dict(crop=None)

@@ -5,13 +5,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import run_cli
 from scipy.spatial.transform import Rotation
 
 import robustbench_sfm as rb
 from robustbench_sfm import geometry
 from robustbench_sfm.models.zoo import FAMILIES
-
-from conftest import run_cli
 
 DEMO_MODELS = sorted(FAMILIES) + ["tt_pvt_k", "cc_k"]
 

@@ -9,12 +9,12 @@ import torch
 
 import robustbench_sfm as rb
 from robustbench_sfm.data.spec import open_dataset
-from robustbench_sfm.evaluation import protocol_of
-from robustbench_sfm.executors import passes
+from robustbench_sfm.harness.executors import passes
+from robustbench_sfm.harness.plan import plan_run
 from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.measure import measure_pass
-from robustbench_sfm.pipeline import prepared
-from robustbench_sfm.plan import plan_run
+from robustbench_sfm.measure.cards import measure_pass
+from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.pipeline import prepared
 from robustbench_sfm.suites import CLEAN, PGD_PARAMS, Perturbation, Suite
 
 CARDS = [CLEAN, Perturbation("corruption", "gaussian_noise", 3.0), Perturbation("corruption", "fog", 2.0),
@@ -42,7 +42,7 @@ def test_a_pipelined_pass_scores_exactly_what_each_card_alone_scores(name):
     model = rb.create_model(name).eval()
     ds = open_dataset("synthetic", "test", size=model.input_size)
     together = _measure(model, ds, CARDS, workers=2)
-    for p, got in zip(CARDS, together):
+    for p, got in zip(CARDS, together, strict=True):
         alone = _measure(model, ds, [p], workers=0)[0]
         _same(got, alone)
         assert got["pass"]["cards"] == len(CARDS) and got["seconds"] > 0
@@ -58,7 +58,7 @@ def test_trajectory_cards_are_the_same_in_a_pass():
     ds = open_dataset("synthetic", "odom", size=model.input_size)
     perts = [CLEAN, Perturbation("corruption", "shot_noise", 5.0)]
     together = _measure(model, ds, perts, workers=1, n=48, trajectory="scale")
-    for p, got in zip(perts, together):
+    for p, got in zip(perts, together, strict=True):
         alone = _measure(model, ds, [p], workers=0, n=48, trajectory="scale")[0]
         assert got["metrics"]["ate"] == alone["metrics"]["ate"]  # (48 frames: no 100 m segment, t_err is NaN)
         _same({**got, "metrics": {}}, {**alone, "metrics": {}})
@@ -96,7 +96,7 @@ def test_the_window_bounds_what_is_prepared_ahead():
             peak[0] = max(peak[0], ready[0])
         return [c]
 
-    for item in prepared(20, 3, lambda k: [k], prep, workers=2, window=3):
+    for _item in prepared(20, 3, lambda k: [k], prep, workers=2, window=3):
         time.sleep(0.003)  # a slow consumer: the producers would run far ahead if nothing held them
         with lock:
             ready[0] -= 1

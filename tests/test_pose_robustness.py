@@ -10,10 +10,10 @@ import torch
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
+from robustbench_sfm.harness.runner import benchmark
+from robustbench_sfm.measure.trajectory import TrajectoryTally
 from robustbench_sfm.metrics import five_frame_ate, kitti_odometry_errors, pooled_odometry_errors
-from robustbench_sfm.runner import benchmark
 from robustbench_sfm.suites import CLEAN, PGD_PARAMS, Perturbation, Suite
-from robustbench_sfm.trajectory import TrajectoryTally
 
 
 def straight_drive(n, step=1.0, yaw_per_frame=0.0):
@@ -117,7 +117,7 @@ class RecordingPose(DriftingPose):
         self.pairs = []
 
     def pose(self, target, source):
-        self.pairs += list(zip(target.clone(), source.clone()))
+        self.pairs += list(zip(target.clone(), source.clone(), strict=True))
         return super().pose(target, source)
 
 
@@ -189,8 +189,8 @@ def test_learned_k_errors_on_every_card(tmp_path):
     clean, noisy = df.set_index("perturbation").loc["clean"], df.set_index("perturbation").loc["gaussian_noise"]
     assert clean["fx_err"] != noisy["fx_err"]  # K was predicted from the corrupted frames
     # an independent fact: the K error is the % difference of the model's K from the dataset's
-    from robustbench_sfm.data.spec import open_dataset
     from robustbench_sfm.data.sample import resize_sample
+    from robustbench_sfm.data.spec import open_dataset
 
     model = rb.create_model("cc_k", checkpoint=str(path))
     ds = open_dataset("synthetic", "test", size=(96, 320))

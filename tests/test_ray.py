@@ -9,12 +9,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_executors import SMALL, card_values, run_small
 
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
-from robustbench_sfm.runner import benchmark
-
-from test_executors import SMALL, card_values, run_small
+from robustbench_sfm.harness.runner import benchmark
 
 ray = pytest.importorskip("ray", reason="the [ray] extra is not installed (CI installs it)")
 TESTS = Path(__file__).resolve().parent

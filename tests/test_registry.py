@@ -4,12 +4,11 @@ import textwrap
 
 import pytest
 import torch
+from conftest import run_cli
 
 import robustbench_sfm as rb
 from robustbench_sfm import registry
 from robustbench_sfm.errors import InputError
-
-from conftest import run_cli
 
 PLUGIN_SRC = textwrap.dedent(
     """

@@ -5,10 +5,10 @@ import pytest
 
 from corruptions import NAMES
 from robustbench_sfm import results as R
-from robustbench_sfm.check import run_check
 from robustbench_sfm.cli import main
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.report import render_report, tables
+from robustbench_sfm.reporting.gate import run_check
+from robustbench_sfm.reporting.report import render_report, tables
 
 
 def write(results, model, name, level, rmse, kind="corruption"):

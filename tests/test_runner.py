@@ -1,17 +1,15 @@
 """The benchmark runner: cards per perturbation, resumable, reproducible, and
 every suite runs end to end (few samples keep it fast)."""
-import json
 
-import numpy as np
 import pytest
 import torch
+from conftest import run_cli
 
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.runner import benchmark
-
-from conftest import run_cli
+from robustbench_sfm.files import file_sha256
+from robustbench_sfm.harness.runner import benchmark
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +41,7 @@ def test_clean_card_then_skip_on_rerun(ckpt, tmp_path, capsys):
     assert len(df) == 1 and df.loc[0, "n_images"] == 3 and df.loc[0, "perturbation"] == "clean"
     assert 0 < df.loc[0, "abs_rel"] < 10 and df.loc[0, "rmse"] > 0
     card = R.read_card(R.iter_card_files(tmp_path)[0])
-    assert card["model"]["checkpoint_sha256"] == R.file_sha256(ckpt)
+    assert card["model"]["checkpoint_sha256"] == file_sha256(ckpt)
     assert card["dataset"]["kind"] == "synthetic" and card["dataset"]["split"] == "test"
     assert card["energy"]["joules"] is None and card["energy"]["reason"]
     assert isinstance(card["metrics"]["rmse"], float) and card["timings"]["seconds"] > 0
@@ -116,9 +114,9 @@ def test_unknown_and_impossible_requests(ckpt, tmp_path):
 
 def test_run_uses_the_cached_demo_checkpoint(tmp_path, rbsfm_env):
     """A bundled model without shipped weights (tt_deit_k, alias tt_k) uses the one the cache holds."""
-    from robustbench_sfm.training.demo_zoo import demo_path
-
     import os
+
+    from robustbench_sfm.training.demo_zoo import demo_path
 
     os.environ["RBSFM_CACHE"] = rbsfm_env["RBSFM_CACHE"]
     path = rb.create_model("tt_deit_k").save(demo_path("tt_deit_k"))
@@ -127,7 +125,7 @@ def test_run_uses_the_cached_demo_checkpoint(tmp_path, rbsfm_env):
     assert out.returncode == 0, out.stderr[-3000:]
     assert "training it" not in out.stderr
     card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
-    assert card["model"]["checkpoint_sha256"] == R.file_sha256(path)
+    assert card["model"]["checkpoint_sha256"] == file_sha256(path)
     assert "abs_rel" in out.stdout and "1 cards" in out.stdout
 
 
@@ -140,5 +138,5 @@ def test_missing_demo_checkpoint_is_trained_first(tmp_path, monkeypatch):
     df = benchmark("cc", "clean", limit=1, results=str(tmp_path / "r"), progress=False)  # cc: not shipped
     assert demo_zoo.demo_path("cc").exists()
     card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
-    assert card["model"]["checkpoint_sha256"] == R.file_sha256(demo_zoo.demo_path("cc"))
+    assert card["model"]["checkpoint_sha256"] == file_sha256(demo_zoo.demo_path("cc"))
     assert len(df) == 1

@@ -7,14 +7,13 @@ import sys
 import zipfile
 
 import pytest
+from conftest import ROOT
 
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.models.checkpoints import file_sha256
+from robustbench_sfm.files import file_sha256
 from robustbench_sfm.training import demo_zoo, recipes
-
-from conftest import ROOT
 
 GATE_MODELS = ("monodepth2", "tt_deit")  # .ci/gate and the README's main job (tt_deit)
 LEADERBOARD_MODELS = ("monodepth2", "tc", "ct", "tt_deit", "tt_pvt")  # reports/make_demo.sh

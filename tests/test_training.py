@@ -2,6 +2,7 @@
 input before any compute. Tiny synthetic data and a few steps keep it fast."""
 import pytest
 import torch
+from conftest import run_cli
 
 import robustbench_sfm as rb
 from robustbench_sfm.data import synthetic as S
@@ -9,12 +10,10 @@ from robustbench_sfm.data.folder import FolderDataset
 from robustbench_sfm.data.sample import collate_samples
 from robustbench_sfm.errors import InputError
 from robustbench_sfm.models.checkpoints import CheckpointError
-from robustbench_sfm.training import recipe_for, train
-from robustbench_sfm.training.trainer import _lr_factor, train_step
 from robustbench_sfm.models.sfm import SfMModel
 from robustbench_sfm.models.zoo import zoo_config
-
-from conftest import run_cli
+from robustbench_sfm.training import recipe_for, train
+from robustbench_sfm.training.trainer import _lr_factor, train_step
 
 TINY = S.SyntheticConfig(train_sequences=1, train_frames=14, val_sequences=1, val_frames=5, test_sequences=1,
                          test_samples=2, test_stride=2)
@@ -105,12 +104,12 @@ def test_learned_intrinsics_start_at_the_prior_are_held_then_trained(data, tmp_p
     learn_k_over_last(0)
     held = rb.create_model("cc_k", checkpoint=run(data, tmp_path / "held.safetensors", model="cc_k",
                                                   steps=2).checkpoint)
-    assert all(torch.equal(a, b) for a, b in zip(head(held), head(prior)))
+    assert all(torch.equal(a, b) for a, b in zip(head(held), head(prior), strict=True))
     assert not torch.equal(held.pose_net.decoder.net[3].weight, prior.pose_net.decoder.net[3].weight)
     learn_k_over_last(2)  # of 3
     learnt = rb.create_model("cc_k", checkpoint=run(data, tmp_path / "k.safetensors", model="cc_k",
                                                     steps=3).checkpoint)
-    assert not all(torch.equal(a, b) for a, b in zip(head(learnt), head(prior)))
+    assert not all(torch.equal(a, b) for a, b in zip(head(learnt), head(prior), strict=True))
 
 
 def test_intrinsics_head_can_start_at_a_generic_camera():
@@ -136,7 +135,7 @@ def test_pose_net_can_start_at_forward_motion():
         h, w = model.input_size
         a, b = torch.rand(1, 3, h, w), torch.rand(1, 3, h, w)
 
-        def t_z():
+        def t_z(model=model, a=a, b=b):
             with torch.no_grad():
                 return model.pose(a, b, 1)[0, 2, 3].item(), model.pose(a, b, -1)[0, 2, 3].item()
 

@@ -8,15 +8,15 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import ROOT
 from PIL import Image
 
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.cli import main
 from robustbench_sfm.errors import InputError
-from robustbench_sfm.runner import benchmark
-
-from conftest import ROOT
+from robustbench_sfm.files import file_sha256
+from robustbench_sfm.harness.runner import benchmark
 
 
 @pytest.fixture
@@ -77,7 +77,7 @@ def test_demo_checkpoint_elsewhere_only_when_named(folder_data, tmp_path):
     path = demo_checkpoint("monodepth2")  # the shipped file
     df = benchmark("monodepth2", "clean", folder_data, checkpoint="demo", results=str(tmp_path), progress=False)
     card = R.load_cards_list(tmp_path)[0]
-    assert card["model"]["weights"] == "demo" and card["model"]["checkpoint_sha256"] == R.file_sha256(path)
+    assert card["model"]["weights"] == "demo" and card["model"]["checkpoint_sha256"] == file_sha256(path)
     assert df.loc[0, "weights"] == "demo"
     with pytest.raises(InputError, match="not a bundled model"):
         benchmark(lambda_model(), "clean", folder_data, checkpoint="demo", results=str(tmp_path))

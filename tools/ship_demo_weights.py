@@ -11,7 +11,7 @@ from __future__ import annotations
 import shutil
 import sys
 
-from robustbench_sfm.models.checkpoints import file_sha256
+from robustbench_sfm.files import file_sha256
 from robustbench_sfm.training.demo_zoo import SHIPPED_DIR, demo_key, trained_demo_checkpoint
 
 DEFAULT = ["monodepth2", "tc", "ct", "tt_deit", "tt_pvt"]

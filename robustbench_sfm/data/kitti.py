@@ -12,9 +12,7 @@ original's quirky linear index and the minimum depth.
 """
 from __future__ import annotations
 
-import functools
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
@@ -118,7 +116,7 @@ class KittiRawDataset(torch.utils.data.Dataset):
 
     name = "kitti"
 
-    def __init__(self, root: str | Path, split_file: str | Path, *, gt: str = "velodyne", ext: Optional[str] = None,
+    def __init__(self, root: str | Path, split_file: str | Path, *, gt: str = "velodyne", ext: str | None = None,
                  split: str = "test"):
         self.root, self.split_file = Path(root), Path(split_file)
         if gt not in ("velodyne", "annotated", "none"):
@@ -152,7 +150,7 @@ class KittiRawDataset(torch.utils.data.Dataset):
     def _image_stem(self, folder: str, frame: int, side: str) -> Path:
         return self.root / folder / f"image_0{SIDES[side]}" / "data" / f"{frame:010d}"
 
-    def _image_path(self, folder: str, frame: int, side: str) -> Optional[Path]:
+    def _image_path(self, folder: str, frame: int, side: str) -> Path | None:
         stem = self._image_stem(folder, frame, side)
         for ext in ([self.ext] if self.ext else ["png", "jpg"]):
             p = stem.with_suffix(f".{ext}")
@@ -160,12 +158,15 @@ class KittiRawDataset(torch.utils.data.Dataset):
                 return p
         return None
 
-    @functools.lru_cache(maxsize=64)
     def _K(self, date: str, cam: int) -> np.ndarray:
-        path = self.root / date / "calib_cam_to_cam.txt"
-        return _need(read_calib_file(path), f"P_rect_0{cam}", 12, path).reshape(3, 4)[:, :3].copy()
+        """P_rect's 3x3 of one camera of one date (read once per dataset object)."""
+        cache = self.__dict__.setdefault("_K_cache", {})
+        if (date, cam) not in cache:
+            path = self.root / date / "calib_cam_to_cam.txt"
+            cache[(date, cam)] = _need(read_calib_file(path), f"P_rect_0{cam}", 12, path).reshape(3, 4)[:, :3].copy()
+        return cache[(date, cam)]
 
-    def depth(self, folder: str, frame: int, side: str) -> Optional[np.ndarray]:
+    def depth(self, folder: str, frame: int, side: str) -> np.ndarray | None:
         cam = SIDES[side]
         if self.gt == "velodyne":
             velo = self.root / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"

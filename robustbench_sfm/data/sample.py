@@ -7,8 +7,8 @@ seed every random draw made for the sample.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -20,13 +20,13 @@ class Sample:
     image: torch.Tensor  # 3xHxW float32 in [0, 1]
     K: torch.Tensor  # 3x3 float32, pixels at the image resolution
     context: dict[int, torch.Tensor] = field(default_factory=dict)  # frame offset -> 3xHxW
-    depth_gt: Optional[torch.Tensor] = None  # 1xHxW metres (its own resolution), 0 = none
-    pose_gt: Optional[torch.Tensor] = None  # 4x4 float64 camera-to-world
+    depth_gt: torch.Tensor | None = None  # 1xHxW metres (its own resolution), 0 = none
+    pose_gt: torch.Tensor | None = None  # 4x4 float64 camera-to-world
     context_pose_gt: dict[int, torch.Tensor] = field(default_factory=dict)
     sequence: str = ""
     frame: int = 0
 
-    def image_uint8(self, image: Optional[torch.Tensor] = None) -> np.ndarray:
+    def image_uint8(self, image: torch.Tensor | None = None) -> np.ndarray:
         """HxWx3 uint8 view for the corruptions (exact for images read as uint8)."""
         img = self.image if image is None else image
         return np.ascontiguousarray((img.permute(1, 2, 0).numpy() * 255.0).round().clip(0, 255).astype(np.uint8))
@@ -54,7 +54,7 @@ def resize_image(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return to_tensor_image(np.asarray(out))
 
 
-def resize_sample(sample: "Sample", size: tuple[int, int]) -> "Sample":
+def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
     """The sample at network resolution: images and neighbours resized, K
     scaled (row 0 by W'/W, row 1 by H'/H); GT depth stays at its own resolution."""
     h0, w0 = sample.size

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 from ..errors import InputError, unknown_name
 
@@ -64,7 +63,7 @@ DATASET_KINDS: dict[str, DatasetKind] = {
 }
 
 
-def parse_spec(spec: str) -> tuple[str, Optional[Path]]:
+def parse_spec(spec: str) -> tuple[str, Path | None]:
     """'synthetic' -> ('synthetic', None); 'kitti:/data/kitti' -> ('kitti', Path).
     'synthetic:192x640' selects the synthetic resolution (see open_dataset)."""
     kind, sep, path = spec.partition(":")
@@ -80,7 +79,7 @@ def parse_spec(spec: str) -> tuple[str, Optional[Path]]:
     return kind, p
 
 
-def synthetic_size(spec: str) -> Optional[tuple[int, int]]:
+def synthetic_size(spec: str) -> tuple[int, int] | None:
     """The HxW of 'synthetic:HxW', or None."""
     _, _, arg = spec.partition(":")
     if not arg:
@@ -97,8 +96,8 @@ def default_split(spec: str) -> str:
     return {"synthetic": "test", "kitti": "test", "kitti-odom": "test", "ddad": "val", "folder": "test"}[kind]
 
 
-def open_dataset(spec: str, split: Optional[str] = None, *, size: Optional[tuple[int, int]] = None,
-                 split_file: Optional[str] = None, **kwargs):
+def open_dataset(spec: str, split: str | None = None, *, size: tuple[int, int] | None = None,
+                 split_file: str | None = None, **kwargs):
     """A sequence of `Sample`s (a torch Dataset) for a data spec.
 
     synthetic: split train/val/test/odom; size (H, W) picks the render

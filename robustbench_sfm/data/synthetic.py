@@ -14,7 +14,6 @@ import json
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
@@ -100,7 +99,7 @@ def generate_sequence(cfg: SyntheticConfig, split: str, index: int, size: tuple[
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
 
 
-def split_dir(cfg: SyntheticConfig, split: str, size: tuple[int, int], root: Optional[Path] = None,
+def split_dir(cfg: SyntheticConfig, split: str, size: tuple[int, int], root: Path | None = None,
               progress: bool = True) -> Path:
     """The cached folder of a split, generating it first if needed."""
     if split not in SPLITS:
@@ -130,8 +129,8 @@ class SyntheticDataset(torch.utils.data.Dataset):
 
     name = "synthetic"
 
-    def __init__(self, split: str = "test", size: tuple[int, int] = DEMO_SIZE, config: Optional[SyntheticConfig] = None,
-                 root: Optional[Path] = None, progress: bool = True):
+    def __init__(self, split: str = "test", size: tuple[int, int] = DEMO_SIZE, config: SyntheticConfig | None = None,
+                 root: Path | None = None, progress: bool = True):
         self.split, self.size = split, tuple(size)
         self.config = config or SyntheticConfig()
         self.root = split_dir(self.config, split, self.size, root, progress)

@@ -10,8 +10,13 @@ from .depth import (
     resize_depth,
 )
 from .intrinsics import intrinsics_errors
-from .pose import (chain_relative_poses, five_frame_ate, kitti_odometry_errors, odometry_segment_errors,
-                   pooled_odometry_errors)
+from .pose import (
+    chain_relative_poses,
+    five_frame_ate,
+    kitti_odometry_errors,
+    odometry_segment_errors,
+    pooled_odometry_errors,
+)
 
 __all__ = [
     "METRIC_NAMES", "PROTOCOLS", "DepthProtocol", "depth_errors", "garg_crop_mask", "get_protocol",

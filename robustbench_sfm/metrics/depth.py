@@ -14,8 +14,8 @@ of the average.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -69,8 +69,8 @@ def _errors(gt: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return np.array([abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3])
 
 
-def valid_gt_mask(gt: np.ndarray, min_depth: float, max_depth: float, gt_max: Optional[float],
-                  crop: Optional[str]) -> np.ndarray:
+def valid_gt_mask(gt: np.ndarray, min_depth: float, max_depth: float, gt_max: float | None,
+                  crop: str | None) -> np.ndarray:
     """The pixels a protocol scores: min_depth < gt < (gt_max or max_depth), inside the crop."""
     upper = max_depth if gt_max is None else gt_max
     with np.errstate(invalid="ignore"):
@@ -88,12 +88,12 @@ def _prepare(
     index: int,
     min_depth: float,
     max_depth: float,
-    gt_max: Optional[float],
-    crop: Optional[str],
+    gt_max: float | None,
+    crop: str | None,
     median_scaling: bool,
     scale: float,
-    pred_min: Optional[float],
-    pred_max: Optional[float],
+    pred_min: float | None,
+    pred_max: float | None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Masked GT and scaled, clamped prediction values of one image."""
     if gt.shape != pred.shape:
@@ -129,12 +129,12 @@ def per_image_depth_errors(
     *,
     min_depth: float = 1e-3,
     max_depth: float = 80.0,
-    crop: Optional[str] = "garg",
+    crop: str | None = "garg",
     median_scaling: bool = True,
     scale: float = 1.0,
-    gt_max: Optional[float] = None,
-    pred_min: Optional[float] = None,
-    pred_max: Optional[float] = None,
+    gt_max: float | None = None,
+    pred_min: float | None = None,
+    pred_max: float | None = None,
 ) -> np.ndarray:
     """N x 7 array of per-image metrics (METRIC_NAMES order); NaN rows for
     images without valid GT. Arguments as in `depth_errors`."""
@@ -142,7 +142,7 @@ def per_image_depth_errors(
     if len(gts) != len(preds):
         raise ValueError(f"gt has {len(gts)} image(s) but pred has {len(preds)}")
     rows = np.full((len(gts), len(METRIC_NAMES)), np.nan)
-    for i, (g, p) in enumerate(zip(gts, preds)):
+    for i, (g, p) in enumerate(zip(gts, preds, strict=True)):
         g, p = _prepare(g, p, i, min_depth, max_depth, gt_max, crop, median_scaling, scale, pred_min, pred_max)
         if g.size:
             rows[i] = _errors(g, p)
@@ -155,12 +155,12 @@ def depth_errors(
     *,
     min_depth: float = 1e-3,
     max_depth: float = 80.0,
-    crop: Optional[str] = "garg",
+    crop: str | None = "garg",
     median_scaling: bool = True,
     scale: float = 1.0,
-    gt_max: Optional[float] = None,
-    pred_min: Optional[float] = None,
-    pred_max: Optional[float] = None,
+    gt_max: float | None = None,
+    pred_min: float | None = None,
+    pred_max: float | None = None,
     pooled: bool = False,
 ) -> dict[str, float]:
     """Eigen depth metrics averaged over images (or pooled over pixels).
@@ -183,19 +183,19 @@ def depth_errors(
         valid = ~np.isnan(rows[:, 0])
         if not valid.any():
             raise ValueError("no image has a valid GT pixel under this protocol")
-        return dict(zip(METRIC_NAMES, map(float, rows[valid].mean(axis=0))))
+        return dict(zip(METRIC_NAMES, map(float, rows[valid].mean(axis=0)), strict=True))
     gts, preds = _to_numpy_images(gt, "gt"), _to_numpy_images(pred, "pred")
     if len(gts) != len(preds):
         raise ValueError(f"gt has {len(gts)} image(s) but pred has {len(preds)}")
     parts = [
         _prepare(g, p, i, min_depth, max_depth, gt_max, crop, median_scaling, scale, pred_min, pred_max)
-        for i, (g, p) in enumerate(zip(gts, preds))
+        for i, (g, p) in enumerate(zip(gts, preds, strict=True))
     ]
     g = np.concatenate([a for a, _ in parts])
     p = np.concatenate([b for _, b in parts])
     if g.size == 0:
         raise ValueError("no image has a valid GT pixel under this protocol")
-    return dict(zip(METRIC_NAMES, map(float, _errors(g, p))))
+    return dict(zip(METRIC_NAMES, map(float, _errors(g, p)), strict=True))
 
 
 @dataclass(frozen=True)
@@ -206,11 +206,11 @@ class DepthProtocol:
     name: str
     min_depth: float
     max_depth: float
-    crop: Optional[str]
+    crop: str | None
     median_scaling: bool = True
-    gt_max: Optional[float] = None
-    pred_min: Optional[float] = None
-    pred_max: Optional[float] = None
+    gt_max: float | None = None
+    pred_min: float | None = None
+    pred_max: float | None = None
     #: how predictions reach GT size: 'disp_bilinear' (Monodepth2: resize the
     #: inverse depth, then invert) or 'depth_bilinear_ac' (PackNet /
     #: MT-SfMLearner: resize depth bilinearly with align_corners=True)
@@ -232,7 +232,7 @@ class DepthProtocol:
     def valid_mask(self, gt: np.ndarray) -> np.ndarray:
         return valid_gt_mask(gt, self.min_depth, self.max_depth, self.gt_max, self.crop)
 
-    def with_(self, **changes) -> "DepthProtocol":
+    def with_(self, **changes) -> DepthProtocol:
         return replace(self, **changes)
 
 

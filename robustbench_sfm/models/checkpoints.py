@@ -8,16 +8,17 @@ safetensors files (no pickle at all) with the model config as JSON metadata.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import torch
 from torch import nn
 
 from ..errors import InputError
+from ..files import atomic_path, file_sha256, paths_sha256
 
 FORMAT_VERSION = "1"
 SHOW = 5  # keys listed per category in a mismatch error
@@ -57,23 +58,6 @@ def safe_torch_load(path: str | os.PathLike) -> Any:
         head = path.read_bytes()[:64]
         hint = " (it looks like an HTML page: a failed download?)" if head.lstrip().startswith(b"<") else ""
         raise CheckpointError(f"cannot read checkpoint {path}{hint}: {exc}") from exc
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
-
-
-def paths_sha256(paths: Iterable[str | os.PathLike]) -> str:
-    """One hash for a set of files (a release folder): hash of (name, hash) pairs."""
-    h = hashlib.sha256()
-    for p in sorted(Path(x) for x in paths):
-        h.update(p.name.encode())
-        h.update(file_sha256(p).encode())
-    return h.hexdigest()
 
 
 # ----------------------------------------------------------------- strict loading
@@ -243,11 +227,9 @@ def save_rbsfm(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor], con
     from safetensors.torch import save_file
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
-    save_file(flat, str(tmp), metadata={"rbsfm_format": FORMAT_VERSION, "config": json.dumps(config, sort_keys=True)})
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file(flat, str(tmp), metadata={"rbsfm_format": FORMAT_VERSION, "config": json.dumps(config, sort_keys=True)})
     return path
 
 

@@ -3,7 +3,6 @@ and the depth decoder (scratch convs, fusion blocks with BatchNorm, heads),
 with MT-SfMLearner's state-dict layout (PROTOCOLS.md §2.3-2.4)."""
 from __future__ import annotations
 
-import torch
 import torch.nn.functional as F
 from torch import nn
 
@@ -64,7 +63,7 @@ def depth_reassembles(dim: int, channels) -> nn.ModuleList:
 def pose_reassembles(dim: int, channels=(64, 256, 512, 1024, 2048)) -> nn.ModuleList:
     """Pose encoder: transposed convs k = s = 8, 4, 2, 1 (the k = 1 one is
     kept: it is in the checkpoints), then a 1x1 conv + bilinear x0.5."""
-    mods = [Reassemble(dim, c, nn.ConvTranspose2d(c, c, k, stride=k)) for c, k in zip(channels[:4], (8, 4, 2, 1))]
+    mods = [Reassemble(dim, c, nn.ConvTranspose2d(c, c, k, stride=k)) for c, k in zip(channels[:4], (8, 4, 2, 1), strict=True)]
     mods.append(Reassemble(dim, channels[4], Interpolate(0.5)))
     return nn.ModuleList(mods)
 
@@ -128,7 +127,7 @@ class DPTDecoder(nn.Module):
         ])
 
     def forward(self, feats):
-        rn = [conv(f) for conv, f in zip(self.scratch.layers_rn, feats)]
+        rn = [conv(f) for conv, f in zip(self.scratch.layers_rn, feats, strict=True)]
         paths = [None] * 4
         paths[3] = self.refinenets[3](rn[3])
         for s in (2, 1, 0):

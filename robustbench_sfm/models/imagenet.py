@@ -13,8 +13,8 @@ import torch
 from torch import nn
 
 from .checkpoints import CheckpointError, read_imagenet_weights
-from .resnet import ResNet, adapt_input_conv
 from .pvt import PyramidVisionTransformerV2
+from .resnet import ResNet, adapt_input_conv
 from .vit import VisionTransformer, resize_pos_embed
 
 FIRST_CONV = {"resnet": "conv1.weight", "deit": "patch_embed.proj.weight", "pvt": "patch_embed1.proj.weight"}
@@ -56,7 +56,7 @@ def load_imagenet(backbone: nn.Module, path: str) -> list[str]:
             f"{path}: ImageNet weights do not fit the backbone: "
             + "; ".join(f"{k} {tuple(state[k].shape)} vs {tuple(own[k].shape)}" for k in mismatched[:5])
         )
-    result = backbone.load_state_dict(state, strict=False)
+    result = backbone.load_state_dict(state, strict=True)
     if result.unexpected_keys:
         warnings.warn(f"{path}: ignored {len(result.unexpected_keys)} keys not in the backbone", stacklevel=2)
     return list(result.missing_keys)

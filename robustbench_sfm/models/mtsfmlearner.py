@@ -55,7 +55,7 @@ class TransformerEncoder(nn.Module):
         grid = (x.shape[-2] // p, x.shape[-1] // p)
         if len(self.reassemble) == 4:  # depth: hooked blocks
             tokens = self.encoder.forward_hooks(x, self.hooks)
-            return [r(t, grid) for r, t in zip(self.reassemble, tokens)]
+            return [r(t, grid) for r, t in zip(self.reassemble, tokens, strict=True)]
         # pose: the original computes all five maps from the final tokens, but
         # only the last feeds the decoder; the others are skipped (same result)
         return [self.reassemble[-1](self.encoder(x), grid)]

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any, Iterable, Optional
+from collections.abc import Iterable
+from typing import Any
 
 import torch
 from torch import nn
@@ -22,6 +23,7 @@ from torch import nn
 from .. import geometry
 from ..adapter import ModelAdapter
 from ..errors import InputError
+from ..files import file_sha256
 from . import checkpoints as ck
 from .monodepth2 import Monodepth2DepthNet, Monodepth2PoseNet
 from .mtsfmlearner import MTDepthNet, MTPoseNet
@@ -73,8 +75,8 @@ class SfMModel(ModelAdapter):
         self.learn_intrinsics = bool(config.get("learn_intrinsics", False))
         self.depth_net = build_depth_net(config["depth"], self.input_size)
         self.pose_net = build_pose_net(config["pose"], self.input_size, self.learn_intrinsics)
-        self.checkpoint_sha256: Optional[str] = None
-        self.checkpoint_path: Optional[str] = None
+        self.checkpoint_sha256: str | None = None
+        self.checkpoint_path: str | None = None
 
     # ------------------------------------------------------------ adapter
     def disparities(self, images: torch.Tensor) -> list[torch.Tensor]:
@@ -151,14 +153,14 @@ class SfMModel(ModelAdapter):
         ck.load_strict(self.depth_net, ck.sub_state(state, "depth_net."), source)
         ck.load_strict(self.pose_net, ck.sub_state(state, "pose_net."), source)
 
-    def save(self, path, extra_config: Optional[dict] = None) -> str:
+    def save(self, path, extra_config: dict | None = None) -> str:
         cfg = self.config()
         if extra_config:
             cfg.update(extra_config)
         ck.save_rbsfm(path, self.state_dict(), cfg)
         return str(path)
 
-    def load_checkpoint(self, path) -> "SfMModel":
+    def load_checkpoint(self, path) -> SfMModel:
         """Load a project checkpoint, a Monodepth2 release folder or an
         MT-SfMLearner .ckpt, strictly; records the checkpoint hash."""
         fmt = ck.detect_format(path)
@@ -171,7 +173,7 @@ class SfMModel(ModelAdapter):
                         f"size {cfg.get('size')}): its {key!r} differs from {self.name}'s"
                     )
             self.load_state_dict(tensors, str(path))
-            sha = ck.file_sha256(path)
+            sha = file_sha256(path)
         elif fmt == "monodepth2":
             self._load_monodepth2(path)
             sha = ck.read_monodepth2_folder(path)["sha256"]

@@ -12,7 +12,7 @@ at 96x320, so it trains on the synthetic world in minutes on a laptop CPU.
 from __future__ import annotations
 
 import copy
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 from ..registry import register_model
 from .sfm import SfMModel, count_parameters
@@ -83,7 +83,7 @@ def zoo_config(name: str, size: str = "demo") -> dict:
     }
 
 
-def _default_size(checkpoint: Optional[str]) -> str:
+def _default_size(checkpoint: str | None) -> str:
     """Release checkpoints (Monodepth2 folders, .ckpt) are paper-size; a project
     checkpoint says its own size; no checkpoint means the CPU-friendly demo size."""
     if checkpoint is None:
@@ -112,8 +112,8 @@ def _monodepth2_config(checkpoint: str, size: str) -> dict:
 
 
 def make_factory(name: str):
-    def factory(checkpoint: Optional[str] = None, *, size: Optional[str] = None,
-                pretrained: Sequence[str] = (), device: Optional[str] = None, **_ignored) -> SfMModel:
+    def factory(checkpoint: str | None = None, *, size: str | None = None,
+                pretrained: Sequence[str] = (), device: str | None = None, **_ignored) -> SfMModel:
         size = size or _default_size(checkpoint)
         if name == "monodepth2" and checkpoint is not None:
             cfg = _monodepth2_config(checkpoint, size)

@@ -27,7 +27,6 @@ import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
 
 from filelock import FileLock
 
@@ -118,7 +117,7 @@ def demo_path(name: str, seed: int = 0) -> Path:
     return cache_dir("zoo") / f"{name}-demo-{demo_key(name, seed)}.safetensors"
 
 
-def shipped_weights(name: str, seed: int = 0) -> Optional[ShippedWeights]:
+def shipped_weights(name: str, seed: int = 0) -> ShippedWeights | None:
     """The shipped entry of a model if it is current for (name, seed), else None."""
     entry = SHIPPED.get(name)
     return entry if entry is not None and entry.demo_key == demo_key(name, seed) else None
@@ -126,7 +125,7 @@ def shipped_weights(name: str, seed: int = 0) -> Optional[ShippedWeights]:
 
 def _verified_path(name: str, entry: ShippedWeights) -> Path:
     """The shipped file, its sha256 checked once per process."""
-    from ..models.checkpoints import file_sha256
+    from ..files import file_sha256
 
     path = entry.path(name)
     if name not in _verified:

@@ -16,7 +16,6 @@ sized to finish in a few minutes on two CPU cores, with larger learning rates
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Optional
 
 from ..errors import InputError
 from ..losses import LossConfig
@@ -45,8 +44,8 @@ class Recipe:
     batch_size: int
     depth_optim: Optim
     pose_optim: Optim
-    epochs: Optional[int] = None
-    steps: Optional[int] = None
+    epochs: int | None = None
+    steps: int | None = None
     decay_at: float = 0.75  # fraction of the run after which the LR drops
     decay: float = 0.1
     warmup_steps: int = 0  # learning rates ramp linearly from 0 over these first steps
@@ -54,20 +53,20 @@ class Recipe:
     # motion per frame, and for learned-K models the initial K (principal
     # point at the centre, fx = fy = k_init_focal * W), held until only the
     # last k_learn_steps of the run are left (None: K learns throughout).
-    pose_init_forward: Optional[float] = None
-    k_init_focal: Optional[float] = None
-    k_learn_steps: Optional[int] = None
+    pose_init_forward: float | None = None
+    k_init_focal: float | None = None
+    k_learn_steps: int | None = None
     jitter_p: float = 0.5
     jitter: tuple[float, float, float, float] = (0.2, 0.2, 0.2, 0.1)
     flip_p: float = 0.5
     loss: LossConfig = field(default_factory=LossConfig)
     tie_break_noise: bool = True
     val_every: int = 500
-    val_limit: Optional[int] = 100
+    val_limit: int | None = 100
     save_every: int = 500
     workers: int = 0
 
-    def with_(self, **kw) -> "Recipe":
+    def with_(self, **kw) -> Recipe:
         return replace(self, **{k: v for k, v in kw.items() if v is not None})
 
 

@@ -12,20 +12,20 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Optional, Sequence
 
 import torch
 from tqdm import tqdm
 
 from ..data.sample import collate_samples, resize_sample
 from ..errors import InputError
-from ..evaluation import evaluate_depth
+from ..files import atomic_path
 from ..losses import appearance_loss
+from ..measure.depth import evaluate_depth
 from ..models.checkpoints import CheckpointError, safe_torch_load
 from ..models.sfm import SfMModel
 from .augment import color_jitter
@@ -97,7 +97,7 @@ def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Ge
     jittered = color_jitter([target] + [sources[o] for o in offsets], generator, p=recipe.jitter_p,
                             brightness=recipe.jitter[0], contrast=recipe.jitter[1], saturation=recipe.jitter[2],
                             hue=recipe.jitter[3])
-    j_target, j_sources = jittered[0], dict(zip(offsets, jittered[1:]))
+    j_target, j_sources = jittered[0], dict(zip(offsets, jittered[1:], strict=False))
     flip = (torch.rand(target.shape[0], generator=generator) < recipe.flip_p).view(-1, 1, 1, 1)
     depth_in = torch.where(flip, j_target.flip(-1), j_target)
     disps = [torch.where(flip, d.flip(-1), d) for d in model.disparities(depth_in)]
@@ -115,23 +115,23 @@ def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Ge
 def train(
     model_name: str,
     *,
-    data: Optional[str] = None,
+    data: str | None = None,
     preset: str = "demo",
-    out: Optional[str] = None,
-    epochs: Optional[int] = None,
-    steps: Optional[int] = None,
-    batch_size: Optional[int] = None,
+    out: str | None = None,
+    epochs: int | None = None,
+    steps: int | None = None,
+    batch_size: int | None = None,
     resume: bool = False,
-    init: Optional[str] = None,
+    init: str | None = None,
     pretrained: Sequence[str] = (),
-    intrinsics: Optional[str] = None,
-    split_file: Optional[str] = None,
+    intrinsics: str | None = None,
+    split_file: str | None = None,
     device: str = "cpu",
     seed: int = 0,
     dataset=None,
     val_dataset=None,
     progress: bool = True,
-    on_step: Optional[Callable[[int, float], None]] = None,
+    on_step: Callable[[int, float], None] | None = None,
 ) -> TrainResult:
     """Train a zoo model; writes ``out`` (safetensors) and ``out.train.pt``
     (optimiser state, for ``resume``). Everything that can be wrong with the
@@ -199,7 +199,7 @@ def train(
         state = safe_torch_load(state_path)
         if state.get("model") != name or state.get("recipe_version") != RECIPE_VERSION:
             raise CheckpointError(f"{state_path}: training state of {state.get('model')!r}, not {name!r}")
-        for opt, st in zip(optims, state["optimizers"]):
+        for opt, st in zip(optims, state["optimizers"], strict=True):
             opt.load_state_dict(st)
         start_step, history = int(state["step"]), list(state.get("history", []))
 
@@ -263,7 +263,7 @@ def _lr_factor(recipe: Recipe, step: int, decay_step: int) -> float:
 
 def _set_lr(optims, recipe: Recipe, factor: float, hold_k: bool = False) -> None:
     """Learning rates of a step; with hold_k the intrinsics head's group gets 0."""
-    for opt, o in zip(optims, (recipe.depth_optim, recipe.pose_optim)):
+    for opt, o in zip(optims, (recipe.depth_optim, recipe.pose_optim), strict=True):
         for group in opt.param_groups:
             group["lr"] = 0.0 if hold_k and group.get("intrinsics_head") else o.lr * factor
 
@@ -273,6 +273,5 @@ def _save(model, out_path: Path, state_path: Path, optims, step, history, name, 
     state = {"model": name, "recipe_version": RECIPE_VERSION, "step": step, "seed": seed,
              "recipe": json.dumps(asdict(recipe), default=str), "optimizers": [o.state_dict() for o in optims],
              "history": history[-2000:]}
-    tmp = state_path.with_name(f".{state_path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, state_path)
+    with atomic_path(state_path) as tmp:
+        torch.save(state, tmp)

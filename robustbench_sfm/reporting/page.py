@@ -85,7 +85,7 @@ def table_html(t: pd.DataFrame, flags: dict | None = None, css: str = "sortable"
         f"<th data-col='{esc(_slug(c))}'>{esc(c)}</th>" for c in cols)
     body = []
     for idx, row in t.iterrows():
-        cells = "".join(_cell(v, flags.get((idx, c), "")) for c, v in zip(cols, row.values))
+        cells = "".join(_cell(v, flags.get((idx, c), "")) for c, v in zip(cols, row.values, strict=True))
         body.append(f"<tr><td class='name' data-v='{esc(idx)}'>{esc(idx)}</td>{cells}</tr>")
     return f"<table class='{css}'><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
@@ -116,7 +116,7 @@ def _provenance(cards: pd.DataFrame) -> str:
         facts = {
             "checkpoint sha256": ", ".join(sorted(set(g["checkpoint_sha256"].dropna().astype(str)))) or "none",
             "weights": ", ".join(sorted(set(g["weights"].dropna().astype(str)))),
-            "suites": ", ".join(sorted({f"{s} v{v}" for s, v in zip(g["suite"], g["suite_version"]) if pd.notna(s)})),
+            "suites": ", ".join(sorted({f"{s} v{v}" for s, v in zip(g["suite"], g["suite_version"], strict=True) if pd.notna(s)})),
             "protocols": ", ".join(sorted(set(g["protocol_version"].dropna().astype(str)))),
             "rbsfm": ", ".join(sorted(set(g["rbsfm_version"].dropna().astype(str)))),
             "device": ", ".join(sorted(set(g["device"].dropna().astype(str)))),

@@ -18,13 +18,12 @@ whatever happens to be there (PROTOCOLS §9.1).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import pandas as pd
 
 from corruptions import NAMES as CORRUPTIONS
 
-from .suites import FLIP_EPSILONS, PGD_EPSILONS
+from ..suites import FLIP_EPSILONS, PGD_EPSILONS
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
 GROUP = ("model", "checkpoint_sha256", "dataset", "split", "seed")
@@ -37,7 +36,7 @@ AGGREGATE_KIND = {"mu_rmse_natural": "corruption", "mrr_15": "corruption", "mce_
 @dataclass
 class Aggregate:
     name: str
-    value: Optional[float]
+    value: float | None
     n_parts: int
     missing: list = field(default_factory=list)
 
@@ -46,7 +45,7 @@ class Aggregate:
         return not self.missing and self.value is not None
 
 
-def _mean_of(cards: pd.DataFrame, parts, metric: str) -> tuple[Optional[float], list]:
+def _mean_of(cards: pd.DataFrame, parts, metric: str) -> tuple[float | None, list]:
     """Mean of `metric` over the (perturbation, level) parts, None unless all exist."""
     values, missing = [], []
     for name, level in parts:
@@ -75,7 +74,7 @@ def dee2(abs_rel: float, a1: float) -> float:
     return (abs_rel - a1 + 1.0) / 2.0
 
 
-def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], Optional[float], list]:
+def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None, list]:
     """({corruption: DEE2 over its severities}, clean DEE2, severities used).
     A corruption counts only with the same severities as the others."""
     corr = cards[cards["kind"] == "corruption"] if "kind" in cards else cards.iloc[0:0]
@@ -93,14 +92,14 @@ def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], Optional[flo
     return out, clean_dee, [float(v) for v in common]
 
 
-def mce(dees: dict[str, float], base: dict[str, float]) -> Optional[float]:
+def mce(dees: dict[str, float], base: dict[str, float]) -> float | None:
     """mean_i DEE2_i / DEE2_base,i in %, over the 15; None unless both have all 15."""
     if set(dees) != set(CORRUPTIONS) or set(base) != set(CORRUPTIONS):
         return None
     return 100.0 * sum(dees[c] / base[c] for c in CORRUPTIONS) / len(CORRUPTIONS)
 
 
-def mrr(dees: dict[str, float], clean: Optional[float], names=CORRUPTIONS) -> Optional[float]:
+def mrr(dees: dict[str, float], clean: float | None, names=CORRUPTIONS) -> float | None:
     """mean_i (1 - DEE2_i) / (1 - DEE2_clean) in %; None unless all `names` exist."""
     if clean is None or set(dees) != set(names):
         return None
@@ -118,7 +117,7 @@ def pgd_auc(cards: pd.DataFrame, metric: str = "rmse") -> Aggregate:
             missing.append(name if level is None else f"{name}@{level:g}")
     if missing:
         return Aggregate("pgd_auc", None, len(parts), missing)
-    area = sum((b[0] - a[0]) * (a[1] + b[1]) / 2 for a, b in zip(pts, pts[1:]))
+    area = sum((b[0] - a[0]) * (a[1] + b[1]) / 2 for a, b in zip(pts, pts[1:], strict=False))
     return Aggregate("pgd_auc", area, len(parts), [])
 
 
@@ -153,7 +152,7 @@ def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2") ->
     base_dees = corruption_dee2(base)[0] if len(base) else {}
     for ident, part in cards.groupby(keys, dropna=False):
         ident = ident if isinstance(ident, tuple) else (ident,)
-        row = dict(zip(keys, ident))
+        row = dict(zip(keys, ident, strict=True))
         incomplete = {}
         for agg in aggregates_of(part):
             row[agg.name] = agg.value
@@ -182,6 +181,6 @@ def group_aggregates(cards: pd.DataFrame) -> pd.DataFrame:
         ident = ident if isinstance(ident, tuple) else (ident,)
         for agg in aggregates_of(part):
             if len(agg.missing) < agg.n_parts:
-                rows.append({**dict(zip(keys, ident)), "aggregate": agg.name, "value": agg.value,
+                rows.append({**dict(zip(keys, ident, strict=True)), "aggregate": agg.name, "value": agg.value,
                              "missing": agg.missing})
     return pd.DataFrame(rows)

@@ -1,4 +1,4 @@
-"""Cards' measurements: perturb the samples, predict, score.
+"""Cards' measurements: perturb the samples, predict, score (a *pass*).
 
 A *pass* measures one or more cards of one run (the same model and data) on
 one walk over the samples (`measure_pass`): each chunk of ``batch_size``
@@ -11,10 +11,8 @@ corrupted images in worker threads while the model works on earlier ones.
 Nothing here writes files or knows about jobs; job.py turns the result into
 a card.
 
-Randomness: every corruption draw uses a generator derived from (seed,
-sample id, corruption, severity), so results do not depend on order,
-batching, worker count or which cards share a pass; attacks are
-deterministic (no random start). Attack losses (attack_losses.py): `pgd`
+Randomness: every corruption draw comes from its sample's own generator
+(inputs.py); attacks are deterministic (no random start). Attack losses (attack_losses.py): `pgd`
 ascends the appearance loss with the networks reading the perturbed target
 and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
 error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
@@ -27,94 +25,26 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
 import attacks
-import corruptions
 
-from .adapter import ModelAdapter
-from .attack_checks import EffectTally, failed_checks
+from ..adapter import ModelAdapter
+from ..losses import LossConfig
+from ..metrics import METRIC_NAMES, intrinsics_errors
+from ..suites import Perturbation
+from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss
-from .data.sample import Sample, resize_sample
-from .evaluation import mean_metrics, predict_depth, score_depth
-from .losses import LossConfig
-from .metrics import METRIC_NAMES, intrinsics_errors
+from .depth import mean_metrics, predict_depth, score_depth
+from .inputs import Batch, card_inputs, load_batch, uniform_noise
 from .pipeline import StageClock, chunk_bounds, prepared
-from .suites import Perturbation
 from .trajectory import TrajectoryTally
 
 PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
-
-
-def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.random.Generator:
-    """The generator of one sample under one perturbation (independent of order and workers)."""
-    digest = hashlib.sha256(f"{seed}|{sample_id}|{perturbation.name}|{perturbation.level}".encode()).digest()
-    return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
-
-
-@dataclass
-class Batch:
-    samples: list[Sample]
-    images: torch.Tensor  # Bx3xHxW at the model input size
-    offsets: tuple[int, ...]
-
-
-def load_batch(dataset, idx: list[int], size) -> list[Batch]:
-    """Samples at the model's input size, grouped so that all samples of a
-    group have the same neighbours (the attack loss needs one shape)."""
-    samples = [resize_sample(dataset[i], size) for i in idx]
-    groups: dict[tuple, list[Sample]] = {}
-    for s in samples:
-        groups.setdefault(tuple(sorted(s.context)), []).append(s)
-    return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
-
-
-def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, offset: int = 0) -> torch.Tensor:
-    """The batch's targets (offset 0), or their neighbours at `offset`,
-    corrupted. A target is drawn from its own id; a neighbour from the
-    target's id and the offset (ids of neighbours are not known to every
-    dataset; trajectories use each frame as a target, so there every frame
-    is drawn from its own id). ``workers``: processes (corruptions.corrupt_batch)."""
-    if offset:
-        imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
-        rngs = [sample_rng(seed, f"{s.id}@{offset:+d}", p) for s in batch.samples]
-    else:
-        imgs = [s.image_uint8() for s in batch.samples]
-        rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
-    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers)
-    return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
-
-
-def k_source_offset(batch: Batch) -> int:
-    """The neighbour K is predicted with: +1 where it exists (MT-SfMLearner
-    takes K from the (target, next) pair)."""
-    return max(batch.offsets)
-
-
-def card_inputs(batch: Batch, p: Perturbation, seed: int, with_source: bool) -> dict:
-    """What a card's model reads for one batch, before any attack: the
-    targets (clean, or corrupted) and, for a model that predicts K, the
-    neighbour K comes from (a corruption corrupts it too, with a draw
-    derived from the target's id; clean and attacks keep it clean)."""
-    corrupted = p.kind == "corruption"
-    x = corrupt_images(batch, p, seed) if corrupted else batch.images
-    source = None
-    if with_source and batch.offsets:
-        offset = k_source_offset(batch)
-        source = corrupt_images(batch, p, seed, 0, offset) if corrupted else \
-            torch.stack([s.context[offset] for s in batch.samples])
-    return {"x": x, "source": source}
-
-
-def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
-    radius = eps / 255.0
-    noise = torch.rand(x.shape, generator=generator, dtype=x.dtype).to(x.device)
-    return attacks.project(x + (2 * noise - 1) * radius, x, radius)
 
 
 def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
@@ -156,7 +86,7 @@ class CardTally:
     alignment mode) is given, and for attacks the iterations and checks."""
 
     def __init__(self, model: ModelAdapter, p: Perturbation, *, protocol, seed: int, device, loss_config,
-                 trajectory: Optional[str] = None, finisher: Optional[ThreadPoolExecutor] = None):
+                 trajectory: str | None = None, finisher: ThreadPoolExecutor | None = None):
         self.model, self.p, self.protocol, self.seed = model, p, protocol, seed
         self.finisher = finisher  # a thread that scores predictions while the model predicts the next batch
         self.device, self.loss_config = device, loss_config
@@ -198,7 +128,7 @@ class CardTally:
                 K = model.intrinsics(x.to(model.device), inputs["source"].to(model.device)).cpu()
             self.k_rows.append((torch.stack([s.K for s in batch.samples]), K))
             self.clock.add("predict", time.perf_counter() - t)
-        self.chunk += list(zip(batch.samples, x, batch.images))
+        self.chunk += list(zip(batch.samples, x, batch.images, strict=True))
 
     def end_chunk(self) -> int:
         """The chunk's samples go to the trajectory in dataset order; returns their number."""
@@ -238,7 +168,7 @@ class CardTally:
 
 
 def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,
-                 protocol, batch_size: int, seed: int, device, loss_config, trajectory: Optional[str] = None,
+                 protocol, batch_size: int, seed: int, device, loss_config, trajectory: str | None = None,
                  workers: int = 1, bar=None) -> list[dict]:
     """The measurements of several cards (one per perturbation) in one walk
     over ``indices``; one result dict per perturbation, as `run_perturbation`
@@ -270,7 +200,7 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
         for item in prepared(len(bounds), len(perturbations), load_chunk, prepare_card, workers=workers,
                              clock=load_clock):
             tally = tallies[item.card]
-            for batch, inputs in zip(item.batches, item.inputs):
+            for batch, inputs in zip(item.batches, item.inputs, strict=True):
                 tally.add(batch, inputs)
             done = tally.end_chunk()
             if bar is not None:
@@ -291,7 +221,7 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
 
 
 def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
-                     workers: int = 0, loss_config, trajectory: Optional[str] = None, bar=None) -> dict:
+                     workers: int = 0, loss_config, trajectory: str | None = None, bar=None) -> dict:
     """One card's measurements (a pass of one card, prepared inline)."""
     return measure_pass(model, dataset, indices, [p], protocol=protocol, batch_size=batch_size, seed=seed,
                         device=device, loss_config=loss_config, trajectory=trajectory, workers=workers, bar=bar)[0]

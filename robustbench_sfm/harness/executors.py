@@ -15,9 +15,11 @@ a filesystem shared by the cluster's nodes). Results are reported through
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from .errors import InputError, JobFailedError
+from ..errors import InputError, JobFailedError
+from ..options import ExecutionOptions
 from .job import run_jobs
 from .plan import Job
 
@@ -35,7 +37,7 @@ def shares_a_pass(job: Job) -> bool:
     return job.perturbation["kind"] in ("clean", "corruption")
 
 
-def passes(work: Work, parts: int = 1, max_cards: Optional[int] = None) -> list[list[tuple[Job, Any]]]:
+def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[list[tuple[Job, Any]]]:
     """The passes of ``work``, in the order of their first job: per run (same
     setup and model), its clean and corruption cards split into ``parts``
     passes (round robin, so expensive corruptions spread out), each of at
@@ -61,25 +63,26 @@ def _run_pass(items, progress: bool = False) -> list[dict]:
     return run_jobs([job for job, _ in items], items[0][1], progress)
 
 
-def execute(work: Work, executor: str = "local", *, jobs: int = 1, on_result: Optional[OnResult] = None,
-            progress: bool = True, address: Optional[str] = None, gpus_per_job: float = 0.0,
-            cpus_per_job: float = 1.0, max_retries: int = 3) -> None:
-    """Run every job of ``work`` on ``executor`` ('local' with ``jobs`` > 1
-    means that many worker processes)."""
+def execute(work: Work, execution: ExecutionOptions | None = None, *, on_result: OnResult | None = None,
+            progress: bool = True) -> None:
+    """Run every job of ``work`` where ``execution`` says ('local' with
+    ``jobs`` > 1 means that many worker processes)."""
     on_result = on_result or (lambda job, result: None)
-    validate_executor(executor, jobs, address, gpus_per_job, cpus_per_job)
-    if executor == "ray":
-        return run_on_ray(work, on_result, address=address, gpus_per_job=gpus_per_job,
-                          cpus_per_job=cpus_per_job, max_retries=max_retries)
+    ex = execution or ExecutionOptions()
+    validate_executor(ex.executor, ex.jobs, ex.address, ex.gpus_per_job, ex.cpus_per_job)
+    jobs = ex.jobs
+    if ex.executor == "ray":
+        return run_on_ray(work, on_result, address=ex.address, gpus_per_job=ex.gpus_per_job,
+                          cpus_per_job=ex.cpus_per_job, max_retries=ex.max_retries)
     if jobs == 1:
         for items in passes(work):
-            for (job, _), result in zip(items, _run_pass(items, progress)):
+            for (job, _), result in zip(items, _run_pass(items, progress), strict=True):
                 on_result(job, result)
         return None
     return run_in_processes(work, on_result, jobs)
 
 
-def validate_executor(executor: str, jobs: int = 1, address: Optional[str] = None, gpus_per_job: float = 0.0,
+def validate_executor(executor: str, jobs: int = 1, address: str | None = None, gpus_per_job: float = 0.0,
                       cpus_per_job: float = 1.0) -> None:
     """Refuse impossible settings before anything is planned or trained."""
     if executor not in EXECUTORS:
@@ -142,7 +145,7 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
                     for other in pending:
                         other.cancel()
                     raise f.exception()
-                for (job, _), result in zip(futures[f], f.result()):
+                for (job, _), result in zip(futures[f], f.result(), strict=True):
                     on_result(job, result)
 
 
@@ -164,7 +167,7 @@ def _ray_pass(jobs: list[Job]) -> list[dict]:
     return run_jobs(jobs)
 
 
-def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_per_job: float,
+def run_on_ray(work: Work, on_result: OnResult, *, address: str | None, gpus_per_job: float,
                cpus_per_job: float, max_retries: int) -> None:
     """One Ray task per pass (of at most RAY_CARDS_PER_PASS cards) with its
     resource request. ``max_retries``: a task whose worker or node dies is
@@ -198,7 +201,7 @@ def run_on_ray(work: Work, on_result: OnResult, *, address: Optional[str], gpus_
                     _cancel(ray, pending)
                     raise JobFailedError(f"job {job.label} of {job.setup.model} failed on Ray after "
                                          f"{max_retries} retries: {type(exc).__name__}: {exc}") from exc
-                for (done, _), result in zip(items, results):
+                for (done, _), result in zip(items, results, strict=True):
                     on_result(done, result)
     finally:
         if started:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Optional
 
 RAPL_ROOT = Path("/sys/class/powercap")
 
@@ -22,7 +21,7 @@ class EnergyMeter:
     def start(self) -> None:
         self._t0 = time.perf_counter()
 
-    def read(self) -> Optional[float]:  # pragma: no cover - overridden
+    def read(self) -> float | None:  # pragma: no cover - overridden
         return None
 
     def stop(self) -> dict:

@@ -31,17 +31,16 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
 
 import pandas as pd
 
+from ..errors import EXIT_FAIL, EXIT_OK, EXIT_STALE, InputError
+from ..files import write_atomic
+from ..results import CardError, load_cards_list
+from ..suites import perturbation_kind
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
-from .errors import InputError
-from .results import CardError, load_cards_list
-from .suites import perturbation_kind
 
 BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 1
-EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_STALE = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -85,7 +84,7 @@ def _tolerance_value(text: str, what: str) -> float:
     return value
 
 
-def parse_tolerance(spec: Optional[str]) -> dict[str, float]:
+def parse_tolerance(spec: str | None) -> dict[str, float]:
     """'rmse=0.02,a1=0.005' -> {metric: tolerance}; a bare number sets every
     metric. A part may be scoped to the cards of one perturbation kind:
     'attack:rmse=0.01' or 'attack:0.01' (every metric of attack cards), stored
@@ -113,7 +112,7 @@ def parse_tolerance(spec: Optional[str]) -> dict[str, float]:
             out.update({prefix + m: value for m in METRICS})
             continue
         if name not in METRICS:
-            from .errors import unknown_name
+            from ..errors import unknown_name
 
             raise unknown_name("metric", name, METRICS)
         out[prefix + name] = _tolerance_value(val.strip(), name)
@@ -136,7 +135,7 @@ class Rules(dict):
         self._layers = layers
         super().__init__({m: self.for_kind(m, None) for m in METRICS})
 
-    def for_kind(self, metric: str, kind: Optional[str]) -> MetricRule:
+    def for_kind(self, metric: str, kind: str | None) -> MetricRule:
         rule, tol = METRICS[metric], METRICS[metric].tolerance
         for layer in self._layers:
             tol = layer.get(metric, tol)
@@ -199,7 +198,7 @@ def _aggregate_rows(entries: list[dict]) -> list[dict]:
         for r in rows[rows["value"].notna()].drop(columns=["missing"]).to_dict("records")]
 
 
-def make_baseline(cards: list[dict], tolerances: Optional[dict] = None) -> dict:
+def make_baseline(cards: list[dict], tolerances: dict | None = None) -> dict:
     """A baseline from cards; cards of random weights are excluded (listed with the reason)."""
     kept = [c for c in cards if c["model"].get("weights") != "random"]
     excluded = [{"key": c["key"], "model": c["model"].get("name"), "perturbation": c["perturbation"].get("name"),
@@ -213,12 +212,7 @@ def make_baseline(cards: list[dict], tolerances: Optional[dict] = None) -> dict:
 
 
 def write_baseline(path: str | os.PathLike, baseline: dict) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(baseline, indent=1, sort_keys=True, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, json.dumps(baseline, indent=1, sort_keys=True, allow_nan=False) + "\n")
 
 
 def read_baseline(path: str | os.PathLike) -> dict:
@@ -253,9 +247,9 @@ class Finding:
     status: str  # ok | regression | improvement | missing | stale | checkpoint_changed | new
     what: str  # model dataset/split perturbation@level, or the aggregate
     metric: str = ""
-    baseline: Optional[float] = None
-    current: Optional[float] = None
-    tolerance: Optional[float] = None
+    baseline: float | None = None
+    current: float | None = None
+    tolerance: float | None = None
     note: str = ""
 
     @property
@@ -268,7 +262,7 @@ def _what(e: dict) -> str:
     return f"{e['model']} {e['dataset']}/{e['split']} {e['perturbation']}{lvl}"
 
 
-def compare(baseline: dict, cards: list[dict], *, tolerance: Optional[str] = None, match: str = "full",
+def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, match: str = "full",
             source: str = "<baseline>") -> list[Finding]:
     if match not in ("full", "model"):
         raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
@@ -375,12 +369,12 @@ def render(findings: list[Finding], fmt: str = "text") -> str:
         return ("\n".join(lines) + "\n\n" if rows else "") + f"**rbsfm check**: {summary}"
     if fmt != "text":
         raise InputError(f"--format: expected text, md or json, got {fmt!r}")
-    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)] if rows else []
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)).rstrip() for r in [head, *rows]] if rows else []
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)] if rows else []
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [head, *rows]] if rows else []
     return "\n".join(lines + [f"rbsfm check: {summary}"])
 
 
-def run_check(baseline: str, results: str = "results", tolerance: Optional[str] = None,
+def run_check(baseline: str, results: str = "results", tolerance: str | None = None,
               match: str = "full") -> tuple[int, list[Finding]]:
     """(exit code, findings) of comparing the cards under ``results`` with ``baseline``."""
     data = read_baseline(baseline)
@@ -388,7 +382,7 @@ def run_check(baseline: str, results: str = "results", tolerance: Optional[str] 
     return exit_code(findings), findings
 
 
-def save_baseline(results: str, path: str, tolerance: Optional[str] = None, keep_tolerances: Optional[dict] = None
+def save_baseline(results: str, path: str, tolerance: str | None = None, keep_tolerances: dict | None = None
                   ) -> dict:
     cards = _readable_cards(results)
     if not cards:

@@ -24,9 +24,9 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Optional, Sequence
 
 
 @dataclass
@@ -78,8 +78,8 @@ class Item:
 
 
 def prepared(n_chunks: int, n_cards: int, load_chunk: Callable[[int], list],
-             prepare_card: Callable[[int, list], list], *, workers: int = 1, window: Optional[int] = None,
-             clock: Optional[StageClock] = None) -> Iterator[Item]:
+             prepare_card: Callable[[int, list], list], *, workers: int = 1, window: int | None = None,
+             clock: StageClock | None = None) -> Iterator[Item]:
     """Items for every (chunk, card), chunk-major. ``load_chunk(k)`` returns
     the chunk's batches; ``prepare_card(card, batches)`` one input per batch
     (it must be thread-safe and not depend on call order). With ``workers``

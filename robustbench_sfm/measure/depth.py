@@ -2,17 +2,17 @@
 predict, bring the prediction to GT size with the protocol's rule, score."""
 from __future__ import annotations
 
-from typing import Iterable, Optional, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import torch
 
-from .adapter import ModelAdapter
-from .data.sample import Sample, resize_sample
-from .metrics import METRIC_NAMES, DepthProtocol, get_protocol, per_image_depth_errors, resize_depth
+from ..adapter import ModelAdapter
+from ..data.sample import Sample, resize_sample
+from ..metrics import METRIC_NAMES, DepthProtocol, get_protocol, resize_depth
 
 
-def protocol_of(dataset, override: Optional[str] = None) -> DepthProtocol:
+def protocol_of(dataset, override: str | None = None) -> DepthProtocol:
     return get_protocol(override or getattr(dataset, "protocol", "kitti_eigen"))
 
 
@@ -29,7 +29,7 @@ def batches(samples: Sequence[Sample], size: int) -> Iterable[list[Sample]]:
 def score_depth(preds: torch.Tensor, samples: Sequence[Sample], protocol: DepthProtocol) -> np.ndarray:
     """Per-image metric rows for predictions at network resolution."""
     rows = []
-    for pred, s in zip(preds, samples):
+    for pred, s in zip(preds, samples, strict=True):
         if s.depth_gt is None:
             raise ValueError(f"sample {s.id} has no GT depth")
         gt = s.depth_gt[0]
@@ -38,7 +38,7 @@ def score_depth(preds: torch.Tensor, samples: Sequence[Sample], protocol: DepthP
     return np.array(rows).reshape(-1, len(METRIC_NAMES))
 
 
-def evaluate_depth(model: ModelAdapter, dataset, *, protocol: Optional[str] = None, limit: Optional[int] = None,
+def evaluate_depth(model: ModelAdapter, dataset, *, protocol: str | None = None, limit: int | None = None,
                    batch_size: int = 4) -> dict[str, float]:
     """Mean of per-image Eigen metrics over (the first ``limit``) samples."""
     proto = protocol_of(dataset, protocol)
@@ -52,7 +52,7 @@ def evaluate_depth(model: ModelAdapter, dataset, *, protocol: Optional[str] = No
             preds = predict_depth(model, torch.stack([s.image for s in samples]))
             rows.append(score_depth(preds, samples, proto))
     finally:
-        for m, mode in zip(model.modules(), was_training):
+        for m, mode in zip(model.modules(), was_training, strict=True):
             m.train(mode)
     out, n = mean_metrics(rows)
     out["n_images"] = n
@@ -66,4 +66,4 @@ def mean_metrics(rows: Sequence[np.ndarray]) -> tuple[dict[str, float], int]:
     arr = np.concatenate(rows)
     valid = ~np.isnan(arr[:, 0])
     n = int(valid.sum())
-    return (dict(zip(METRIC_NAMES, map(float, arr[valid].mean(axis=0)))) if n else {}), n
+    return (dict(zip(METRIC_NAMES, map(float, arr[valid].mean(axis=0)), strict=True)) if n else {}), n

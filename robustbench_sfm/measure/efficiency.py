@@ -16,18 +16,18 @@ from __future__ import annotations
 
 import resource
 import sys
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import torch
 
-from .adapter import ModelAdapter
+from ..adapter import ModelAdapter
 from .attack_losses import call_pose
 from .energy import energy_meter
 
 THROUGHPUT_BATCH = 8
 
 
-def _params(model: ModelAdapter) -> dict[str, Optional[int]]:
+def _params(model: ModelAdapter) -> dict[str, int | None]:
     count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
     if hasattr(model, "depth_net") and hasattr(model, "pose_net"):
         return {"depth": count(model.depth_net), "pose": count(model.pose_net)}

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import torch
@@ -21,12 +21,13 @@ from tqdm import tqdm
 
 import corruptions
 
-from . import efficiency
-from .energy import energy_meter
-from .errors import InputError
-from .measure import measure_pass
+from ..errors import InputError
+from ..files import atomic_path
+from ..measure import efficiency
+from ..measure.cards import measure_pass
+from ..measure.energy import energy_meter
+from ..results import CardError, card_path, make_card, read_card, write_card
 from .plan import Context, Job, prepare
-from .results import CardError, card_path, make_card, read_card, write_card
 
 
 def write_preview(card_file, arrays: dict) -> str:
@@ -35,14 +36,12 @@ def write_preview(card_file, arrays: dict) -> str:
     card's fixed cost), nearly the same size for images and disparities."""
     import zipfile
 
-    card_file.parent.mkdir(parents=True, exist_ok=True)
     target = card_file.with_name(card_file.name[: -len(".json")] + ".preview.npz")
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+    with atomic_path(target) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED,
+                                                     compresslevel=1) as z:
         for name, arr in arrays.items():
             with z.open(f"{name}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
-    os.replace(tmp, target)
     return target.name
 
 
@@ -106,7 +105,7 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
         energy = meter.stop()
         if energy.get("joules") is not None:
             energy = {**energy, "joules": energy["joules"] / len(perts), "shared_by_cards": len(perts)}
-        for (i, job), out in zip(data_jobs, outs):
+        for (i, job), out in zip(data_jobs, outs, strict=True):
             cards[i] = _card(ctx, job, out, energy)
     return [cards[i] for i in range(len(jobs))]
 
@@ -128,7 +127,7 @@ def summary_line(job: Job, card: dict) -> str:
             f"({card['timings']['seconds']:.1f} s)")
 
 
-def finished_card(job: Job, stub: dict) -> Optional[dict]:
+def finished_card(job: Job, stub: dict) -> dict | None:
     """The job's card if a complete one is already on disk (a damaged one counts as missing)."""
     path = card_path(job.setup.results, stub)
     if not path.exists():
@@ -166,7 +165,7 @@ def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list
         else:
             todo.append((i, job))
     if todo:
-        for (i, job), card in zip(todo, measure_cards(ctx, [j for _, j in todo], progress)):
+        for (i, job), card in zip(todo, measure_cards(ctx, [j for _, j in todo], progress), strict=True):
             path = write_card(card, setup.results)
             results[i] = {"key": job.key, "path": str(path), "line": summary_line(job, card),
                           "flags": card.get("flags", []), "skipped": False, "pid": os.getpid()}

@@ -14,22 +14,18 @@ come out whichever executor ran them.
 from __future__ import annotations
 
 import sys
-from typing import Optional
 
 import pandas as pd
 from tqdm import tqdm
 
-from .attack_checks import failed_checks, monotone_check
-from .executors import execute, validate_executor
-from .plan import HARNESS_VERSION, Plan, plan_run
-from .results import ResultsStore, flatten_card
-from .suites import Suite
+from ..measure.attack_effects import failed_checks, monotone_check
+from ..options import ExecutionOptions, from_kwargs
+from ..results import ResultsStore, flatten_card
+from ..suites import Suite
+from .executors import execute
+from .plan import HARNESS_VERSION, Plan, plan
 
-# the measuring pieces, importable from here as before the split
-from .measure import corrupt_images, load_batch, run_perturbation, sample_rng
-
-__all__ = ["benchmark", "run_plans", "add_monotone_checks", "HARNESS_VERSION",
-           "corrupt_images", "load_batch", "run_perturbation", "sample_rng"]
+__all__ = ["benchmark", "run_plans", "add_monotone_checks", "HARNESS_VERSION"]
 
 
 def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
@@ -70,20 +66,21 @@ def warn_flags(cards: list[dict]) -> None:
                   f"failed {', '.join(c['flags'])}", file=sys.stderr, flush=True)
 
 
-def run_plans(plans: list[Plan], *, executor: str = "local", jobs: int = 1, progress: bool = True,
-              **executor_options) -> list[pd.DataFrame]:
+def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
+              progress: bool = True) -> list[pd.DataFrame]:
     """Execute the jobs the plans still need (all plans' jobs at once, so
     they spread over the workers), then check each run's suite across its
     cards; one DataFrame of cards per plan."""
+    execution = (execution or ExecutionOptions()).validate()
     work, queued = [], set()
-    for plan in plans:
-        for job in plan.jobs:
-            if job.key in plan.done:
+    for planned in plans:
+        for job in planned.jobs:
+            if job.key in planned.done:
                 if progress:
                     _say(f"rbsfm: [{job.index}/{job.of}] {job.label}: card exists, skipped")
             elif job.key not in queued:  # two suites of a sweep may share a card (their clean one)
                 queued.add(job.key)
-                work.append((job, plan.model))
+                work.append((job, planned.model))
     quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
     name = plans[0].jobs[0].setup.model if len(plans) == 1 and plans[0].jobs else "sweep"
     with tqdm(total=len(work), desc=name, unit="card", disable=quiet) as bar:
@@ -92,27 +89,27 @@ def run_plans(plans: list[Plan], *, executor: str = "local", jobs: int = 1, prog
             if progress and result.get("line"):
                 _say(result["line"])
 
-        execute(work, executor, jobs=jobs, on_result=on_result, progress=progress, **executor_options)
+        execute(work, execution, on_result=on_result, progress=progress)
     frames = []
-    for plan in plans:
-        store = plan.store or ResultsStore(plan.jobs[0].setup.results) if plan.jobs else None
+    for planned in plans:
+        store = planned.store or ResultsStore(planned.jobs[0].setup.results) if planned.jobs else None
         if store is not None:
             store.drop_replaced_damaged()  # a damaged copy under another name, now measured again
-        cards = add_monotone_checks(store, plan.stubs) if store is not None else []
+        cards = add_monotone_checks(store, planned.stubs) if store is not None else []
         warn_flags(cards)
         frames.append(pd.DataFrame([flatten_card(c) for c in cards]))
     return frames
 
 
-def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
-              split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
-              results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 1,
-              protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
-              alignment: Optional[str] = None, executor: str = "local", jobs: int = 1,
-              threads: Optional[int] = None, address: Optional[str] = None, gpus_per_job: float = 0.0,
-              cpus_per_job: float = 1.0, max_retries: int = 3):
+def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, progress: bool = True, **options):
     """Run ``suite`` on ``model`` (a name, an adapter, or any object with
     ``depth``) over ``data``; returns a DataFrame of the suite's cards.
+
+    ``options``: any field of `RunOptions` (what the run is: checkpoint,
+    split, limit, seed, severities, eps, protocol, alignment, batch_size,
+    workers, device, results, ...) or `ExecutionOptions` (where it runs:
+    executor, jobs, threads, address, gpus_per_job, cpus_per_job,
+    max_retries); robustbench_sfm/options.py documents each.
 
     checkpoint: a path, or 'demo' for a bundled model's demo checkpoint (the
     default on synthetic). A bundled model on other data without one is an
@@ -120,16 +117,13 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, s
 
     Pose: on a split of consecutive frames with GT poses (synthetic `odom`,
     `kitti-odom`), a model with `pose` also gets trajectory errors on every
-    card (trajectory.py), aligned by ``alignment`` ('scale' by default or
-    '7dof'); naming ``alignment`` on a split without trajectories is an error.
+    card (measure/trajectory.py), aligned by ``alignment`` ('scale' by default
+    or '7dof'); naming ``alignment`` on a split without trajectories is an error.
 
     Where it runs: ``executor`` 'local' (``jobs`` > 1: that many worker
-    processes) or 'ray' (``address``, ``gpus_per_job``, ``cpus_per_job``,
-    ``max_retries``); ``threads``: torch threads per job."""
-    validate_executor(executor, jobs, address, gpus_per_job, cpus_per_job)
-    plan = plan_run(model, suite, data, split=split, split_file=split_file, checkpoint=checkpoint, limit=limit,
-                    results=results, device=device, batch_size=batch_size, seed=seed, workers=workers,
-                    protocol=protocol, progress=progress, random_weights=random_weights, alignment=alignment,
-                    threads=threads, plan_device=device if executor == "local" and jobs == 1 else "cpu")
-    return run_plans([plan], executor=executor, jobs=jobs, progress=progress, address=address,
-                     gpus_per_job=gpus_per_job, cpus_per_job=cpus_per_job, max_retries=max_retries)[0]
+    processes) or 'ray'; a Ray or multi-process run needs a model *name*."""
+    run, execution, _ = from_kwargs(model, suite, data, options)
+    execution.validate()
+    local = execution.executor == "local" and execution.jobs == 1
+    p = plan(run, execution, progress=progress, plan_device=run.device if local else "cpu")
+    return run_plans([p], execution, progress=progress)[0]

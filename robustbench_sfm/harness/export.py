@@ -16,9 +16,7 @@ so an interrupted export resumes; each file is written atomically.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 from PIL import Image
@@ -26,9 +24,10 @@ from tqdm import tqdm
 
 import corruptions
 
-from .errors import InputError
-from .results import library_versions
-from .suites import Perturbation, parse_levels
+from ..errors import InputError
+from ..files import atomic_path
+from ..results import library_versions
+from ..suites import Perturbation, parse_levels
 
 FORMAT, VERSION = "rbsfm-corrupted-export", 1
 
@@ -50,11 +49,11 @@ def sample_path(sample_id: str) -> str:
     return rel + ".png"
 
 
-def export_corrupted(data: str, out: str, *, split: Optional[str] = None, limit: Optional[int] = None,
+def export_corrupted(data: str, out: str, *, split: str | None = None, limit: int | None = None,
                      severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, workers: int = 0,
-                     names: Optional[list[str]] = None, progress: bool = True) -> dict:
-    from .data.spec import default_split, open_dataset, parse_spec
-    from .measure import corrupt_images, load_batch
+                     names: list[str] | None = None, progress: bool = True) -> dict:
+    from ..data.spec import default_split, open_dataset, parse_spec
+    from ..measure.inputs import corrupt_images, load_batch
 
     kind, _ = parse_spec(data)
     split = split or default_split(data)
@@ -62,7 +61,7 @@ def export_corrupted(data: str, out: str, *, split: Optional[str] = None, limit:
     names = list(names or corruptions.NAMES)
     unknown = [n for n in names if n not in corruptions.NAMES]
     if unknown:
-        from .errors import unknown_name
+        from ..errors import unknown_name
 
         raise unknown_name("corruption", unknown[0], corruptions.NAMES)
     root = Path(out)
@@ -101,13 +100,10 @@ def export_corrupted(data: str, out: str, *, split: Optional[str] = None, limit:
                 p = Perturbation("corruption", name, float(level))
                 for b in batches:
                     imgs = corrupt_images(b, p, seed, workers)
-                    for s, img in zip(b.samples, imgs):
-                        target = root / name / str(level) / sample_path(s.id)
-                        target.parent.mkdir(parents=True, exist_ok=True)
+                    for s, img in zip(b.samples, imgs, strict=True):
                         arr = (img.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-                        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-                        Image.fromarray(arr).save(tmp, format="PNG")
-                        os.replace(tmp, target)
+                        with atomic_path(root / name / str(level) / sample_path(s.id)) as tmp:
+                            Image.fromarray(arr).save(tmp, format="PNG")
                         written += 1
                         bar.update(1)
     bar.close()

@@ -16,8 +16,8 @@ Across a suite run, `monotone_in_eps`: the error does not fall as eps grows
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable, Optional
 
 import numpy as np
 
@@ -25,7 +25,7 @@ MONOTONE_TOLERANCE = 0.02  # relative: the error at a larger eps may be at most 
 TARGETED = ("flip_h", "flip_v")
 
 
-def _mean(xs) -> Optional[float]:
+def _mean(xs) -> float | None:
     xs = [float(x) for x in xs if x is not None and np.isfinite(x)]
     return float(np.mean(xs)) if xs else None
 
@@ -76,7 +76,7 @@ def monotone_check(points: Iterable[tuple[float, float]], tolerance: float = MON
     """(eps, error) points, clean as eps 0: ok when no step to a larger eps
     lowers the error by more than `tolerance` (relative)."""
     pts = sorted((float(e), float(v)) for e, v in points if v is not None and np.isfinite(v))
-    drops = [(b[0], a[1], b[1]) for a, b in zip(pts, pts[1:]) if b[1] < a[1] * (1 - tolerance)]
+    drops = [(b[0], a[1], b[1]) for a, b in zip(pts, pts[1:], strict=False) if b[1] < a[1] * (1 - tolerance)]
     return {"tolerance": tolerance, "eps": [p[0] for p in pts], "rmse": [p[1] for p in pts],
             "drops": [{"eps": e, "from": f, "to": t} for e, f, t in drops], "ok": not drops}
 

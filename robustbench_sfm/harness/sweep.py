@@ -23,32 +23,32 @@
     split = "test"                   # optional; also split_file, protocol
 
 Read with the standard library's tomllib; every unknown key or wrong type is
-an InputError naming the file and the key.
+an InputError naming the file and the key. Which keys exist, and where, is
+declared with the options themselves (robustbench_sfm/options.py).
 """
 from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
-from .errors import InputError
+from ..errors import InputError
+from ..options import ExecutionOptions, RunOptions, sweep_field, sweep_keys
 
-TOP_KEYS = {"results": str, "suites": list, "seeds": list, "limit": int, "severities": (str, int),
-            "eps": (str, int, float), "device": str, "batch_size": int, "workers": int, "alignment": str,
-            "threads": int, "executor": dict, "models": list, "datasets": list}
-MODEL_KEYS = {"name": str, "checkpoint": str, "random_weights": bool}
-DATASET_KEYS = {"data": str, "split": str, "split_file": str, "protocol": str}
-EXECUTOR_KEYS = {"kind": str, "jobs": int, "address": str, "cpus_per_job": (int, float),
-                 "gpus_per_job": (int, float), "max_retries": int}
+TOP_OPTIONS = {**sweep_keys(RunOptions, "top"), **sweep_keys(ExecutionOptions, "top")}
+TOP_KEYS = {**TOP_OPTIONS, "suites": list, "seeds": list, "executor": dict, "models": list, "datasets": list}
+MODEL_KEYS = sweep_keys(RunOptions, "model")
+DATASET_KEYS = sweep_keys(RunOptions, "dataset")
+EXECUTOR_KEYS = sweep_keys(ExecutionOptions, "executor")
 
 
 @dataclass
 class Sweep:
     source: Path
     results: str
-    runs: list[dict]  # keyword arguments of plan_run, one per (model, dataset, suite, seed)
-    executor: dict = field(default_factory=dict)
+    runs: list[RunOptions]  # one per (model, dataset, suite, seed)
+    executor: dict = field(default_factory=dict)  # the file's execution options (top-level threads included)
 
 
 def _check(table: dict, allowed: dict, where: str, source: Path) -> None:
@@ -70,7 +70,7 @@ def _check_entry(entry: Any, allowed: dict, where: str, required: str, source: P
         raise InputError(f"{source}: {where} has no {required}")
 
 
-def _relative(path: Optional[str], base: Path) -> Optional[str]:
+def _relative(path: str | None, base: Path) -> str | None:
     if path is None:
         return None
     p = Path(path).expanduser()
@@ -86,9 +86,9 @@ def _data_spec(spec: str, base: Path) -> str:
 
 def read_sweep(path: str | Path) -> Sweep:
     """The runs of a sweep file (nothing is loaded or trained yet)."""
-    from .data.spec import parse_spec
-    from .registry import get_spec
-    from .suites import get_suite, with_levels
+    from ..data.spec import parse_spec
+    from ..registry import get_spec
+    from ..suites import get_suite
 
     source = Path(path)
     try:
@@ -103,60 +103,71 @@ def read_sweep(path: str | Path) -> Sweep:
         if not doc.get(key):
             raise InputError(f"{source}: needs a non-empty `{key}`")
     base = source.resolve().parent
-    executor = doc.get("executor", {})
-    _check(executor, EXECUTOR_KEYS, "executor.", source)
+    executor = {sweep_field(ExecutionOptions, "executor", k): v for k, v in doc.get("executor", {}).items()
+                if k in EXECUTOR_KEYS}
+    _check(doc.get("executor", {}), EXECUTOR_KEYS, "executor.", source)
+    for name in sweep_keys(ExecutionOptions, "top"):
+        if name in doc:
+            executor[name] = doc[name]
     suites = []
     for name in doc["suites"]:
         if not isinstance(name, str):
             raise InputError(f"{source}: suites = {doc['suites']!r} should list suite names")
-        suite = get_suite(name)
-        kinds = {p.kind for p in suite.perturbations}
-        sev = doc.get("severities") if "corruption" in kinds else None
-        eps = doc.get("eps") if "attack" in kinds else None
-        suites.append(with_levels(suite, None if sev is None else str(sev), None if eps is None else str(eps)))
+        suites.append(get_suite(name))
     seeds = doc.get("seeds", [0])
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise InputError(f"{source}: seeds = {seeds!r} should be a list of integers")
     results = _relative(doc.get("results", "results"), base)
-    common = {k: doc[k] for k in ("limit", "device", "batch_size", "workers", "alignment", "threads") if k in doc}
+    common = {k: doc[k] for k in sweep_keys(RunOptions, "top") if k in doc and k != "results"}
+    for key in ("severities", "eps"):
+        if key in common:
+            common[key] = str(common[key])
     runs = []
     for i, m in enumerate(doc["models"]):
         _check_entry(m, MODEL_KEYS, f"models[{i}]", "name", source)
         get_spec(m["name"])
-        checkpoint = m.get("checkpoint")
-        if checkpoint not in (None, "demo"):
-            checkpoint = _relative(checkpoint, base)
+        model = {sweep_field(RunOptions, "model", k): v for k, v in m.items()}
+        if model.get("checkpoint") not in (None, "demo"):
+            model["checkpoint"] = _relative(model["checkpoint"], base)
         for j, d in enumerate(doc["datasets"]):
             _check_entry(d, DATASET_KEYS, f"datasets[{j}]", "data", source)
-            data = _data_spec(d["data"], base)
-            parse_spec(data)
+            dataset = {sweep_field(RunOptions, "dataset", k): v for k, v in d.items()}
+            dataset["data"] = _data_spec(d["data"], base)
+            if dataset.get("split_file"):
+                dataset["split_file"] = _relative(dataset["split_file"], base)
+            parse_spec(dataset["data"])
             for suite in suites:
+                kinds = {p.kind for p in suite.perturbations}
+                levels = {"severities": common.get("severities") if "corruption" in kinds else None,
+                          "eps": common.get("eps") if "attack" in kinds else None}
                 for seed in seeds:
-                    runs.append({"model": m["name"], "suite": suite, "data": data, "split": d.get("split"),
-                                 "split_file": _relative(d.get("split_file"), base), "protocol": d.get("protocol"),
-                                 "checkpoint": checkpoint, "random_weights": m.get("random_weights", False),
-                                 "seed": seed, "results": results, **common})
+                    runs.append(RunOptions(**{**common, **model, **dataset, **levels, "suite": suite, "seed": seed,
+                                              "results": results}))
+    for run in runs:  # every level list readable before anything runs
+        from .plan import run_suite
+
+        run_suite(run)
     return Sweep(source, results, runs, executor)
 
 
-def executor_options(sweep: Sweep, overrides: dict[str, Any]) -> dict:
-    """The executor settings: the file's [executor] table, then the command line's (non-None) flags."""
-    opts = {"kind": "local", "jobs": 1, **sweep.executor}
-    opts.update({k: v for k, v in overrides.items() if v is not None})
-    return opts
+def executor_options(sweep: Sweep, overrides: dict[str, Any]) -> ExecutionOptions:
+    """The execution options: the file's [executor] table (and top-level
+    threads), then the command line's (non-None) flags."""
+    values = {**sweep.executor, **{k: v for k, v in overrides.items() if v is not None}}
+    return ExecutionOptions(**values).validate()
 
 
-def describe_pending(run: dict) -> Optional[str]:
+def describe_pending(run: RunOptions) -> str | None:
     """Why a run cannot be planned without side effects (its demo checkpoint is
     not trained yet), or None. A dry run lists such runs without training."""
-    from .data.spec import parse_spec
+    from ..data.spec import parse_spec
+    from ..registry import get_spec
+    from ..training.demo_zoo import demo_available
     from .plan import uses_demo_checkpoint
-    from .registry import get_spec
-    from .training.demo_zoo import demo_available
 
-    spec = get_spec(run["model"])
-    kind, _ = parse_spec(run["data"])
-    if uses_demo_checkpoint(spec, run.get("checkpoint"), kind, run.get("random_weights", False)) \
+    spec = get_spec(run.model)
+    kind, _ = parse_spec(run.data)
+    if uses_demo_checkpoint(spec, run.checkpoint, kind, run.random_weights) \
             and spec.source == "bundled" and not demo_available(spec.name):
         return f"demo checkpoint of {spec.name} not trained yet"
     return None

@@ -6,7 +6,7 @@ unreliable: gradient masking, randomness, or a broken attack).
 """
 from __future__ import annotations
 
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import torch
 
@@ -49,7 +49,7 @@ def check_beats_random_noise(
     *,
     targeted: bool = False,
     trials: int = 5,
-    generator: Optional[torch.Generator] = None,
+    generator: torch.Generator | None = None,
     min_fraction: float = 0.5,
 ) -> dict:
     """PGD's loss beats the best of `trials` uniform-noise draws of the same eps

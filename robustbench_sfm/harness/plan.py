@@ -14,32 +14,33 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Optional
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 import torch
 
-from .adapter import ModelAdapter, as_adapter
-from .errors import InputError
-from .evaluation import protocol_of
-from .losses import LossConfig
-from .results import ResultsStore, make_card
-from .suites import Perturbation, Suite, get_suite
-from .trajectory import has_trajectories
+from ..adapter import ModelAdapter, as_adapter
+from ..errors import InputError
+from ..losses import LossConfig
+from ..measure.depth import protocol_of
+from ..measure.trajectory import has_trajectories
+from ..options import ExecutionOptions, RunOptions, from_kwargs
+from ..results import ResultsStore, make_card
+from ..suites import Perturbation, Suite, get_suite, with_levels
 
 HARNESS_VERSION = "1"
 DEMO_CHECKPOINT = "demo"  # --checkpoint demo: the synthetic-trained demo checkpoint, on any data
 
 
 # ----------------------------------------------------------------- resolving
-def uses_demo_checkpoint(spec, checkpoint: Optional[str], data_kind: str, random_weights: bool) -> bool:
+def uses_demo_checkpoint(spec, checkpoint: str | None, data_kind: str, random_weights: bool) -> bool:
     """Whether a model (its registry spec) runs on its demo checkpoint: when
     asked for by name, or by default for a bundled model on synthetic data."""
     return checkpoint == DEMO_CHECKPOINT or (checkpoint is None and spec.source == "bundled"
                                              and data_kind == "synthetic" and not random_weights)
 
 
-def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str, progress: bool,
+def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, progress: bool,
                   random_weights: bool = False) -> tuple[ModelAdapter, str]:
     """An adapter from a name or an object, and where its weights come from:
     'checkpoint' (a file the user named), 'demo' (the cached demo checkpoint:
@@ -50,7 +51,7 @@ def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str,
     numbers would come from random initialisation, so that is an input error."""
     weights = "checkpoint"
     if isinstance(model, str):
-        from .registry import create_model, get_spec
+        from ..registry import create_model, get_spec
 
         spec = get_spec(model)
         bundled = spec.source == "bundled"
@@ -59,7 +60,7 @@ def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str,
         if uses_demo_checkpoint(spec, checkpoint, data_kind, random_weights):
             if not bundled:
                 raise InputError(f"--checkpoint demo: {spec.name} is not a bundled model, it has no demo checkpoint")
-            from .training.demo_zoo import demo_checkpoint
+            from ..training.demo_zoo import demo_checkpoint
 
             checkpoint, weights = str(demo_checkpoint(spec.name, progress=progress)), "demo"
         elif checkpoint is None and bundled and not random_weights:
@@ -76,7 +77,7 @@ def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str,
     if checkpoint is not None and getattr(adapter, "checkpoint_sha256", None) is None:
         from pathlib import Path
 
-        from .models.checkpoints import file_sha256, paths_sha256
+        from ..files import file_sha256, paths_sha256
 
         p = Path(checkpoint)
         adapter.checkpoint_sha256 = paths_sha256(sorted(p.iterdir())) if p.is_dir() else file_sha256(p)
@@ -84,7 +85,7 @@ def resolve_model(model, checkpoint: Optional[str], data_kind: str, device: str,
     return adapter.to(device).eval(), weights
 
 
-def dataset_identity(dataset, data: str, split: str, split_file: Optional[str]) -> dict:
+def dataset_identity(dataset, data: str, split: str, split_file: str | None) -> dict:
     """What the card says about the data, and the key string that separates
     different data under the same name (generator version, split file)."""
     kind = data.partition(":")[0]
@@ -105,27 +106,25 @@ def dataset_identity(dataset, data: str, split: str, split_file: Optional[str]) 
 
 # ----------------------------------------------------------------- what a job carries
 @dataclass(frozen=True)
-class RunSetup:
-    """Everything a worker needs to rebuild a run's shared parts. After
-    planning, ``checkpoint`` is a real path (never 'demo') and ``weights``
-    says where it came from."""
+class RunSetup(RunOptions):
+    """Everything a worker needs to rebuild a run's shared parts: the run's
+    options (without its suite, which the jobs carry one perturbation at a
+    time) and what planning resolved: ``checkpoint`` is a real path (never
+    'demo'), ``weights`` says where it came from, ``threads`` is the torch
+    thread count of each job (None: the process default)."""
 
-    model: str
-    data: str = "synthetic"
-    split: Optional[str] = None
-    split_file: Optional[str] = None
-    checkpoint: Optional[str] = None
-    weights: Optional[str] = None  # demo | checkpoint | random | plugin (set by planning)
-    random_weights: bool = False
-    limit: Optional[int] = None
-    protocol: Optional[str] = None
-    batch_size: int = 4
-    seed: int = 0
-    workers: int = 1  # threads preparing chunks and corruptions ahead of the model (0: inline)
-    alignment: Optional[str] = None
-    device: str = "cpu"
-    results: str = "results"
-    threads: Optional[int] = None  # torch threads per job (None: leave the process default)
+    weights: str | None = None  # demo | checkpoint | random | plugin (set by planning)
+    threads: int | None = None
+
+    @classmethod
+    def of(cls, run: RunOptions, execution: ExecutionOptions) -> RunSetup:
+        from ..data.spec import default_split
+
+        values = {f.name: getattr(run, f.name) for f in fields(RunOptions)}
+        values.update(model=run.model if isinstance(run.model, str) else getattr(run.model, "name", "model"),
+                      suite=None, severities=None, eps=None, split=run.split or default_split(run.data),
+                      results=str(run.results))
+        return cls(**values, threads=execution.threads)
 
 
 @dataclass(frozen=True)
@@ -162,7 +161,7 @@ class Context:
     dataset: Any
     proto: Any
     indices: list[int]
-    trajectory: Optional[str]
+    trajectory: str | None
     ident: dict
     model_card: dict
     loss_config: LossConfig = field(default_factory=LossConfig)
@@ -180,14 +179,14 @@ class Context:
                          metrics={}, n_images=0)
 
 
-_CONTEXTS: "OrderedDict[tuple, Context]" = OrderedDict()
+_CONTEXTS: OrderedDict[tuple, Context] = OrderedDict()
 _KEEP = 2  # contexts kept per process: a worker usually runs many cards of one or two models
 
 
 def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Context:
     """The run's shared parts, built once per process (``model``: an adapter
     object used instead of ``setup.model``; only the local executor has one)."""
-    from .data.spec import open_dataset, parse_spec
+    from ..data.spec import open_dataset, parse_spec
 
     cache_key = (setup, id(model) if model is not None else None)
     if cache_key in _CONTEXTS:
@@ -237,38 +236,45 @@ class Plan:
     done: set[str]
     stubs: list[dict]
     model: Any = None  # the adapter object of a run given one (local executor only)
-    store: Optional[ResultsStore] = None  # the results folder, listed once per run
+    store: ResultsStore | None = None  # the results folder, listed once per run
 
     @property
     def todo(self) -> list[Job]:
         return [j for j in self.jobs if j.key not in self.done]
 
 
-def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, split: Optional[str] = None,
-             split_file: Optional[str] = None, checkpoint: Optional[str] = None, limit: Optional[int] = None,
-             results: str = "results", device: str = "cpu", batch_size: int = 4, seed: int = 0, workers: int = 1,
-             protocol: Optional[str] = None, progress: bool = True, random_weights: bool = False,
-             alignment: Optional[str] = None, threads: Optional[int] = None, store: Optional[ResultsStore] = None,
-             plan_device: Optional[str] = None) -> Plan:
-    """The jobs of running ``suite`` on ``model`` over ``data`` (arguments as
-    `benchmark`). Resolves the weights here (trains a missing demo
-    checkpoint once). ``plan_device``: where to build the model for planning
-    (default ``device``; a Ray driver without a GPU plans on 'cpu')."""
-    from .data.spec import default_split, parse_spec
+def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, progress: bool = True,
+             store: ResultsStore | None = None, plan_device: str | None = None, **options) -> Plan:
+    """The jobs of running ``suite`` on ``model`` over ``data``; ``options``
+    are RunOptions / ExecutionOptions fields (as for `benchmark`)."""
+    run, execution, _ = from_kwargs(model, suite, data, options)
+    return plan(run, execution, progress=progress, store=store, plan_device=plan_device)
 
-    suite = get_suite(suite) if isinstance(suite, str) else suite
-    parse_spec(data)
-    obj = None if isinstance(model, str) else model
-    setup = RunSetup(model=model if isinstance(model, str) else getattr(model, "name", "model"), data=data,
-                     split=split or default_split(data), split_file=split_file, checkpoint=checkpoint,
-                     random_weights=random_weights, limit=limit, protocol=protocol, batch_size=batch_size,
-                     seed=seed, workers=workers, alignment=alignment, device=device, results=str(results),
-                     threads=threads)
+
+def run_suite(run: RunOptions) -> Suite:
+    """The run's suite, with its --severities / --eps levels."""
+    suite = get_suite(run.suite) if isinstance(run.suite, str) else run.suite
+    return with_levels(suite, run.severities, run.eps)
+
+
+def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True,
+         store: ResultsStore | None = None, plan_device: str | None = None) -> Plan:
+    """The jobs of a run. Resolves the weights here (trains a missing demo
+    checkpoint once). ``plan_device``: where to build the model for planning
+    (default the run's device; a Ray driver without a GPU plans on 'cpu')."""
+    from ..data.spec import parse_spec
+
+    execution = execution or ExecutionOptions()
+    suite = run_suite(run)
+    parse_spec(run.data)
+    obj = None if isinstance(run.model, str) else run.model
+    setup = RunSetup.of(run, execution)
+    device = setup.device
     ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
     # the jobs carry the resolved weights: a real path, and where it came from
-    setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights, random_weights=random_weights)
+    setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights)
     suite_card = (suite.name, suite.version)
-    store = store or ResultsStore(results)
+    store = store or ResultsStore(setup.results)
     jobs, stubs, done = [], [], set()
     for i, p in enumerate(suite.perturbations, 1):
         stub = ctx.stub(suite_card, p)

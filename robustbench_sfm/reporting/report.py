@@ -18,17 +18,16 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pandas as pd
 
 from corruptions import NAMES as CORRUPTIONS
 
+from ..results import flatten_card, load_cards_list
+from ..suites import FLIP_EPSILONS
 from . import figures
 from .aggregates import robustness_table
-from .results import flatten_card, load_cards_list
-from .suites import FLIP_EPSILONS
 
 METRIC = "rmse"
 LOWER_IS_BETTER = {"mce_15": True, "mrr_15": False, "a1": False}
@@ -39,7 +38,7 @@ def row_label(df: pd.DataFrame) -> pd.Series:
     return df["model"].astype(str) + np.where(short != "", " (" + short + ")", "")
 
 
-def _pivot(df: pd.DataFrame, name: str, metric: str = METRIC) -> Optional[pd.DataFrame]:
+def _pivot(df: pd.DataFrame, name: str, metric: str = METRIC) -> pd.DataFrame | None:
     part = df[df["perturbation"] == name]
     if part.empty or metric not in part:
         return None
@@ -184,7 +183,7 @@ def latex(t: pd.DataFrame, higher_is_better=("a1", "mRR-15", "fps depth")) -> st
              "model & " + " & ".join(latex_escape(_col(c)) for c in cols) + r" \\", r"\midrule"]
     for idx, row in t.iterrows():
         cells = []
-        for c, v in zip(cols, row.values):
+        for c, v in zip(cols, row.values, strict=True):
             s = latex_escape(_fmt(v))
             cells.append(f"\\{marks[(idx, c)]}{{{s}}}" if (idx, c) in marks else s)
         lines.append(latex_escape(_col(idx)) + " & " + " & ".join(cells) + r" \\")
@@ -273,8 +272,8 @@ def load_published() -> dict:
 
 def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2") -> list[Path]:
     """Render everything from the cards under ``results`` into ``out``."""
-    from .errors import InputError
-    from .leaderboard_page import render_page
+    from ..errors import InputError
+    from .page import render_page
 
     errors: list = []
     cards = load_cards_list(results, errors, with_paths=True)

@@ -20,13 +20,12 @@ trajectory.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 import torch
 
+from ..metrics import chain_relative_poses, five_frame_ate, pooled_odometry_errors
 from .attack_losses import call_pose
-from .metrics import chain_relative_poses, five_frame_ate, pooled_odometry_errors
 
 ALIGNMENTS = ("scale", "7dof")
 
@@ -53,7 +52,7 @@ class _Track:
 class TrajectoryTally:
     def __init__(self, model, kind: str, alignment: str = "scale"):
         if alignment not in ALIGNMENTS:
-            from .errors import InputError
+            from ..errors import InputError
 
             raise InputError(f"alignment: expected one of {', '.join(ALIGNMENTS)}, got {alignment!r}")
         self.model, self.kind, self.alignment = model, kind, alignment
@@ -63,7 +62,7 @@ class TrajectoryTally:
     def add(self, samples, perturbed: torch.Tensor, clean: torch.Tensor) -> None:
         """One batch of samples in dataset order, as perturbed for the card and clean."""
         pairs = []  # (track, target image, source image)
-        for s, x, c in zip(samples, perturbed, clean):
+        for s, x, c in zip(samples, perturbed, clean, strict=True):
             track = self.open.get(s.sequence)
             if track is not None and s.frame == track.frame + 1:
                 source = c if self.kind == "attack" else x  # an attack's neighbour stays clean
@@ -81,7 +80,7 @@ class TrajectoryTally:
             with torch.no_grad():
                 T = call_pose(self.model, torch.stack([p[1] for p in pairs]).to(dev),
                               torch.stack([p[2] for p in pairs]).to(dev), 1).double().cpu().numpy()
-            for (track, _, _), t in zip(pairs, T):
+            for (track, _, _), t in zip(pairs, T, strict=True):
                 track.rel.append(t)
 
     def metrics(self) -> dict:
@@ -101,9 +100,9 @@ class TrajectoryTally:
                 "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
         return {"metrics": out, "info": info}
 
-    def preview(self, max_points: int = 2000) -> Optional[dict]:
+    def preview(self, max_points: int = 2000) -> dict | None:
         """GT and aligned predicted positions of the longest trajectory (for plots)."""
-        from .metrics.pose import align_trajectory
+        from ..metrics.pose import align_trajectory
 
         tracks = [t for t in [*self.done, *self.open.values()] if t.rel]
         if not tracks:

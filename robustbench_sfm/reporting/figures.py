@@ -9,7 +9,6 @@ top-view trajectories and qualitative panels from the runs' previews.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import pandas as pd
@@ -116,7 +115,7 @@ def qualitative_panel(rows: list[tuple[str, np.ndarray, np.ndarray]], title: str
     """Per perturbation: the input the model saw and its disparity (magma, as the papers show)."""
     plt = _plt()
     fig, axes = plt.subplots(len(rows), 2, figsize=(8, 1.5 * len(rows) + 0.6), squeeze=False)
-    for (label, image, disp), (a, b) in zip(rows, axes):
+    for (label, image, disp), (a, b) in zip(rows, axes, strict=True):
         a.imshow(image)
         b.imshow(disp, cmap="magma", vmin=float(np.percentile(disp, 1)), vmax=float(np.percentile(disp, 99)))
         a.set_ylabel(label, fontsize=8)
@@ -130,5 +129,5 @@ def qualitative_panel(rows: list[tuple[str, np.ndarray, np.ndarray]], title: str
     return _save(fig, path)
 
 
-def available(t: Optional[pd.DataFrame]) -> bool:
+def available(t: pd.DataFrame | None) -> bool:
     return t is not None and not t.empty and np.isfinite(t.to_numpy(dtype=float)).any()

@@ -20,17 +20,17 @@ pixels, the prediction brought to GT size by the protocol's rule.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 
 import attacks
 
-from .adapter import ModelAdapter
-from .data.sample import relative_pose
-from .errors import InputError
-from .losses import LossConfig, appearance_loss
-from .metrics import DepthProtocol, resize_depth
+from ..adapter import ModelAdapter
+from ..data.sample import relative_pose
+from ..errors import InputError
+from ..losses import LossConfig, appearance_loss
+from ..metrics import DepthProtocol, resize_depth
 
 LOSS_IMAGES = ("clean", "perturbed")
 
@@ -99,7 +99,7 @@ def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
     def loss_fn(x):
         depth = model.depth(x)
         out = []
-        for i, (gt, mask) in enumerate(zip(gts, masks)):
+        for i, (gt, mask) in enumerate(zip(gts, masks, strict=True)):
             pred = resize_depth(depth[i : i + 1], gt.shape, protocol.resize)[0, 0].clamp(min=floor)
             out.append(scale_invariant_log_error(pred, gt, mask))
         return torch.stack(out)

@@ -1,0 +1,14 @@
+"""Measuring: what turns a model, samples and a perturbation into numbers.
+
+    inputs.py          samples at the model's size, corrupted images, attack noise
+    pipeline.py        a pass's inputs prepared ahead of the model by worker threads
+    cards.py           a pass: several cards' measurements on one walk over the data
+    depth.py           depth prediction and per-image scoring by a protocol
+    attack_losses.py   what each attack climbs (pgd: clean comparison frames; pgd_gt; flips)
+    attack_effects.py  effect checks of attack cards: what the attack did to the prediction
+    trajectory.py      pose under a perturbation: chained pairs, t_err / r_err / ATE
+    efficiency.py      the efficiency card: params, MACs, fps, memory, J/frame
+    energy.py          RAPL / NVML meters or null with a reason
+
+Nothing here writes files or knows about jobs (harness/) or reports (reporting/).
+"""

@@ -1,0 +1,87 @@
+"""A card's inputs: samples at the model's input size, corrupted images, attack noise.
+
+Samples are resized to the model's input size before corrupting, as
+RoboDepth does (`load_batch`). Every corruption draw uses a generator
+derived from (seed, sample id, corruption, severity) (`sample_rng`), so
+results do not depend on order, batching, worker count or which cards share
+a pass.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+import attacks
+import corruptions
+
+from ..data.sample import Sample, resize_sample
+from ..suites import Perturbation
+
+
+def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.random.Generator:
+    """The generator of one sample under one perturbation (independent of order and workers)."""
+    digest = hashlib.sha256(f"{seed}|{sample_id}|{perturbation.name}|{perturbation.level}".encode()).digest()
+    return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
+
+
+@dataclass
+class Batch:
+    samples: list[Sample]
+    images: torch.Tensor  # Bx3xHxW at the model input size
+    offsets: tuple[int, ...]
+
+
+def load_batch(dataset, idx: list[int], size) -> list[Batch]:
+    """Samples at the model's input size, grouped so that all samples of a
+    group have the same neighbours (the attack loss needs one shape)."""
+    samples = [resize_sample(dataset[i], size) for i in idx]
+    groups: dict[tuple, list[Sample]] = {}
+    for s in samples:
+        groups.setdefault(tuple(sorted(s.context)), []).append(s)
+    return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
+
+
+def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, offset: int = 0) -> torch.Tensor:
+    """The batch's targets (offset 0), or their neighbours at `offset`,
+    corrupted. A target is drawn from its own id; a neighbour from the
+    target's id and the offset (ids of neighbours are not known to every
+    dataset; trajectories use each frame as a target, so there every frame
+    is drawn from its own id). ``workers``: processes (corruptions.corrupt_batch)."""
+    if offset:
+        imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
+        rngs = [sample_rng(seed, f"{s.id}@{offset:+d}", p) for s in batch.samples]
+    else:
+        imgs = [s.image_uint8() for s in batch.samples]
+        rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
+    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers)
+    return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
+
+
+def k_source_offset(batch: Batch) -> int:
+    """The neighbour K is predicted with: +1 where it exists (MT-SfMLearner
+    takes K from the (target, next) pair)."""
+    return max(batch.offsets)
+
+
+def card_inputs(batch: Batch, p: Perturbation, seed: int, with_source: bool) -> dict:
+    """What a card's model reads for one batch, before any attack: the
+    targets (clean, or corrupted) and, for a model that predicts K, the
+    neighbour K comes from (a corruption corrupts it too, with a draw
+    derived from the target's id; clean and attacks keep it clean)."""
+    corrupted = p.kind == "corruption"
+    x = corrupt_images(batch, p, seed) if corrupted else batch.images
+    source = None
+    if with_source and batch.offsets:
+        offset = k_source_offset(batch)
+        source = corrupt_images(batch, p, seed, 0, offset) if corrupted else \
+            torch.stack([s.context[offset] for s in batch.samples])
+    return {"x": x, "source": source}
+
+
+def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
+    radius = eps / 255.0
+    noise = torch.rand(x.shape, generator=generator, dtype=x.dtype).to(x.device)
+    return attacks.project(x + (2 * noise - 1) * radius, x, radius)

@@ -1,0 +1,186 @@
+"""What a run is (`RunOptions`) and where it runs (`ExecutionOptions`).
+
+Each option is declared once, here, with its default, its help text and
+where it can be set: the command line (`rbsfm run` flags, `rbsfm sweep`'s
+executor flags), a sweep file (top-level keys, a ``[[models]]`` or
+``[[datasets]]`` entry, the ``[executor]`` table) and `benchmark()`'s keyword
+arguments are all read through these two classes, so adding an option
+touches this file and the code that uses it, nothing else.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import MISSING, dataclass, field, fields, replace
+from typing import Any
+
+from .errors import InputError
+
+
+def option(default: Any = MISSING, help: str = "", *, flag: bool = True, type: Any = None,  # noqa: A002
+           choices: tuple | None = None, sweep: str | None = "top", sweep_key: str | None = None,
+           sweep_type: Any = None, metavar: str | None = None) -> Any:
+    """A dataclass field with its command-line and sweep-file facts.
+    ``sweep``: where a sweep file sets it ('top', 'model', 'dataset',
+    'executor', or None: not in sweep files)."""
+    meta = {"help": help, "flag": flag, "type": type, "choices": choices, "sweep": sweep,
+            "sweep_key": sweep_key, "sweep_type": sweep_type, "metavar": metavar}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """One run: a model on a suite over a split, and how it is measured."""
+
+    model: Any = option(help="registered name (see `rbsfm models`) or package.module:factory; benchmark() "
+                        "also takes an adapter object", sweep="model", sweep_key="name", metavar="NAME")
+    suite: Any = option("clean", "clean, corruptions, pgd, pgd-gt, flip, all, ... (see `rbsfm suites`)",
+                        sweep=None)  # a sweep file lists `suites`
+    data: str = option("synthetic", "dataset spec: synthetic (default), kitti:/path, kitti-odom:/path, ddad:/path, "
+                       "folder:/path", sweep="dataset", metavar="SPEC")
+    split: str | None = option(None, "dataset split (default: the dataset's test split)", sweep="dataset")
+    split_file: str | None = option(None, "Monodepth2-format split file (kitti)", sweep="dataset", metavar="FILE")
+    protocol: str | None = option(None, "depth protocol (default: the dataset's): kitti_eigen, kitti_eigen_mt, "
+                                  "kitti_benchmark, ddad", sweep="dataset")
+    checkpoint: str | None = option(None, "weights to load: a path, or 'demo' for a bundled model's demo checkpoint "
+                                    "(the default on synthetic; required for bundled models on other data)",
+                                    sweep="model", metavar="PATH|demo")
+    random_weights: bool = option(False, "run a bundled model with random initialisation (smoke tests; such cards "
+                                  "are never ranked or accepted into a baseline)", sweep="model")
+    severities: str | None = option(None, "corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)",
+                                    type=str, sweep_type=(str, int))
+    eps: str | None = option(None, "attack eps in 0-255 units, e.g. 1,4 (default: the suite's)", type=str,
+                             sweep_type=(str, int, float))
+    limit: int | None = option(None, "evaluate only the first N samples", type=int, metavar="N")
+    seed: int = option(0, "seeds every random draw (with the sample id)", type=int, sweep=None)  # `seeds` list
+    alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
+                                   choices=("scale", "7dof"))
+    batch_size: int = option(4, "images per forward pass", type=int)
+    workers: int = option(1, "threads that load and corrupt the next images while the model predicts "
+                          "(0: one step after the other)", type=int)
+    device: str = option("cpu", "torch device", choices=("cpu", "cuda"))
+    results: str = option("results", "folder for result cards (default: ./results)", metavar="DIR")
+
+
+@dataclass(frozen=True)
+class ExecutionOptions:
+    """Where a run's jobs (one per card, grouped into passes) run."""
+
+    executor: str = option("local", "local (default: this machine) or ray (a Ray cluster; needs the [ray] extra)",
+                           choices=("local", "ray"), sweep="executor", sweep_key="kind")
+    jobs: int = option(1, "local: worker processes (one GPU each where several exist; default 1: in-process)",
+                       type=int, sweep="executor")
+    threads: int | None = option(None, "torch threads per job (default: cores / jobs)", type=int)
+    address: str | None = option(None, "ray: the cluster to join (auto, or HOST:PORT; default: start a local "
+                                 "instance)", sweep="executor")
+    gpus_per_job: float = option(0.0, "ray: GPUs each job requests (e.g. 1 or 0.5)", type=float, sweep="executor")
+    cpus_per_job: float = option(1.0, "ray: CPUs each job requests (default 1)", type=float, sweep="executor")
+    max_retries: int = option(3, "ray: times a job is re-run after its worker or node died (default 3)",
+                              type=int, sweep="executor")
+
+    def validate(self) -> ExecutionOptions:
+        from .harness.executors import validate_executor
+
+        validate_executor(self.executor, self.jobs, self.address, self.gpus_per_job, self.cpus_per_job)
+        return self
+
+
+OPTION_CLASSES = (RunOptions, ExecutionOptions)
+
+
+def names(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
+
+def split_kwargs(kwargs: dict) -> tuple[dict, dict, dict]:
+    """benchmark()-style keyword arguments -> (run, execution, the rest)."""
+    run = {k: v for k, v in kwargs.items() if k in names(RunOptions)}
+    execution = {k: v for k, v in kwargs.items() if k in names(ExecutionOptions)}
+    rest = {k: v for k, v in kwargs.items() if k not in run and k not in execution}
+    return run, execution, rest
+
+
+def from_kwargs(model, suite, data, kwargs: dict, allowed: tuple[str, ...] = ()) -> tuple[RunOptions,
+                                                                                        ExecutionOptions, dict]:
+    """(RunOptions, ExecutionOptions, the allowed others) of a benchmark() /
+    plan_run() call; an unknown keyword is an InputError listing the valid ones."""
+    run, execution, rest = split_kwargs(kwargs)
+    unknown = [k for k in rest if k not in allowed]
+    if unknown:
+        raise InputError(f"unknown option {unknown[0]!r}; run options: {', '.join(names(RunOptions))}; "
+                         f"execution options: {', '.join(names(ExecutionOptions))}")
+    return RunOptions(model=model, suite=suite, data=data, **run), ExecutionOptions(**execution), rest
+
+
+# ----------------------------------------------------------------- command line
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_arguments(parser_or_group, cls, *, skip: tuple[str, ...] = (), defaults: bool = True) -> None:
+    """One flag per option of ``cls`` (``defaults`` False: every default None,
+    so a sweep file's value is only overridden by a flag actually given)."""
+    for f in fields(cls):
+        meta = f.metadata
+        if f.name in skip or not meta.get("flag"):
+            continue
+        default = f.default if defaults else None
+        kw: dict = {"help": meta["help"], "default": default}
+        if f.type in (bool, "bool"):
+            kw["action"] = "store_true"
+            if not defaults:
+                kw["default"] = None
+        else:
+            if meta.get("type"):
+                kw["type"] = meta["type"]
+            if meta.get("choices"):
+                kw["choices"] = list(meta["choices"])
+            if meta.get("metavar"):
+                kw["metavar"] = meta["metavar"]
+        parser_or_group.add_argument(_flag(f.name), **kw)
+
+
+def from_args(cls, args: argparse.Namespace, **overrides):
+    """An options object from parsed flags (flags left at None keep the class default)."""
+    values = {}
+    for f in fields(cls):
+        v = getattr(args, f.name, None)
+        if v is not None:
+            values[f.name] = v
+    values.update(overrides)
+    return cls(**values)
+
+
+def with_overrides(options, **changes):
+    """``options`` with the non-None ``changes`` applied."""
+    return replace(options, **{k: v for k, v in changes.items() if v is not None})
+
+
+# ----------------------------------------------------------------- sweep files
+def sweep_keys(cls, where: str) -> dict[str, Any]:
+    """{key in a sweep file: the option's type (for checking)} of one place."""
+    out = {}
+    for f in fields(cls):
+        if f.metadata.get("sweep") == where:
+            out[f.metadata.get("sweep_key") or f.name] = _python_type(f)
+    return out
+
+
+def sweep_field(cls, where: str, key: str) -> str:
+    """The option name a sweep-file key sets."""
+    for f in fields(cls):
+        if f.metadata.get("sweep") == where and (f.metadata.get("sweep_key") or f.name) == key:
+            return f.name
+    raise KeyError(key)
+
+
+def _python_type(f) -> Any:
+    if f.metadata.get("sweep_type"):
+        return f.metadata["sweep_type"]
+    typ = f.metadata.get("type")
+    if f.type in (bool, "bool"):
+        return bool
+    if typ is float:
+        return (int, float)
+    if typ in (int, str):
+        return typ
+    return str
