@@ -77,6 +77,20 @@ def test_a_stale_shipped_entry_falls_back_to_the_cache(monkeypatch):
     assert demo_zoo.shipped_weights("monodepth2", seed=1) is None
 
 
+def test_a_checkpoint_file_is_the_same_bytes_every_time_it_is_saved(tmp_path):
+    """safetensors writes its metadata in a random order per save; saved
+    through save_rbsfm, the same weights always hash the same (the card key
+    depends on it). 16 saves: all alike by chance only with p = 2^-15."""
+    model = rb.create_model("monodepth2")
+    shas = {file_sha256(model.save(tmp_path / f"m{i}.safetensors")) for i in range(16)}
+    assert len(shas) == 1
+    for name, entry in demo_zoo.SHIPPED.items():  # the shipped files are in that canonical form
+        from robustbench_sfm.models.checkpoints import canonical_safetensors
+
+        data = entry.path(name).read_bytes()
+        assert canonical_safetensors(data) == data, name
+
+
 def test_the_wheel_carries_the_shipped_weights(tmp_path):
     """A fresh `pip install` (not editable) must get the files: built as pip builds it."""
     out = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
@@ -107,9 +121,14 @@ def test_retraining_a_shipped_model_reproduces_it(tmp_path):
                           progress=False)
         scores[label] = float(df.iloc[0]["abs_rel"])
     assert abs(scores["retrained"] - scores["shipped"]) < 0.02, scores
+    from robustbench_sfm.models.checkpoints import read_rbsfm
+
+    ours, theirs = read_rbsfm(out)[0], read_rbsfm(shipped)[0]
+    same = ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
     if demo_zoo.trained_here():
-        assert file_sha256(out) == demo_zoo.SHIPPED["monodepth2"].sha256
+        assert same and file_sha256(out) == demo_zoo.SHIPPED["monodepth2"].sha256
     else:
-        print(f"not the producing machine ({demo_zoo.machine_fingerprint()}): bytes not compared; "
-              f"sha256 {file_sha256(out)[:12]} vs {demo_zoo.SHIPPED['monodepth2'].sha256[:12]}")
+        print(f"not the producing machine ({demo_zoo.machine_fingerprint()}): weights "
+              f"{'identical' if same else 'differ'}; sha256 {file_sha256(out)[:12]} vs "
+              f"{demo_zoo.SHIPPED['monodepth2'].sha256[:12]}")
     assert torch.isfinite(torch.tensor(list(scores.values()))).all()

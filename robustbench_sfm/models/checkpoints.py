@@ -222,14 +222,39 @@ def read_imagenet_weights(path: str | os.PathLike) -> tuple[str, dict]:
 
 
 # ----------------------------------------------------------------- our format
+def canonical_safetensors(blob: bytes) -> bytes:
+    """The same file with its metadata in one fixed order. safetensors keeps
+    the metadata in a hash map and writes it in a random order per save, so
+    identical weights got one of two sha256s (and so two card identities);
+    with the order fixed, the same tensors and config always give the same
+    bytes. The order is the one of the files the committed baselines hash
+    (`rbsfm_format`, then `config`); the header keeps its length."""
+    n = int.from_bytes(blob[:8], "little")
+    header = json.loads(blob[8 : 8 + n])
+    meta = header.pop("__metadata__", None)
+    if meta is None:
+        return blob
+    order = [k for k in METADATA_ORDER if k in meta] + sorted(k for k in meta if k not in METADATA_ORDER)
+    text = json.dumps({"__metadata__": {k: meta[k] for k in order}, **header}, separators=(",", ":"),
+                      ensure_ascii=False).encode()
+    if len(text) > n:  # cannot happen for a reordering; keep the original rather than break the file
+        return blob
+    return blob[:8] + text + b" " * (n - len(text)) + blob[8 + n :]
+
+
+METADATA_ORDER = ("rbsfm_format", "config")
+
+
 def save_rbsfm(path: str | os.PathLike, tensors: Mapping[str, torch.Tensor], config: dict) -> Path:
-    """safetensors file with the model config as JSON metadata; atomic."""
-    from safetensors.torch import save_file
+    """safetensors file with the model config as JSON metadata; atomic and
+    deterministic (canonical_safetensors)."""
+    from safetensors.torch import save
 
     path = Path(path)
     flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+    blob = save(flat, metadata={"rbsfm_format": FORMAT_VERSION, "config": json.dumps(config, sort_keys=True)})
     with atomic_path(path) as tmp:
-        save_file(flat, str(tmp), metadata={"rbsfm_format": FORMAT_VERSION, "config": json.dumps(config, sort_keys=True)})
+        tmp.write_bytes(canonical_safetensors(blob))
     return path
 
 
