@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 from robustbench_sfm.reporting.report import render_report
 from robustbench_sfm.suites import get_suite
@@ -34,7 +35,7 @@ def main():
                            if p.kind == "efficiency" else
                            {"rmse": base + rng.random() * (p.level or 0), "abs_rel": 0.1 + 0.01 * rng.random(),
                             "a1": 0.8 + 0.1 * rng.random()})
-                R.write_card(R.make_card(
+                R.write_card(cards.make_card(
                     model={"name": f"model{m:02d}", "checkpoint_sha256": f"{m:064x}", "weights": "checkpoint"},
                     dataset={"name": "synthetic@v1@96x320", "split": "test", "kind": "synthetic", "size": [96, 320]},
                     perturbation=p.as_card(), protocol={"name": "kitti_eigen", "version": "1"}, seed=0,

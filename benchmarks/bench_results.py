@@ -17,11 +17,12 @@ import argparse
 import tempfile
 import time
 
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 
 
 def fake_card(model: int, level: int) -> dict:
-    return R.make_card(
+    return cards.make_card(
         model={"name": f"model{model:03d}", "checkpoint_sha256": f"{model:064x}", "weights": "checkpoint"},
         dataset={"name": "synthetic@v1@96x320", "split": "test"},
         perturbation={"kind": "corruption", "name": f"corruption{level % 15:02d}", "level": float(level // 15 + 1)},

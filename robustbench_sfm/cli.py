@@ -277,22 +277,22 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .reporting import gate as check
+    from .reporting import gate
 
     if args.save_baseline:
-        b = check.save_baseline(args.results, args.save_baseline, args.tolerance)
+        b = gate.save_baseline(args.results, args.save_baseline, args.tolerance)
         print(f"wrote baseline {args.save_baseline}: {len(b['entries'])} cards, {len(b['aggregates'])} aggregates"
               + (f"; left out {len(b['excluded'])} random-weight card(s)" if b["excluded"] else ""))
         return EXIT_OK
     if not args.baseline:
         raise InputError("check needs --baseline FILE (compare or --update) or --save-baseline FILE")
     if args.update:
-        old = check.read_baseline(args.baseline)
-        b = check.save_baseline(args.results, args.baseline, args.tolerance, keep_tolerances=old.get("tolerances"))
+        old = gate.read_baseline(args.baseline)
+        b = gate.save_baseline(args.results, args.baseline, args.tolerance, keep_tolerances=old.get("tolerances"))
         print(f"updated baseline {args.baseline}: {len(b['entries'])} cards (was {len(old['entries'])})")
         return EXIT_OK
-    code, findings = check.run_check(args.baseline, args.results, args.tolerance, args.match)
-    print(check.render(findings, args.format))
+    code, findings = gate.run_check(args.baseline, args.results, args.tolerance, args.match)
+    print(gate.render(findings, args.format))
     return code
 
 

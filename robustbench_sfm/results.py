@@ -1,174 +1,23 @@
-"""Result cards: one JSON file per (model, checkpoint, dataset, split,
-perturbation, level, protocol, seed), written atomically.
+"""The results folder: one JSON card file per measurement, written atomically.
 
-The card is the source of truth; tables, heatmaps, leaderboards and
-regression checks are all rendered from cards. A card's file name carries its
-job key (a hash of what was asked), so a re-run finds finished jobs and skips
-them, and a killed run leaves either a whole card or none.
+The card is the source of truth (its schema: cards.py); tables, heatmaps,
+leaderboards and regression checks are all rendered from cards. A card's
+file name carries its job key (a hash of what was asked), so a re-run finds
+finished jobs and skips them, and a killed run leaves either a whole card or
+none. `load_cards(dir)` gives every card as a DataFrame row.
 """
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import os
-import platform
-import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from .cards import CardError, NewerSchemaError, flatten_card, validate_card
 from .files import write_atomic
 
-SCHEMA_VERSION = 1
 CARD_SUFFIX = ".json"
-#: fields that define a job; anything else on a card is an outcome
-KEY_FIELDS = (
-    "model", "checkpoint_sha256", "dataset", "split", "perturbation", "level",
-    "protocol_version", "seed",
-)
-#: required top-level card fields and their types
-REQUIRED = {
-    "schema_version": int,
-    "key": str,
-    "model": dict,
-    "dataset": dict,
-    "perturbation": dict,
-    "protocol": dict,
-    "seed": int,
-    "metrics": dict,
-    "n_images": int,
-}
-
-
-class CardError(InputError):
-    """A card file that is unreadable or breaks the schema (names the file)."""
-
-
-class NewerSchemaError(CardError):
-    """A card written by a newer rbsfm than this one: refused, never overwritten."""
-
-
-def job_key(
-    *,
-    model: str,
-    checkpoint_sha256: str | None,
-    dataset: str,
-    split: str,
-    perturbation: str,
-    level: Any,
-    protocol_version: str,
-    seed: int,
-) -> str:
-    """Stable hex key of a job: same question, same key, on any machine."""
-    payload = {
-        "model": model,
-        "checkpoint_sha256": checkpoint_sha256,
-        "dataset": dataset,
-        "split": split,
-        "perturbation": perturbation,
-        "level": None if level is None else float(level),
-        "protocol_version": str(protocol_version),
-        "seed": int(seed),
-    }
-    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:24]
-
-
-def library_versions() -> dict[str, str]:
-    import numpy
-    import torch
-
-    from . import __version__
-
-    return {
-        "robustbench_sfm": __version__,
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "numpy": numpy.__version__,
-    }
-
-
-def _floats(obj: Any) -> Any:
-    """Plain JSON types: numpy scalars become floats/ints; NaN/inf become None
-    (JSON has no NaN, and a card must be readable by any JSON parser)."""
-    if isinstance(obj, dict):
-        return {str(k): _floats(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_floats(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def make_card(
-    *,
-    model: dict,
-    dataset: dict,
-    perturbation: dict,
-    protocol: dict,
-    seed: int,
-    metrics: dict,
-    n_images: int,
-    suite: dict | None = None,
-    timings: dict | None = None,
-    energy: dict | None = None,
-    extra: dict | None = None,
-) -> dict:
-    """Assemble a card. ``model`` needs 'name' and 'checkpoint_sha256';
-    ``dataset`` 'name' and 'split'; ``perturbation`` 'name' and 'level';
-    ``protocol`` 'name' and 'version'."""
-    key = job_key(
-        model=model["name"],
-        checkpoint_sha256=model.get("checkpoint_sha256"),
-        dataset=dataset["name"],
-        split=dataset["split"],
-        perturbation=perturbation["name"],
-        level=perturbation.get("level"),
-        protocol_version=protocol["version"],
-        seed=seed,
-    )
-    card = {
-        "schema_version": SCHEMA_VERSION,
-        "key": key,
-        "model": model,
-        "dataset": dataset,
-        "perturbation": perturbation,
-        "protocol": protocol,
-        "suite": suite or {},
-        "seed": int(seed),
-        "metrics": metrics,
-        "n_images": int(n_images),
-        "timings": timings or {},
-        "energy": energy or {"joules": None, "source": "unavailable", "reason": "not measured"},
-        "versions": library_versions(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
-    if extra:
-        card.update(extra)
-    return _floats(card)
-
-
-def validate_card(card: Any, source: str = "<card>") -> dict:
-    if not isinstance(card, dict):
-        raise CardError(f"{source}: a card must be a JSON object")
-    for name, typ in REQUIRED.items():
-        if name not in card:
-            raise CardError(f"{source}: missing field {name!r}")
-        if not isinstance(card[name], typ) or isinstance(card[name], bool):
-            raise CardError(f"{source}: field {name!r} must be {typ.__name__}, got {type(card[name]).__name__}")
-    if card["schema_version"] > SCHEMA_VERSION:
-        raise NewerSchemaError(
-            f"{source}: card schema version {card['schema_version']} is newer than the version this rbsfm "
-            f"reads ({SCHEMA_VERSION}); upgrade robustbench-sfm"
-        )
-    for k, v in card["metrics"].items():
-        if v is not None and not isinstance(v, (int, float)):
-            raise CardError(f"{source}: metric {k!r} must be a number or null, got {v!r}")
-    return card
 
 
 def _safe(part: Any) -> str:
@@ -301,42 +150,6 @@ def find_card(results_dir: str | os.PathLike, key: str) -> Path | None:
         if not p.name.startswith("."):
             return p
     return None
-
-
-def flatten_card(card: dict) -> dict:
-    row = {
-        "key": card["key"],
-        "model": card["model"].get("name"),
-        "checkpoint_sha256": card["model"].get("checkpoint_sha256"),
-        "weights": card["model"].get("weights"),
-        "dataset": card["dataset"].get("name"),
-        "split": card["dataset"].get("split"),
-        "perturbation": card["perturbation"].get("name"),
-        "kind": card["perturbation"].get("kind"),
-        "level": card["perturbation"].get("level"),
-        "protocol": card["protocol"].get("name"),
-        "protocol_version": card["protocol"].get("version"),
-        "suite": card.get("suite", {}).get("name"),
-        "suite_version": card.get("suite", {}).get("version"),
-        "seed": card["seed"],
-        "n_images": card["n_images"],
-    }
-    for k, v in card["metrics"].items():
-        row[k] = float("nan") if v is None else float(v)
-    for k, v in card.get("timings", {}).items():
-        if isinstance(v, (int, float)):
-            row[f"time_{k}"] = float(v)
-    row["dataset_kind"] = card["dataset"].get("kind")
-    row["dataset_size"] = "x".join(map(str, card["dataset"].get("size", []))) or None
-    row["device"] = (card.get("timings") or {}).get("device")
-    row["rbsfm_version"] = (card.get("versions") or {}).get("robustbench_sfm")
-    row["flags"] = ",".join(card.get("flags", []))
-    row["preview"] = card.get("preview")
-    row["created"] = card.get("created")
-    energy = card.get("energy") or {}
-    row["energy_j"] = energy.get("joules")
-    row["energy_source"] = energy.get("source")
-    return row
 
 
 def load_cards(results_dir: str | os.PathLike, errors: list | None = None):

@@ -5,15 +5,16 @@ import json
 
 import pytest
 
-from robustbench_sfm.reporting import gate as C
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 from robustbench_sfm.errors import InputError
+from robustbench_sfm.reporting import gate as C
 
 
 def card(model="m", level=None, metrics=None, sha="a" * 64, version="p:1;suite:1", weights="checkpoint",
          name=None, seed=0):
     kind = "clean" if level is None else "corruption"
-    return R.make_card(model={"name": model, "checkpoint_sha256": sha, "weights": weights},
+    return cards.make_card(model={"name": model, "checkpoint_sha256": sha, "weights": weights},
                        dataset={"name": "synthetic", "split": "test"},
                        perturbation={"kind": kind, "name": name or ("clean" if level is None else "fog"), "level": level},
                        protocol={"name": "p", "version": version}, seed=seed,
@@ -91,7 +92,7 @@ def test_tolerances_scoped_to_a_perturbation_kind():
 
 
 def test_a_scoped_tolerance_judges_only_its_kind_of_card():
-    attack = R.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+    attack = cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
                          dataset={"name": "synthetic", "split": "test"},
                          perturbation={"kind": "attack", "name": "pgd", "level": 4.0},
                          protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
@@ -106,6 +107,75 @@ def test_a_scoped_tolerance_judges_only_its_kind_of_card():
     for e in base["entries"]:
         e.pop("kind")
     assert {(f.what.split()[-1], f.status) for f in C.compare(base, moved) if f.metric == "rmse"} == found
+
+
+def test_tolerance_errors_name_the_part_at_fault():
+    with pytest.raises(InputError, match=r"--tolerance -1: must be"):
+        C.parse_tolerance("-1")
+    with pytest.raises(InputError, match=r"--tolerance rmse: must be"):
+        C.parse_tolerance("rmse=-1")
+    C.check_tolerance_keys({"attack:rmse": 0.01, "rmse": 0.1}, "b.json")  # scoped keys are known keys
+    with pytest.raises(InputError, match="b.json: tolerance for unknown metric 'bogus:rmse'"):
+        C.check_tolerance_keys({"bogus:rmse": 1.0}, "b.json")
+
+
+def test_a_baseline_with_an_unknown_scoped_tolerance_names_its_file(tmp_path):
+    b = C.make_baseline([card()], {"attack:rmse": 0.01})
+    b["tolerances"]["attack:rmsee"] = 1.0
+    C.write_baseline(tmp_path / "b.json", b)
+    with pytest.raises(InputError, match=r"b\.json: tolerance for unknown metric 'attack:rmsee'"):
+        C.read_baseline(tmp_path / "b.json")
+
+
+def test_entries_carry_their_kind_and_the_card_kind_decides_the_scope():
+    """A corruption the name table does not know (a plugin's, or a newer suite's)
+    is still judged as a corruption: by the kind its card says."""
+    custom = cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+                             dataset={"name": "synthetic", "split": "test"},
+                             perturbation={"kind": "corruption", "name": "my_blur", "level": 5.0},
+                             protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
+                             metrics={"abs_rel": 0.5, "rmse": 4.0, "a1": 0.5}, n_images=4)
+    base = C.make_baseline([custom], {"rmse": 1e-4, "attack:rmse": 0.01})
+    assert base["entries"][0]["kind"] == "corruption"
+    moved = json.loads(json.dumps(custom))
+    moved["metrics"]["rmse"] *= 1.005
+    assert [f.status for f in C.compare(base, [moved]) if f.metric == "rmse"] == ["regression"]
+
+
+def flip_cards(scale=1.0):
+    out = []
+    for eps in (1.0, 2.0, 4.0):
+        out.append(cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+                                   dataset={"name": "synthetic", "split": "test"},
+                                   perturbation={"kind": "attack", "name": "flip_h", "level": eps},
+                                   protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
+                                   metrics={"rmse": (5.0 + eps) * scale}, n_images=4))
+    return out
+
+
+def test_an_attack_aggregate_is_judged_by_the_attack_tolerance():
+    base = C.make_baseline(flip_cards(), C.parse_tolerance("0.0001,attack:0.01"))
+    assert [a["aggregate"] for a in base["aggregates"]] == ["mu_rmse_flip_h"]
+    found = {(f.metric, f.status) for f in C.compare(base, flip_cards(1.005)) if f.metric == "mu_rmse_flip_h"}
+    assert found == {("mu_rmse_flip_h", "ok")}  # +0.5 %: within 1 % for attacks, not within 1e-4
+
+
+def test_the_card_index_finds_same_stale_and_changed_cards():
+    e = C._entry(card(level=5.0))
+    stale = C._entry(card(level=5.0, version="p:2;suite:1"))
+    other = C._entry(card(level=5.0, sha="b" * 64))
+    index = C.CardIndex([stale, other])
+    assert index.same(e) == [] and index.other_versions(e) == [stale] and index.other_checkpoints(e) == [stale, other]
+    assert C.CardIndex([other], "model").same(e) == [other]  # --match model: the checkpoint is not identity
+    with pytest.raises(InputError, match="--match"):
+        C.CardIndex([], "fuzzy")
+    rule_of = C.rules({}, {})
+    assert [f.status for f in C.match_entry(e, C.CardIndex([e]), rule_of)[0]] == ["ok"] * 3
+    assert [f.status for f in C.match_entry(e, C.CardIndex([stale]), rule_of)[0]] == ["stale"]
+    assert [f.status for f in C.match_entry(e, C.CardIndex([other]), rule_of)[0]] == ["checkpoint_changed"]
+    assert [f.status for f in C.match_entry(e, C.CardIndex([]), rule_of)[0]] == ["missing"]
+    worse = {**e, "metrics": {**e["metrics"], "rmse": 9.0}}
+    assert {(f.metric, f.status) for f in C.compare_entry(e, worse, rule_of)} >= {("rmse", "regression")}
 
 
 # ----------------------------------------------------------------- comparison

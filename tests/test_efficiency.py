@@ -5,9 +5,9 @@ import math
 import torch
 
 import robustbench_sfm as rb
-from robustbench_sfm.measure import efficiency
 from robustbench_sfm import results as R
 from robustbench_sfm.cli import main
+from robustbench_sfm.measure import efficiency
 from robustbench_sfm.models.sfm import count_parameters
 
 

@@ -6,6 +6,7 @@ import subprocess
 import pytest
 
 from corruptions import NAMES
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 from robustbench_sfm.reporting.report import render_report
 
@@ -15,7 +16,7 @@ EVIL = "<script>document.title='pwned'</script>evil"
 
 
 def write(results, model, name, level, rmse, kind="corruption", metrics=None):
-    R.write_card(R.make_card(
+    R.write_card(cards.make_card(
         model={"name": model, "checkpoint_sha256": "abcdef0123", "weights": "checkpoint"},
         dataset={"name": "synthetic@v1@96x320", "split": "test", "kind": "synthetic", "size": [96, 320]},
         perturbation={"kind": kind, "name": name, "level": level}, protocol={"name": "kitti_eigen", "version": "1"},

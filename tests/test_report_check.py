@@ -4,15 +4,17 @@ import json
 import pytest
 
 from corruptions import NAMES
+from robustbench_sfm import cards as C
 from robustbench_sfm import results as R
 from robustbench_sfm.cli import main
 from robustbench_sfm.errors import InputError
 from robustbench_sfm.reporting.gate import run_check
-from robustbench_sfm.reporting.report import render_report, tables
+from robustbench_sfm.reporting.report import render_report
+from robustbench_sfm.reporting.tables import tables
 
 
 def write(results, model, name, level, rmse, kind="corruption"):
-    card = R.make_card(model={"name": model, "checkpoint_sha256": "abcdef0123"},
+    card = C.make_card(model={"name": model, "checkpoint_sha256": "abcdef0123"},
                        dataset={"name": "synthetic@v1", "split": "test"},
                        perturbation={"kind": kind, "name": name, "level": level},
                        protocol={"name": "kitti_eigen", "version": "1"}, seed=0,

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 
 
@@ -24,7 +25,7 @@ def card(**over):
         suite={"name": "corruptions", "version": "1"},
     )
     base.update(over)
-    return R.make_card(**base)
+    return cards.make_card(**base)
 
 
 KEY_ARGS = dict(model="m", checkpoint_sha256="abc", dataset="synthetic", split="test",
@@ -32,12 +33,12 @@ KEY_ARGS = dict(model="m", checkpoint_sha256="abc", dataset="synthetic", split="
 
 
 def test_job_key_is_stable_and_sensitive_to_every_field():
-    k = R.job_key(**KEY_ARGS)
-    assert k == R.job_key(**{**KEY_ARGS, "level": 5.0})  # int/float of the same level agree
+    k = cards.job_key(**KEY_ARGS)
+    assert k == cards.job_key(**{**KEY_ARGS, "level": 5.0})  # int/float of the same level agree
     assert k == card()["key"]
     for field, other in [("model", "n"), ("checkpoint_sha256", "abd"), ("dataset", "kitti"), ("split", "val"),
                          ("perturbation", "snow"), ("level", 4), ("protocol_version", "2"), ("seed", 1)]:
-        assert R.job_key(**{**KEY_ARGS, field: other}) != k, field
+        assert cards.job_key(**{**KEY_ARGS, field: other}) != k, field
 
 
 def test_write_read_and_load_dataframe(tmp_path):
@@ -67,24 +68,24 @@ def test_bad_card_names_the_file(tmp_path):
     bad = tmp_path / "m" / "broken-0123.json"
     bad.parent.mkdir()
     bad.write_text('{"schema_version": 1, "key": ')
-    with pytest.raises(R.CardError, match="broken-0123.json"):
+    with pytest.raises(cards.CardError, match="broken-0123.json"):
         R.load_cards(tmp_path)
     bad.write_text(json.dumps({"schema_version": 1}))
-    with pytest.raises(R.CardError, match="missing field 'key'"):
+    with pytest.raises(cards.CardError, match="missing field 'key'"):
         R.load_cards(tmp_path)
 
 
 def test_newer_schema_is_refused():
     c = card()
-    c["schema_version"] = R.SCHEMA_VERSION + 1
-    with pytest.raises(R.CardError, match="newer"):
-        R.validate_card(c)
+    c["schema_version"] = cards.SCHEMA_VERSION + 1
+    with pytest.raises(cards.CardError, match="newer"):
+        cards.validate_card(c)
 
 
 WRITER = textwrap.dedent(
     """
     import os, sys, time
-    from robustbench_sfm import results as R
+    from robustbench_sfm import cards, results as R
     out, block_in_write = sys.argv[1], sys.argv[2] == "block"
     payload = "x" * 30_000_000  # tens of MB per card: most of the loop is spent writing
     real_fsync = os.fsync
@@ -96,7 +97,7 @@ WRITER = textwrap.dedent(
     os.fsync = fsync
     i = 0
     while True:
-        c = R.make_card(model={"name": "m", "checkpoint_sha256": None},
+        c = cards.make_card(model={"name": "m", "checkpoint_sha256": None},
                         dataset={"name": "synthetic", "split": "test"},
                         perturbation={"kind": "corruption", "name": f"p{i % 7}", "level": 5.0},
                         protocol={"name": "x", "version": "1"}, seed=i, metrics={"rmse": float(i)},

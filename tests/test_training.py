@@ -244,3 +244,61 @@ def test_trains_on_kitti_ddad_and_folder_specs(tmp_path):
         r = train("monodepth2", data=spec, out=str(tmp_path / "m.safetensors"), steps=1, batch_size=1,
                   progress=False, **kw)
         assert r.steps == 1 and torch.isfinite(torch.tensor(r.final_loss)), spec
+
+
+# ----------------------------------------------------------------- the parts of train(), step by step
+def test_resolve_recipe_checks_every_input_first():
+    from robustbench_sfm.training.trainer import resolve_recipe
+
+    name, recipe, config, learn_k = resolve_recipe("tt", "demo")
+    assert name == "tt_deit" and recipe.preset == "demo" and config["size"] == "demo" and not learn_k
+    assert resolve_recipe("tt_deit_k", "demo")[3] and not resolve_recipe("tt_deit_k", "demo", intrinsics="given")[3]
+    assert resolve_recipe("monodepth2", "demo", batch_size=2)[1].batch_size == 2
+    with pytest.raises(InputError, match="no intrinsics head"):
+        resolve_recipe("monodepth2", "demo", intrinsics="learned")
+    with pytest.raises(InputError, match="intrinsics: expected"):
+        resolve_recipe("monodepth2", "demo", intrinsics="sometimes")
+    with pytest.raises(InputError, match="preset"):
+        resolve_recipe("monodepth2", "fast")
+
+
+def test_step_budget_explicit_steps_win_over_epochs_over_the_preset():
+    from robustbench_sfm.training.trainer import step_budget
+
+    recipe = recipe_for(zoo_config("tt_deit_k", "demo"), "demo")
+    b = step_budget(recipe, n_samples=40)  # batch 4: 10 steps per epoch; the demo preset's own budget
+    assert (b.total, b.steps_per_epoch) == (recipe.steps, 10)
+    assert b.decay_step == round(recipe.decay_at * recipe.steps) and b.k_from_step == recipe.steps - recipe.k_learn_steps
+    assert step_budget(recipe, 40, epochs=3).total == 30 and step_budget(recipe, 40, steps=7, epochs=3).total == 7
+    assert step_budget(recipe, 40, steps=100).k_from_step == 0  # shorter than the K schedule: learns K throughout
+
+
+def test_build_model_starts_from_the_seed_and_the_recipe_priors():
+    from robustbench_sfm.training.trainer import build_model
+
+    from robustbench_sfm.training.trainer import resolve_recipe
+
+    name, recipe, config, _ = resolve_recipe("tt_deit_k", "demo")
+    a, b = build_model(config, recipe, seed=3), build_model(config, recipe, seed=3)
+    c = build_model(config, recipe, seed=4)
+    sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa) and not all(torch.equal(sa[k], sc[k]) for k in sa)
+    x = torch.rand(1, 3, *config["input_size"])
+    K = a.intrinsics(x, x)[0]
+    assert torch.isclose(K[0, 0], torch.tensor(recipe.k_init_focal * config["input_size"][1]), rtol=1e-4)
+
+
+def test_resume_state_refuses_a_state_of_another_model(data, tmp_path):
+    from robustbench_sfm.training.trainer import resume_state
+
+    out = tmp_path / "m.safetensors"
+    run(data, out, steps=1)
+    state = out.with_name(out.name + ".train.pt")
+    model = rb.create_model("monodepth2")
+    optims = [torch.optim.Adam(model.depth_net.parameters()), torch.optim.Adam(model.pose_net.parameters())]
+    step, history = resume_state(model, optims, out, state, "monodepth2")
+    assert step == 1 and len(history) == 1 and model.checkpoint_sha256
+    with pytest.raises(CheckpointError, match="training state of 'monodepth2', not 'cc'"):
+        resume_state(model, optims, out, state, "cc")
+    with pytest.raises(InputError, match="training state"):
+        resume_state(model, optims, out, tmp_path / "nothing.train.pt", "monodepth2")

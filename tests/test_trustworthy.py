@@ -12,6 +12,7 @@ from conftest import ROOT
 from PIL import Image
 
 import robustbench_sfm as rb
+from robustbench_sfm import cards
 from robustbench_sfm import results as R
 from robustbench_sfm.cli import main
 from robustbench_sfm.errors import InputError
@@ -145,11 +146,11 @@ def test_a_card_of_a_newer_schema_is_refused_naming_both_versions(two_cards, ckp
     results, files = two_cards
     seed0 = next(f for f in files if json.loads(f.read_text())["seed"] == 0)
     card = json.loads(seed0.read_text())
-    card["schema_version"] = R.SCHEMA_VERSION + 1
+    card["schema_version"] = cards.SCHEMA_VERSION + 1
     seed0.write_text(json.dumps(card))
-    with pytest.raises(R.NewerSchemaError, match=f"version {R.SCHEMA_VERSION + 1} is newer .* reads \\({R.SCHEMA_VERSION}\\)"):
+    with pytest.raises(cards.NewerSchemaError, match=f"version {cards.SCHEMA_VERSION + 1} is newer .* reads \\({cards.SCHEMA_VERSION}\\)"):
         benchmark("monodepth2", "clean", checkpoint=str(ckpt), limit=1, results=str(results), progress=False)
-    assert json.loads(seed0.read_text())["schema_version"] == R.SCHEMA_VERSION + 1  # not overwritten
+    assert json.loads(seed0.read_text())["schema_version"] == cards.SCHEMA_VERSION + 1  # not overwritten
 
 
 # ------------------------------------------------------------------ one listing per run

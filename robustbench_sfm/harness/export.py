@@ -24,9 +24,9 @@ from tqdm import tqdm
 
 import corruptions
 
+from ..cards import library_versions
 from ..errors import InputError
 from ..files import atomic_path
-from ..results import library_versions
 from ..suites import Perturbation, parse_levels
 
 FORMAT, VERSION = "rbsfm-corrupted-export", 1

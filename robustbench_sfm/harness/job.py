@@ -21,12 +21,13 @@ from tqdm import tqdm
 
 import corruptions
 
+from ..cards import CardError, make_card
 from ..errors import InputError
 from ..files import atomic_path
 from ..measure import efficiency
 from ..measure.cards import measure_pass
 from ..measure.energy import energy_meter
-from ..results import CardError, card_path, make_card, read_card, write_card
+from ..results import card_path, read_card, write_card
 from .plan import Context, Job, prepare
 
 

@@ -20,12 +20,13 @@ from typing import Any
 import torch
 
 from ..adapter import ModelAdapter, as_adapter
+from ..cards import make_card
 from ..errors import InputError
 from ..losses import LossConfig
 from ..measure.depth import protocol_of
 from ..measure.trajectory import has_trajectories
 from ..options import ExecutionOptions, RunOptions, from_kwargs
-from ..results import ResultsStore, make_card
+from ..results import ResultsStore
 from ..suites import Perturbation, Suite, get_suite, with_levels
 
 HARNESS_VERSION = "1"

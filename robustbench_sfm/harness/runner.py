@@ -18,9 +18,10 @@ import sys
 import pandas as pd
 from tqdm import tqdm
 
+from ..cards import flatten_card
 from ..measure.attack_effects import failed_checks, monotone_check
 from ..options import ExecutionOptions, from_kwargs
-from ..results import ResultsStore, flatten_card
+from ..results import ResultsStore
 from ..suites import Suite
 from .executors import execute
 from .plan import HARNESS_VERSION, Plan, plan

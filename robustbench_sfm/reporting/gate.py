@@ -34,9 +34,12 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..cards import IDENTITY as CARD_IDENTITY
+from ..cards import CardError, identity
 from ..errors import EXIT_FAIL, EXIT_OK, EXIT_STALE, InputError
 from ..files import write_atomic
-from ..results import CardError, load_cards_list
+from ..metrics.table import gated
+from ..results import load_cards_list
 from ..suites import perturbation_kind
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
 
@@ -50,23 +53,10 @@ class MetricRule:
     tolerance: float
 
 
-_ERR = MetricRule("lower", "rel", 0.02)
-_ACC = MetricRule("higher", "abs", 0.005)
-_POSE = MetricRule("lower", "rel", 0.05)
-_K_SIGNED = MetricRule("closer_to_zero", "abs", 0.5)  # percentage points
-_K_ABS = MetricRule("lower", "abs", 0.5)
-METRICS: dict[str, MetricRule] = {
-    **{m: _ERR for m in ("abs_rel", "sq_rel", "rmse", "rmse_log")},
-    **{m: _ACC for m in ("a1", "a2", "a3")},
-    **{m: _POSE for m in ("t_err", "r_err", "ate", "ate_std")},
-    **{f"{k}_err": _K_SIGNED for k in ("fx", "fy", "cx", "cy")},
-    **{f"{k}_abs_err": _K_ABS for k in ("fx", "fy", "cx", "cy")},
-    **{a: _ERR for a in ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v", "pgd_auc")},
-    "t_err_natural": _POSE,
-    "mrr_15": MetricRule("higher", "abs", 0.5),  # percentage points
-    "mce_15": MetricRule("lower", "abs", 0.5),
-}
-IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "perturbation", "level", "seed")
+#: the default rule of every gated metric, from the metric table (metrics/table.py)
+METRICS: dict[str, MetricRule] = {n: MetricRule(m.better, m.tolerance_mode, m.tolerance) for n, m in gated().items()}
+#: what matches a baseline entry to a card: the card identity; its protocol version decides staleness
+IDENTITY = tuple(k for k in CARD_IDENTITY if k != "protocol_version")
 
 
 # ----------------------------------------------------------------- tolerances
@@ -176,12 +166,10 @@ def _readable_cards(results: str | os.PathLike) -> list[dict]:
 
 
 def _entry(card: dict) -> dict:
+    """A baseline entry: the card's identity, what else describes it, its gated metrics."""
     return {
-        "key": card["key"], "model": card["model"].get("name"),
-        "checkpoint_sha256": card["model"].get("checkpoint_sha256"), "weights": card["model"].get("weights"),
-        "dataset": card["dataset"].get("name"), "split": card["dataset"].get("split"),
-        "perturbation": card["perturbation"].get("name"), "kind": card["perturbation"].get("kind"),
-        "level": card["perturbation"].get("level"), "seed": card["seed"], "protocol_version": card["protocol"].get("version"),
+        "key": card["key"], **identity(card), "weights": card["model"].get("weights"),
+        "kind": card["perturbation"].get("kind"),
         "suite": (card.get("suite") or {}).get("name"), "suite_version": (card.get("suite") or {}).get("version"),
         "n_images": card["n_images"],
         "metrics": {k: v for k, v in card["metrics"].items() if k in METRICS and v is not None},
@@ -262,68 +250,106 @@ def _what(e: dict) -> str:
     return f"{e['model']} {e['dataset']}/{e['split']} {e['perturbation']}{lvl}"
 
 
+class CardIndex:
+    """The current cards' entries, found by a baseline entry's identity:
+    with the same protocol version (comparable), under other versions only
+    (stale), or only with another checkpoint (changed). ``match`` 'model'
+    leaves the checkpoint hash out of the identity."""
+
+    def __init__(self, current: list[dict], match: str = "full"):
+        if match not in ("full", "model"):
+            raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
+        self.fields = IDENTITY if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+        self.loose = tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+        self.by_version: dict = {}
+        self.by_identity: dict = {}
+        self.by_model: dict = {}
+        for e in current:
+            self.by_version.setdefault(self._key(e) + (e["protocol_version"],), []).append(e)
+            self.by_identity.setdefault(self._key(e), []).append(e)
+            self.by_model.setdefault(tuple(e[k] for k in self.loose), []).append(e)
+
+    def _key(self, e: dict) -> tuple:
+        return tuple(e[k] for k in self.fields)
+
+    def same(self, e: dict) -> list[dict]:
+        return self.by_version.get(self._key(e) + (e["protocol_version"],), [])
+
+    def other_versions(self, e: dict) -> list[dict]:
+        return self.by_identity.get(self._key(e), [])
+
+    def other_checkpoints(self, e: dict) -> list[dict]:
+        return self.by_model.get(tuple(e[k] for k in self.loose), [])
+
+
+def compare_entry(e: dict, cur: dict, rule_of: Rules) -> list[Finding]:
+    """Every metric of a baseline entry against its card's entry."""
+    out = []
+    for m, base in e["metrics"].items():
+        now = cur["metrics"].get(m)
+        if now is None:
+            out.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
+            continue
+        r = rule_of.for_kind(m, e.get("kind") or perturbation_kind(e["perturbation"]))
+        out.append(Finding(verdict(r, base, now), _what(e), m, base, now, r.tolerance))
+    return out
+
+
+def match_entry(e: dict, index: CardIndex, rule_of: Rules) -> tuple[list[Finding], list[dict]]:
+    """(findings, the current entries it accounts for) of one baseline entry."""
+    hits = index.same(e)
+    if hits:
+        return compare_entry(e, hits[0], rule_of), hits[:1]
+    others = index.other_versions(e)
+    if others:
+        return [Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
+                        f"{', '.join(sorted({o['protocol_version'] for o in others}))}")], others
+    others = index.other_checkpoints(e)
+    if others:
+        return [Finding("checkpoint_changed", _what(e), note=f"baseline checkpoint {str(e['checkpoint_sha256'])[:12]}, "
+                        f"cards have {', '.join(sorted({str(o['checkpoint_sha256'])[:12] for o in others}))} "
+                        "(--match model compares a retrained checkpoint)")], []
+    return [Finding("missing", _what(e), note="no result card")], []
+
+
+def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, match: str) -> list[Finding]:
+    """The baseline's aggregate scores against the same aggregates of the
+    matched cards (missing when some of their cards are)."""
+    fields = [g for g in GROUP if g != "checkpoint_sha256" or match == "full"]
+    current = {tuple(a[k] for k in fields) + (a["aggregate"],): a for a in _aggregate_rows(matched)}
+    out = []
+    for a in baseline.get("aggregates", []):
+        what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
+        now = current.get(tuple(a[k] for k in fields) + (a["aggregate"],))
+        if now is not None:
+            r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
+            out.append(Finding(verdict(r, a["value"], now["value"]), what, a["aggregate"], a["value"], now["value"],
+                               r.tolerance))
+        elif matched:
+            out.append(Finding("missing", what, a["aggregate"], a["value"],
+                               note="incomplete: some of its cards are missing"))
+    return out
+
+
 def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, match: str = "full",
             source: str = "<baseline>") -> list[Finding]:
-    if match not in ("full", "model"):
-        raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
+    """Every finding of comparing ``cards`` with ``baseline``: per entry, per
+    aggregate, and the cards the baseline does not know (new)."""
     rule_of = rules(baseline.get("tolerances", {}), parse_tolerance(tolerance))
     current = [_entry(c) for c in cards if c["model"].get("weights") != "random"]
-    ident = IDENTITY if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
-    loose = tuple(k for k in IDENTITY if k != "checkpoint_sha256")
-
-    def index(entries, fields, with_version):
-        out: dict = {}
-        for e in entries:
-            out.setdefault(tuple(e[k] for k in fields) + ((e["protocol_version"],) if with_version else ()), []).append(e)
-        return out
-
-    exact, by_ident, by_loose = index(current, ident, True), index(current, ident, False), index(current, loose, False)
-    findings, used = [], set()
+    index = CardIndex(current, match)
     entries = baseline.get("entries", [])
+    findings, used = [], set()
     for e in entries:
-        hits = exact.get(tuple(e[k] for k in ident) + (e["protocol_version"],))
-        if hits:
-            cur = hits[0]
-            used.add(cur["key"])
-            for m, base in e["metrics"].items():
-                now = cur["metrics"].get(m)
-                if now is None:
-                    findings.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
-                    continue
-                r = rule_of.for_kind(m, e.get("kind") or perturbation_kind(e["perturbation"]))
-                findings.append(Finding(verdict(r, base, now), _what(e), m, base, now, r.tolerance))
-        elif by_ident.get(tuple(e[k] for k in ident)):
-            others = by_ident[tuple(e[k] for k in ident)]
-            used.update(o["key"] for o in others)
-            findings.append(Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
-                                    f"{', '.join(sorted({o['protocol_version'] for o in others}))}"))
-        elif by_loose.get(tuple(e[k] for k in loose)):
-            others = by_loose[tuple(e[k] for k in loose)]
-            findings.append(Finding("checkpoint_changed", _what(e), note=f"baseline checkpoint "
-                                    f"{str(e['checkpoint_sha256'])[:12]}, cards have "
-                                    f"{', '.join(sorted({str(o['checkpoint_sha256'])[:12] for o in others}))} "
-                                    "(--match model compares a retrained checkpoint)"))
-        else:
-            findings.append(Finding("missing", _what(e), note="no result card"))
-    if entries and not used and not any(f.status in ("checkpoint_changed", "stale") for f in findings):
+        found, accounted = match_entry(e, index, rule_of)
+        findings += found
+        used.update(c["key"] for c in accounted)
+    if entries and not used and not any(f.status == "checkpoint_changed" for f in findings):
         raise InputError(f"none of the {len(entries)} entries of baseline {source} match a card "
                          f"(wrong --results folder, or cards of other models?)")
-    # aggregate scores of the matched runs
-    current_aggs = {tuple(a[k] for k in GROUP if k != "checkpoint_sha256" or match == "full") + (a["aggregate"],): a
-                    for a in _aggregate_rows([c for c in current if c["key"] in used])}
-    for a in baseline.get("aggregates", []):
-        k = tuple(a[g] for g in GROUP if g != "checkpoint_sha256" or match == "full") + (a["aggregate"],)
-        what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
-        if k in current_aggs:
-            r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
-            now = current_aggs[k]["value"]
-            findings.append(Finding(verdict(r, a["value"], now), what, a["aggregate"], a["value"], now, r.tolerance))
-        elif used:
-            findings.append(Finding("missing", what, a["aggregate"], a["value"], note="incomplete: some of its cards are missing"))
+    findings += compare_aggregates(baseline, [c for c in current if c["key"] in used], rule_of, match)
     known = used | {e["key"] for e in entries}
-    for c in current:
-        if c["key"] not in known:
-            findings.append(Finding("new", _what(c), note="no baseline entry"))
+    findings += [Finding("new", _what(c), note="no baseline entry") for c in current if c["key"] not in known]
     return findings
 
 
@@ -346,7 +372,7 @@ def _num(v) -> str:
 def _change(f: Finding) -> str:
     if f.baseline is None or f.current is None:
         return ""
-    if f.baseline and METRICS.get(f.metric, _ERR).mode == "rel":
+    if f.baseline and METRICS.get(f.metric, METRICS["rmse"]).mode == "rel":
         return f"{100 * (f.current - f.baseline) / abs(f.baseline):+.1f}%"
     return f"{f.current - f.baseline:+.4g}"
 

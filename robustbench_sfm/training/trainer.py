@@ -112,6 +112,100 @@ def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Ge
     return loss, info
 
 
+@dataclass
+class Budget:
+    """How many optimiser steps a run takes, and when its schedule changes."""
+
+    total: int
+    steps_per_epoch: int
+    decay_step: int  # the learning rates drop from here on
+    k_from_step: int  # the intrinsics head learns from here on (0: throughout)
+
+
+def resolve_recipe(model_name: str, preset: str, batch_size: int | None = None,
+                   intrinsics: str | None = None) -> tuple[str, Recipe, dict, bool]:
+    """(name, recipe, config, learn_k) of a training request; every input error is raised here."""
+    from ..models.zoo import zoo_config
+    from ..registry import get_spec
+
+    name = get_spec(model_name).name
+    try:
+        recipe = recipe_for(zoo_config(name, "demo"), preset).with_(batch_size=batch_size)
+    except KeyError:
+        raise InputError(f"rbsfm train works on the bundled zoo models; {model_name!r} is not one") from None
+    config = zoo_config(name, recipe.size)
+    has_head = config["learn_intrinsics"]
+    if intrinsics not in (None, "given", "learned"):
+        raise InputError(f"intrinsics: expected 'given' or 'learned', got {intrinsics!r}")
+    if intrinsics == "learned" and not has_head:
+        raise InputError(f"{name} has no intrinsics head, so it cannot learn K; train {name}_k instead")
+    return name, recipe, config, has_head if intrinsics is None else intrinsics == "learned"
+
+
+def build_model(config: dict, recipe: Recipe, *, seed: int, pretrained: Sequence[str] = (),
+                init: str | None = None) -> SfMModel:
+    """The network pair at its starting point: seeded initialisation, then
+    ImageNet weights, the recipe's forward-motion and camera priors, or a
+    checkpoint of the same architecture (in that order, so a seed always
+    gives the same start)."""
+    torch.manual_seed(seed)
+    model = SfMModel(config)
+    if pretrained:
+        model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
+    if recipe.pose_init_forward is not None:
+        model.start_pose_at_forward_motion(recipe.pose_init_forward)
+    if config["learn_intrinsics"] and recipe.k_init_focal is not None:
+        model.start_intrinsics_at_prior(recipe.k_init_focal)
+    if init:
+        model.load_checkpoint(init)  # raises CheckpointError for another architecture
+    return model
+
+
+def training_data(config: dict, recipe: Recipe, data: str | None = None, split_file: str | None = None,
+                  dataset=None, val_dataset=None):
+    """(training samples at the model's input size, validation dataset or None)."""
+    from ..data.spec import open_dataset
+
+    data = data or recipe.data
+    if dataset is None:
+        size = tuple(config["input_size"]) if data.startswith("synthetic") else None
+        kw = {"size": size} if size else {}
+        if split_file:
+            kw["split_file"] = split_file
+        dataset = open_dataset(data, "train", **kw)
+    _check_training_data(dataset, data)
+    if val_dataset is None and data.startswith("synthetic"):
+        val_dataset = open_dataset(data, "val", size=tuple(config["input_size"]))
+    return _Resized(dataset, config["input_size"]), val_dataset
+
+
+def step_budget(recipe: Recipe, n_samples: int, steps: int | None = None, epochs: int | None = None) -> Budget:
+    """An explicit step count wins over epochs, which win over the preset's budget."""
+    spe = _steps_per_epoch(n_samples, recipe.batch_size)
+    if steps is not None:
+        total = int(steps)
+    elif epochs is not None:
+        total = spe * int(epochs)
+    else:
+        total = recipe.steps if recipe.steps is not None else spe * (recipe.epochs or 1)
+    k_from = 0 if recipe.k_learn_steps is None else max(0, total - recipe.k_learn_steps)
+    return Budget(total, spe, int(round(recipe.decay_at * total)), k_from)
+
+
+def resume_state(model: SfMModel, optims, out_path: Path, state_path: Path, name: str) -> tuple[int, list]:
+    """(start step, loss history) of continuing ``out_path``: the weights and
+    the optimisers' state are loaded from the checkpoint and its training state."""
+    if not state_path.exists():
+        raise InputError(f"--resume: {out_path} exists but its training state {state_path} does not")
+    model.load_checkpoint(out_path)
+    state = safe_torch_load(state_path)
+    if state.get("model") != name or state.get("recipe_version") != RECIPE_VERSION:
+        raise CheckpointError(f"{state_path}: training state of {state.get('model')!r}, not {name!r}")
+    for opt, st in zip(optims, state["optimizers"], strict=True):
+        opt.load_state_dict(st)
+    return int(state["step"]), list(state.get("history", []))
+
+
 def train(
     model_name: str,
     *,
@@ -136,90 +230,36 @@ def train(
     """Train a zoo model; writes ``out`` (safetensors) and ``out.train.pt``
     (optimiser state, for ``resume``). Everything that can be wrong with the
     input is checked before the first step."""
-    from ..data.spec import open_dataset
-    from ..models.zoo import zoo_config
-    from ..registry import get_spec
-
-    name = get_spec(model_name).name
-    try:
-        recipe = recipe_for(zoo_config(name, "demo"), preset).with_(batch_size=batch_size)
-    except KeyError:
-        raise InputError(f"rbsfm train works on the bundled zoo models; {model_name!r} is not one") from None
-    config = zoo_config(name, recipe.size)
-    has_head = config["learn_intrinsics"]
-    if intrinsics not in (None, "given", "learned"):
-        raise InputError(f"intrinsics: expected 'given' or 'learned', got {intrinsics!r}")
-    if intrinsics == "learned" and not has_head:
-        raise InputError(f"{name} has no intrinsics head, so it cannot learn K; train {name}_k instead")
-    learn_k = has_head if intrinsics is None else intrinsics == "learned"
-
-    torch.manual_seed(seed)
-    model = SfMModel(config)
-    if pretrained:
-        model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
-    if recipe.pose_init_forward is not None:
-        model.start_pose_at_forward_motion(recipe.pose_init_forward)
-    if has_head and recipe.k_init_focal is not None:
-        model.start_intrinsics_at_prior(recipe.k_init_focal)
-    if init:
-        model.load_checkpoint(init)  # raises CheckpointError for another architecture
-    data = data or recipe.data
-    if dataset is None:
-        size = tuple(config["input_size"]) if data.startswith("synthetic") else None
-        kw = {"size": size} if size else {}
-        if split_file:
-            kw["split_file"] = split_file
-        dataset = open_dataset(data, "train", **kw)
-    _check_training_data(dataset, data)
-    if val_dataset is None and data.startswith("synthetic"):
-        val_dataset = open_dataset(data, "val", size=tuple(config["input_size"]))
-    train_set = _Resized(dataset, model.input_size)
-
-    if out is None:
-        out = str(Path("checkpoints") / f"{name}-{recipe.preset}.safetensors")
-    out_path = Path(out)
+    name, recipe, config, learn_k = resolve_recipe(model_name, preset, batch_size, intrinsics)
+    model = build_model(config, recipe, seed=seed, pretrained=pretrained, init=init)
+    train_set, val_dataset = training_data(config, recipe, data, split_file, dataset, val_dataset)
+    out_path = Path(out or Path("checkpoints") / f"{name}-{recipe.preset}.safetensors")
     state_path = out_path.with_name(out_path.name + ".train.pt")
     model.to(device)
     optims = [_optimizer(model.depth_net.parameters(), recipe.depth_optim),
               _optimizer(_pose_param_groups(model, recipe), recipe.pose_optim)]
-    spe = _steps_per_epoch(len(train_set), recipe.batch_size)
-    if steps is not None:  # an explicit budget wins over the preset's
-        total = int(steps)
-    elif epochs is not None:
-        total = spe * int(epochs)
-    else:
-        total = recipe.steps if recipe.steps is not None else spe * (recipe.epochs or 1)
-    decay_step = int(round(recipe.decay_at * total))
-    k_from_step = 0 if recipe.k_learn_steps is None else max(0, total - recipe.k_learn_steps)
+    budget = step_budget(recipe, len(train_set), steps, epochs)
     start_step, history = 0, []
     if resume and out_path.exists():
-        if not state_path.exists():
-            raise InputError(f"--resume: {out_path} exists but its training state {state_path} does not")
-        model.load_checkpoint(out_path)
-        state = safe_torch_load(state_path)
-        if state.get("model") != name or state.get("recipe_version") != RECIPE_VERSION:
-            raise CheckpointError(f"{state_path}: training state of {state.get('model')!r}, not {name!r}")
-        for opt, st in zip(optims, state["optimizers"], strict=True):
-            opt.load_state_dict(st)
-        start_step, history = int(state["step"]), list(state.get("history", []))
+        start_step, history = resume_state(model, optims, out_path, state_path, name)
 
     label = f"train {name} [{recipe.preset}]"
     # a bar on a terminal only (a CI log gets the start and validation lines)
-    bar = tqdm(total=total, initial=start_step, desc=label, unit="step", mininterval=1.0,
+    bar = tqdm(total=budget.total, initial=start_step, desc=label, unit="step", mininterval=1.0,
                disable=not progress or not sys.stderr.isatty())
     model.train()
     t0, done_samples, loss_value = time.perf_counter(), 0, float("nan")
     step = start_step
     try:
-        while step < total:
-            epoch, pos = divmod(step, spe)
+        while step < budget.total:
+            epoch, pos = divmod(step, budget.steps_per_epoch)
             order = _epoch_order(len(train_set), seed, epoch)
             idx = order[pos * recipe.batch_size : (pos + 1) * recipe.batch_size].tolist()
             batch = collate_samples([train_set[i] for i in idx])
             batch = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in batch.items()}
             batch["context"] = {o: v.to(device) for o, v in batch["context"].items()}
             g = torch.Generator().manual_seed(seed * 1_000_003 + step)
-            _set_lr(optims, recipe, _lr_factor(recipe, step, decay_step), hold_k=step < k_from_step)
+            _set_lr(optims, recipe, _lr_factor(recipe, step, budget.decay_step), hold_k=step < budget.k_from_step)
             loss, info = train_step(model, batch, recipe, g, learn_k)
             for opt in optims:
                 opt.zero_grad(set_to_none=True)
@@ -237,16 +277,16 @@ def train(
                             refresh=False)
             if on_step:
                 on_step(step, loss_value)
-            if step % recipe.save_every == 0 or step == total:
+            if step % recipe.save_every == 0 or step == budget.total:
                 _save(model, out_path, state_path, optims, step, history, name, recipe, seed)
-            if val_dataset is not None and (step % recipe.val_every == 0) and step < total and progress:
+            if val_dataset is not None and (step % recipe.val_every == 0) and step < budget.total and progress:
                 m = evaluate_depth(model, val_dataset, limit=recipe.val_limit)
                 tqdm.write(f"{label} step {step}: val abs_rel {m['abs_rel']:.4f} rmse {m['rmse']:.3f}", file=sys.stderr)
                 model.train()
     finally:
         bar.close()
     seconds = time.perf_counter() - t0
-    if start_step == total:
+    if start_step == budget.total:
         _save(model, out_path, state_path, optims, step, history, name, recipe, seed)
     val = evaluate_depth(model, val_dataset, limit=recipe.val_limit) if val_dataset is not None else {}
     model.eval()

@@ -1,0 +1,220 @@
+"""The result card, declared once: its schema, its identity, its key.
+
+A card is one JSON object per measurement (model, checkpoint, dataset,
+split, perturbation, level, protocol, seed). `Card` and the TypedDicts it
+nests are the schema: every key with its type and what it holds;
+`validate_card` checks a card against the required part of it. `IDENTITY`
+says which values make a card's identity: `job_key` hashes them into the
+card's key (a re-run finds the card by it), the gate matches baseline
+entries by them, the aggregates group a model run's cards by `RUN_IDENTITY`,
+and `flatten_card` puts them first in every row. Where cards live on disk
+(paths, atomic writes, listings) is results.py.
+"""
+# no `from __future__ import annotations`: TypedDict must see `Required[...]` as a type, not a string
+
+import hashlib
+import json
+import math
+import platform
+import time
+from collections.abc import Callable
+from typing import Any, Required, TypedDict, get_type_hints
+
+from .errors import InputError
+
+SCHEMA_VERSION = 1
+
+
+class ModelInfo(TypedDict, total=False):
+    name: Required[str]  # the registered name (or a plugin's own)
+    checkpoint_sha256: Required[str | None]  # sha256 of the weights file (a release folder: of its files); None: none
+    checkpoint: str | None  # where the weights were read from, on the machine that measured (not identity)
+    weights: str  # checkpoint | demo | random | plugin: where the weights came from
+    config: dict  # the architecture, as models/sfm.py builds it
+    capabilities: list[str]  # depth, and pose / intrinsics where the model answers them
+
+
+class DatasetInfo(TypedDict, total=False):
+    name: Required[str]  # the dataset key: kind, generator version and size, split-file hash
+    split: Required[str]
+    kind: str  # synthetic | kitti | kitti-odom | ddad | folder
+    spec: str  # the --data spec as given
+    version: str  # generator version (synthetic)
+    size: list[int]  # rendered H, W (synthetic)
+    split_file_sha256: str
+    key: str  # = name
+
+
+class PerturbationInfo(TypedDict, total=False):
+    kind: Required[str]  # clean | corruption | attack | efficiency
+    name: Required[str]  # clean, gaussian_noise, ..., pgd, pgd_gt, flip_h, flip_v, efficiency
+    level: Required[float | None]  # severity 1-5 (corruption) or eps in 0-255 units (attack)
+    params: dict  # the suite's settings (attack step, iterations, loss, ...), plus what a run resolved
+    corruptions_params_hash: str | None  # hash of the corruption severity table (corruption cards)
+
+
+class ProtocolInfo(TypedDict, total=False):
+    name: Required[str]  # the depth protocol (kitti_eigen, kitti_eigen_mt, kitti_benchmark, ddad)
+    version: Required[str]  # protocol, suite and harness versions (and the pose alignment): identity
+    params: dict  # depth_errors' arguments
+    resize: str  # how predictions reach GT size
+
+
+class Card(TypedDict, total=False):
+    schema_version: Required[int]  # SCHEMA_VERSION of the rbsfm that wrote it
+    key: Required[str]  # job_key of IDENTITY: 24 hex digits
+    model: Required[ModelInfo]
+    dataset: Required[DatasetInfo]
+    perturbation: Required[PerturbationInfo]
+    protocol: Required[ProtocolInfo]
+    seed: Required[int]  # seeds every random draw, with the sample id
+    metrics: Required[dict[str, float | None]]  # metric name (metrics/table.py) -> mean over images; null = NaN
+    n_images: Required[int]  # images the depth metrics average over
+    suite: dict  # {name, version} of the suite that asked for the card
+    timings: dict  # seconds, ms_per_image, stages (seconds per stage), pass, device, threads
+    energy: dict  # joules (or null with a reason), source, window
+    versions: dict  # rbsfm, python, torch, numpy
+    created: str  # local time of writing, ISO 8601
+    attack: dict  # attack cards: iterations, step, eps_01
+    checks: dict  # attack cards: sanity and effect checks, each with its `ok`
+    flags: list[str]  # the checks that failed
+    pose: dict  # sequence splits: alignment, segments, pairs, trajectories
+    efficiency: dict  # the efficiency card's details (timers, threads, device)
+    preview: str  # file name of the preview saved beside the card (inputs, disparities, trajectory)
+
+
+#: card field -> how to read it off a card. Identity, and the order of rows' first columns.
+IDENTITY: dict[str, Callable[[dict], Any]] = {
+    "model": lambda c: c["model"]["name"],
+    "checkpoint_sha256": lambda c: c["model"].get("checkpoint_sha256"),
+    "dataset": lambda c: c["dataset"]["name"],
+    "split": lambda c: c["dataset"]["split"],
+    "perturbation": lambda c: c["perturbation"]["name"],
+    "level": lambda c: c["perturbation"].get("level"),
+    "protocol_version": lambda c: c["protocol"]["version"],
+    "seed": lambda c: c["seed"],
+}
+#: the identity of one model run on one split: a leaderboard row
+RUN_IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "seed")
+
+
+class CardError(InputError):
+    """A card file that is unreadable or breaks the schema (names the file)."""
+
+
+class NewerSchemaError(CardError):
+    """A card written by a newer rbsfm than this one: refused, never overwritten."""
+
+
+def identity(card: dict) -> dict:
+    return {name: read(card) for name, read in IDENTITY.items()}
+
+
+def job_key(*, model: str, checkpoint_sha256: str | None, dataset: str, split: str, perturbation: str, level: Any,
+            protocol_version: str, seed: int) -> str:
+    """Stable hex key of a job: same question, same key, on any machine."""
+    payload = {
+        "model": model, "checkpoint_sha256": checkpoint_sha256, "dataset": dataset, "split": split,
+        "perturbation": perturbation, "level": None if level is None else float(level),
+        "protocol_version": str(protocol_version), "seed": int(seed),
+    }
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def library_versions() -> dict[str, str]:
+    import numpy
+    import torch
+
+    from . import __version__
+
+    return {"robustbench_sfm": __version__, "python": platform.python_version(), "torch": torch.__version__,
+            "numpy": numpy.__version__}
+
+
+def _floats(obj: Any) -> Any:
+    """Plain JSON types: numpy scalars become floats/ints; NaN/inf become None
+    (JSON has no NaN, and a card must be readable by any JSON parser)."""
+    if isinstance(obj, dict):
+        return {str(k): _floats(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_floats(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def make_card(*, model: dict, dataset: dict, perturbation: dict, protocol: dict, seed: int, metrics: dict,
+              n_images: int, suite: dict | None = None, timings: dict | None = None, energy: dict | None = None,
+              extra: dict | None = None) -> dict:
+    """Assemble a card (the Required fields of the nested infos must be there)."""
+    card = {
+        "schema_version": SCHEMA_VERSION, "model": model, "dataset": dataset, "perturbation": perturbation,
+        "protocol": protocol, "suite": suite or {}, "seed": int(seed), "metrics": metrics, "n_images": int(n_images),
+        "timings": timings or {},
+        "energy": energy or {"joules": None, "source": "unavailable", "reason": "not measured"},
+        "versions": library_versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    card["key"] = job_key(**identity(card))
+    if extra:
+        card.update(extra)
+    return _floats(card)
+
+
+def _top_type(hint) -> type:
+    """dict for a nested TypedDict (or a dict[...]), else the plain type."""
+    origin = getattr(hint, "__origin__", None)
+    if isinstance(hint, type) and issubclass(hint, dict) or origin is dict:
+        return dict
+    return hint if isinstance(hint, type) else object
+
+
+REQUIRED = {name: _top_type(hint) for name, hint in get_type_hints(Card).items() if name in Card.__required_keys__}
+
+
+def validate_card(card: Any, source: str = "<card>") -> dict:
+    """The card if it holds Card's required fields with their types, else CardError naming ``source``."""
+    if not isinstance(card, dict):
+        raise CardError(f"{source}: a card must be a JSON object")
+    for name, typ in REQUIRED.items():
+        if name not in card:
+            raise CardError(f"{source}: missing field {name!r}")
+        if not isinstance(card[name], typ) or isinstance(card[name], bool):
+            raise CardError(f"{source}: field {name!r} must be {typ.__name__}, got {type(card[name]).__name__}")
+    if card["schema_version"] > SCHEMA_VERSION:
+        raise NewerSchemaError(
+            f"{source}: card schema version {card['schema_version']} is newer than the version this rbsfm "
+            f"reads ({SCHEMA_VERSION}); upgrade robustbench-sfm"
+        )
+    for k, v in card["metrics"].items():
+        if v is not None and not isinstance(v, (int, float)):
+            raise CardError(f"{source}: metric {k!r} must be a number or null, got {v!r}")
+    return card
+
+
+def flatten_card(card: dict) -> dict:
+    """One row of plain values: the identity, then what the card describes and measured."""
+    row = {"key": card["key"], **identity(card)}
+    row.update({
+        "weights": card["model"].get("weights"), "kind": card["perturbation"].get("kind"),
+        "protocol": card["protocol"].get("name"), "suite": card.get("suite", {}).get("name"),
+        "suite_version": card.get("suite", {}).get("version"), "n_images": card["n_images"],
+    })
+    for k, v in card["metrics"].items():
+        row[k] = float("nan") if v is None else float(v)
+    for k, v in card.get("timings", {}).items():
+        if isinstance(v, (int, float)):
+            row[f"time_{k}"] = float(v)
+    row["dataset_kind"] = card["dataset"].get("kind")
+    row["dataset_size"] = "x".join(map(str, card["dataset"].get("size", []))) or None
+    row["device"] = (card.get("timings") or {}).get("device")
+    row["rbsfm_version"] = (card.get("versions") or {}).get("robustbench_sfm")
+    row["flags"] = ",".join(card.get("flags", []))
+    row["preview"] = card.get("preview")
+    row["created"] = card.get("created")
+    energy = card.get("energy") or {}
+    row["energy_j"] = energy.get("joules")
+    row["energy_source"] = energy.get("source")
+    return row

@@ -1,0 +1,84 @@
+"""Every number rbsfm reports, declared once: its unit, which direction is
+better, the CI gate's default tolerance rule and its display label.
+
+Read by the gate (which metrics it compares, and how), by the Markdown /
+CSV / LaTeX tables (the best value of a column is bold) and by the
+leaderboard page (column titles, the best cell). Metrics without a
+tolerance (timings, sizes, energy) are machine-dependent or not
+measurements of robustness: shown, never gated.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+LOWER, HIGHER, CLOSER_TO_ZERO, NEITHER = "lower", "higher", "closer_to_zero", "neither"
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str
+    label: str  # as a column or a legend shows it
+    unit: str  # m, %, °/100 m, fps, J, MACs, MB, M, "" (a ratio or a fraction)
+    better: str  # lower | higher | closer_to_zero (signed % errors) | neither (not ranked)
+    tolerance_mode: str | None = None  # the gate's default rule: rel (x |baseline|) | abs; None: not gated
+    tolerance: float | None = None
+    aggregate: bool = False  # an aggregate over cards (reporting/aggregates.py), not a card metric
+
+    @property
+    def gated(self) -> bool:
+        return self.tolerance is not None
+
+    def describe(self) -> str:
+        """'RMSE (m), lower is better' for a column title."""
+        unit = f" ({self.unit})" if self.unit else ""
+        how = {LOWER: "lower is better", HIGHER: "higher is better", CLOSER_TO_ZERO: "closer to 0 is better"}
+        return f"{self.label}{unit}" + (f", {how[self.better]}" if self.better in how else "")
+
+
+def _depth(name, label, unit, better=LOWER, mode="rel", tol=0.02) -> Metric:
+    return Metric(name, label, unit, better, mode, tol)
+
+
+_K_LABEL = {"fx": "fx", "fy": "fy", "cx": "cx", "cy": "cy"}
+
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    # depth (Eigen protocol, per image then averaged): errors 2 % relative, accuracies 0.005 absolute
+    _depth("abs_rel", "abs rel", ""), _depth("sq_rel", "sq rel", "m"), _depth("rmse", "RMSE", "m"),
+    _depth("rmse_log", "RMSE log", ""),
+    *(_depth(f"a{i}", f"δ<1.25^{i}" if i > 1 else "δ<1.25", "", HIGHER, "abs", 0.005) for i in (1, 2, 3)),
+    # pose (KITTI devkit over the chained trajectory; SfMLearner 5-frame ATE): 5 % relative
+    _depth("t_err", "t_err", "%", tol=0.05), _depth("r_err", "r_err", "°/100 m", tol=0.05),
+    _depth("ate", "ATE", "m", tol=0.05), _depth("ate_std", "ATE std", "m", tol=0.05),
+    # intrinsics, % of the true value: 0.5 percentage points
+    *(Metric(f"{k}_err", f"{k} error", "%", CLOSER_TO_ZERO, "abs", 0.5) for k in _K_LABEL),
+    *(Metric(f"{k}_abs_err", f"|{k}| error", "%", LOWER, "abs", 0.5) for k in _K_LABEL),
+    # aggregates over a model run's cards
+    Metric("mu_rmse_natural", "µRMSE natural", "m", LOWER, "rel", 0.02, True),
+    Metric("mu_rmse_flip_h", "µRMSE flip H", "m", LOWER, "rel", 0.02, True),
+    Metric("mu_rmse_flip_v", "µRMSE flip V", "m", LOWER, "rel", 0.02, True),
+    Metric("pgd_auc", "PGD AUC", "m·eps", LOWER, "rel", 0.02, True),
+    Metric("t_err_natural", "t_err natural", "%", LOWER, "rel", 0.05, True),
+    Metric("mrr_15", "mRR-15", "%", HIGHER, "abs", 0.5, True),
+    Metric("mce_15", "mCE-15", "%", LOWER, "abs", 0.5, True),
+    # efficiency (machine-dependent: shown, never gated)
+    *(Metric(f"fps_{net}_b{b}", f"fps {net} (batch {b})", "fps", HIGHER) for net in ("depth", "pose") for b in (1, 8)),
+    *(Metric(f"j_per_frame_{net}", f"J/frame {net}", "J", LOWER) for net in ("depth", "pose")),
+    *(Metric(f"macs_{net}", f"MACs {net}", "MACs", LOWER) for net in ("depth", "pose")),
+    *(Metric(f"params_{net}", f"parameters {net}", "", NEITHER) for net in ("depth", "pose")),
+    Metric("peak_memory_mb", "peak memory", "MB", LOWER),
+)}
+
+
+def metric(name: str) -> Metric | None:
+    return METRICS.get(name)
+
+
+def gated() -> dict[str, Metric]:
+    """The metrics the gate compares."""
+    return {n: m for n, m in METRICS.items() if m.gated}
+
+
+def better(name: str | None) -> str:
+    """Which direction is better for a metric name (NEITHER when unknown)."""
+    m = METRICS.get(name) if name else None
+    return m.better if m else NEITHER
