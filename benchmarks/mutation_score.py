@@ -27,9 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = (
     "robustbench_sfm.metrics.depth", "robustbench_sfm.metrics.pose", "robustbench_sfm.metrics.intrinsics",
-    "robustbench_sfm.losses", "robustbench_sfm.geometry", "robustbench_sfm.check", "robustbench_sfm.evaluation",
-    "robustbench_sfm.measure", "robustbench_sfm.attack_losses", "robustbench_sfm.attack_checks",
-    "attacks.pgd", "attacks.checks", "attacks.flip",
+    "robustbench_sfm.losses", "robustbench_sfm.geometry", "robustbench_sfm.reporting.gate",
+    "robustbench_sfm.measure.depth", "robustbench_sfm.measure.inputs", "robustbench_sfm.measure.cards",
+    "robustbench_sfm.measure.attack_losses", "robustbench_sfm.measure.attack_effects",
+    "attacks.pgd", "attacks.sanity", "attacks.flip",
 )
 KILLED = {"killed", "timeout"}
 

@@ -1,7 +1,7 @@
 """robustbench-sfm: how robust is a self-supervised depth / SfM model?
 
-Public API (DESIGN.md): register_model, create_model, list_models, benchmark,
-and the submodules metrics, data, results.
+Public API (docs/ARCHITECTURE.md): register_model, create_model, list_models, benchmark,
+CallableAdapter, and the submodules metrics, data, results (load_cards), options.
 """
 __version__ = "0.1.0"
 
@@ -11,7 +11,8 @@ from .registry import create_model, list_models, register_model  # noqa: E402
 
 def benchmark(model, suite="clean", data="synthetic", **kwargs):
     """Run a suite on a model over a dataset; one result card per perturbation.
-    Returns a pandas DataFrame of the cards (see robustbench_sfm.runner)."""
+    Returns a pandas DataFrame of the cards (see robustbench_sfm.harness.runner;
+    the keyword options are RunOptions / ExecutionOptions fields, options.py)."""
     from .harness.runner import benchmark as _benchmark
 
     return _benchmark(model, suite, data, **kwargs)

@@ -6,7 +6,7 @@ differentiably with respect to the input. It may also answer
 Capabilities follow from which of these a model provides; they decide what
 can be measured (pose metrics need ``pose``) and how attacks build their loss.
 
-Conventions (DESIGN.md): images are float32 Bx3xHxW RGB in [0, 1] at the
+Conventions (docs/ARCHITECTURE.md): images are float32 Bx3xHxW RGB in [0, 1] at the
 adapter's ``input_size``; depth is Bx1xHxW metres; K is Bx3x3 in pixels at
 that resolution; pose maps target-camera points into the source camera.
 """

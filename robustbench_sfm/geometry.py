@@ -1,10 +1,10 @@
 """Camera geometry shared by the models, the trainer and the attacks.
 
-Conventions (DESIGN.md): depth in metres; K is 3x3 in pixels at the
+Conventions (docs/ARCHITECTURE.md): depth in metres; K is 3x3 in pixels at the
 resolution of the tensor it goes with; a pose ``T_src<-tgt`` maps points in
 the target camera frame into the source camera frame. Pixel grids use integer
 pixel centres (x = column 0..W-1, y = row 0..H-1), and sampling uses
-align_corners=True, which is what that grid means (PROTOCOLS.md §1.4).
+align_corners=True, which is what that grid means (docs/PROTOCOLS.md §1.4).
 """
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def intrinsics_from_predictions(focal: torch.Tensor, offset: torch.Tensor, heigh
     """MT-SfMLearner's K: fx = f0 W, fy = f1 W, cx = (o0 + 0.5) H, cy = (o1 + 0.5) H.
 
     Both principal-point terms use the height: it looks like a bug for cx,
-    but it is what the released models were trained with (PROTOCOLS §2.8)."""
+    but it is what the released models were trained with (docs/PROTOCOLS.md §2.8)."""
     f = focal.reshape(-1, 2)
     o = offset.reshape(-1, 2)
     k = torch.zeros((f.shape[0], 3, 3), dtype=f.dtype, device=f.device)

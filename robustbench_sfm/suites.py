@@ -37,7 +37,7 @@ class Perturbation:
 CLEAN = Perturbation("clean", "clean")
 EFFICIENCY = Perturbation("efficiency", "efficiency", None, {"throughput_batch": 8, "min_seconds": 1.0})
 
-# attack settings the seed paper leaves open, recorded on every card (PROTOCOLS §8.1)
+# attack settings the seed paper leaves open, recorded on every card (docs/PROTOCOLS.md §8.1)
 PGD_PARAMS = {
     "step": 1.0, "iterations": "kurakin", "random_start": False, "perturb_context": False,
     "loss": "appearance (min reprojection SSIM+L1, automask, smoothness 1e-3)",

@@ -1,4 +1,4 @@
-"""The golden references of ../shared/reference/golden: the weight rule that
+"""The golden references of tests/data/golden: the weight rule that
 regenerates every tensor of a release file from its key and shape, the key
 lists it runs over, and writers of the release's own file formats.
 
@@ -16,9 +16,9 @@ import numpy as np
 import torch
 from PIL import Image
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "reference"
-GOLDEN = SHARED / "golden"
-KEYS = SHARED / "checkpoints"
+DATA = Path(__file__).resolve().parent / "data"  # travels with the code: a clone verifies fidelity
+GOLDEN = DATA / "golden"
+KEYS = DATA / "checkpoints"
 
 HEAD_RE = re.compile(r"model\.depth_net\.decoder\.heads\.\d+\.3\.weight")  # v2: depth-head gain
 HEAD_GAIN = 0.25

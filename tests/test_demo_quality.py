@@ -1,4 +1,4 @@
-"""The README's demo-quality claim: the demo checkpoints learned depth on the
+"""The guide's demo-quality claim (docs/GUIDE.md, Training): the demo checkpoints learned depth on the
 synthetic world (abs rel 0.22-0.30 on its test split, against 0.50 for a
 constant depth, median-scaled). Slow: a missing demo checkpoint is trained
 first (minutes on 2 cores); RBSFM_CACHE_FOR_TESTS reuses a filled cache."""
@@ -26,7 +26,7 @@ def test_demo_checkpoints_learned_depth(model, claimed, tmp_path):
     df = benchmark(model, "clean", results=str(tmp_path), progress=False)
     row = df.iloc[0]
     constant = constant_depth_abs_rel(tuple(create_model(model).input_size))
-    assert 0.45 < constant < 0.55  # the README's 0.50
+    assert 0.45 < constant < 0.55  # the guide's 0.50
     assert row["abs_rel"] < 0.30 and row["abs_rel"] < 0.65 * constant
-    assert abs(row["abs_rel"] - claimed) < 0.02  # the README's figure, within retraining noise
+    assert abs(row["abs_rel"] - claimed) < 0.02  # the guide's figure, within retraining noise
     assert row["a1"] > 0.5

@@ -96,7 +96,7 @@ def mt_model(name, pose_order):
 def test_mtsfmlearner_decoder_rotation_then_translation_euler_no_inversion(name):
     m = mt_model(name, "target_first")  # the released checkpoints' convention
     a, b, c = 0.1, -0.2, 0.3
-    # the decoder's raw channels: Euler angles first, then translation (PROTOCOLS §2.7);
+    # the decoder's raw channels: Euler angles first, then translation (docs/PROTOCOLS.md §2.7);
     # MT-SfMLearner reorders them to [t, r] before pose_vec2mat
     set_pose_output(m.pose_net.decoder, [a, b, c, 1.0, 2.0, 3.0])
     seen = []

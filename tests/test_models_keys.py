@@ -1,5 +1,5 @@
 """The paper configurations' state dicts equal the reference key lists in
-shared/reference/checkpoints one for one (key, shape and order). Built on the
+tests/data/checkpoints one for one (key, shape and order). Built on the
 meta device: no memory, no initialisation cost."""
 from pathlib import Path
 
@@ -10,7 +10,7 @@ from robustbench_sfm.models.monodepth2 import Monodepth2DepthNet, Monodepth2Pose
 from robustbench_sfm.models.sfm import SfMModel
 from robustbench_sfm.models.zoo import zoo_config
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "checkpoints"
+REF = Path(__file__).resolve().parent / "data" / "checkpoints"
 
 
 def reference(name):

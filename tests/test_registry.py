@@ -134,3 +134,17 @@ def test_broken_plugin_does_not_break_listing(tmp_path, monkeypatch, clean_regis
     assert "broken_plugin" in rb.list_models()
     with pytest.raises(InputError, match="broken_plugin.*boom"):
         rb.create_model("broken_plugin")
+
+
+def test_the_public_names_keep_their_import_paths():
+    """The names the README and docs/ARCHITECTURE.md give users, where they say they are."""
+    import robustbench_sfm as rb
+    from robustbench_sfm import benchmark, create_model, register_model  # noqa: F401
+    from robustbench_sfm.data import open_dataset  # noqa: F401
+    from robustbench_sfm.harness import plan_run, run_plans  # noqa: F401
+    from robustbench_sfm.metrics import depth_errors, kitti_odometry_errors  # noqa: F401
+    from robustbench_sfm.options import ExecutionOptions, RunOptions  # noqa: F401
+    from robustbench_sfm.results import load_cards  # noqa: F401
+
+    assert rb.CallableAdapter is rb.adapter.CallableAdapter and callable(rb.list_models)
+    assert {"model", "suite", "data", "checkpoint", "limit", "seed", "protocol"} <= set(rb.options.names(RunOptions))

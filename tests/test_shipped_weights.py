@@ -93,13 +93,19 @@ def test_a_checkpoint_file_is_the_same_bytes_every_time_it_is_saved(tmp_path):
 
 def test_the_wheel_carries_the_shipped_weights(tmp_path):
     """A fresh `pip install` (not editable) must get the files: built as pip builds it."""
+    had_build = (ROOT / "build").exists()
     out = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation",
                           "-w", str(tmp_path), "-q"], capture_output=True, text=True, timeout=600)
+    if not had_build:  # setuptools builds in the source tree
+        shutil.rmtree(ROOT / "build", ignore_errors=True)
     assert out.returncode == 0, out.stderr[-2000:]
     (wheel,) = tmp_path.glob("robustbench_sfm-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for name in demo_zoo.SHIPPED:
         assert f"robustbench_sfm/training/demo_weights/{name}.safetensors" in names
+    for data in ("reporting/published.json", "reporting/templates/leaderboard.html.j2",
+                 "reporting/templates/leaderboard.css", "reporting/templates/leaderboard.js"):
+        assert f"robustbench_sfm/{data}" in names  # the report cannot render without them
 
 
 @pytest.mark.slow

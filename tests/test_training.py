@@ -274,9 +274,7 @@ def test_step_budget_explicit_steps_win_over_epochs_over_the_preset():
 
 
 def test_build_model_starts_from_the_seed_and_the_recipe_priors():
-    from robustbench_sfm.training.trainer import build_model
-
-    from robustbench_sfm.training.trainer import resolve_recipe
+    from robustbench_sfm.training.trainer import build_model, resolve_recipe
 
     name, recipe, config, _ = resolve_recipe("tt_deit_k", "demo")
     a, b = build_model(config, recipe, seed=3), build_model(config, recipe, seed=3)

@@ -5,7 +5,7 @@ calib_velo_to_cam.txt and <root>/<date>/<date>_drive_NNNN_sync/image_02/data/
 <frame:010d>.png|jpg, velodyne_points/data/<frame:010d>.bin, and for
 eigen_benchmark proj_depth/groundtruth/image_02/<frame:010d>.png.
 
-GT depth follows Monodepth2's export exactly (PROTOCOLS.md §5.2): velodyne
+GT depth follows Monodepth2's export exactly (docs/PROTOCOLS.md §5.2): velodyne
 points with x >= 0 projected into camera 2 (or 3), depth = the LiDAR forward
 distance (vel_depth), pixel = round(u) - 1, duplicates resolved with the
 original's quirky linear index and the minimum depth.

@@ -1,6 +1,6 @@
 """One `Sample` type for every dataset, and batching for torch DataLoaders.
 
-Conventions (DESIGN.md): images float32 3xHxW RGB in [0, 1]; depth in metres
+Conventions (docs/ARCHITECTURE.md): images float32 3xHxW RGB in [0, 1]; depth in metres
 1xHxW, 0 = no measurement; K 3x3 in pixels at the image's resolution; poses
 4x4 camera-to-world; ids are stable strings `dataset/sequence/frame` that
 seed every random draw made for the sample.

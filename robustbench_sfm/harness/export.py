@@ -1,5 +1,5 @@
 """`rbsfm export-corrupted`: the corrupted images this benchmark scores, as a
-KITTI-C-style tree other tools can evaluate on (PROTOCOLS §7.5).
+KITTI-C-style tree other tools can evaluate on (docs/PROTOCOLS.md §7.5).
 
     <out>/<corruption>/<severity>/<sample path>.png   + <out>/manifest.json
 

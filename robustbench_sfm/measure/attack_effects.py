@@ -1,5 +1,5 @@
 """Effect checks of attack cards: judge an attack by what it does to the
-prediction, not by its own loss (PROTOCOLS §8.6).
+prediction, not by its own loss (docs/PROTOCOLS.md §8.6).
 
 Per card, over all its images:
 - `attack_effect`: depth RMSE to GT under attack vs clean on the same images

@@ -1,6 +1,6 @@
 """The losses the benchmark's attacks climb or descend, as closures over one batch.
 
-`pgd` (the seed paper's attack, PROTOCOLS §8.1): the networks (depth, pose,
+`pgd` (the seed paper's attack, docs/PROTOCOLS.md §8.1): the networks (depth, pose,
 K) see the perturbed target x, while the appearance loss compares *clean*
 frames: the photometric target, the automasking identity errors and the
 smoothness image are the clean target, and the neighbours stay clean. This is

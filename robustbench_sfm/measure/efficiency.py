@@ -1,4 +1,4 @@
-"""The `efficiency` suite: what a model costs per frame (PROTOCOLS §10).
+"""The `efficiency` suite: what a model costs per frame (docs/PROTOCOLS.md §10).
 
 For the depth network and the pose (+ intrinsics) network separately:
 parameters, MACs per frame (torch.utils.flop_counter.FlopCounterMode:

@@ -95,7 +95,7 @@ class TrajectoryTally:
                "ate": float(np.average([a["ate"] for a in ates], weights=weights)),
                "ate_std": float(np.average([a["ate_std"] for a in ates], weights=weights))}
         info = {"alignment": self.alignment, "segments": odo["segments"], "pairs": int(weights.sum()),
-                "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (PROTOCOLS 6.2)",
+                "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (docs/PROTOCOLS.md §6.2)",
                 "perturbation_applies_to": "every frame (corruption)" if self.kind == "corruption" else
                 "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
         return {"metrics": out, "info": info}

@@ -140,7 +140,7 @@ def chain_relative_poses(relative) -> np.ndarray:
 
 
 def five_frame_ate(gt_poses, pred_relative) -> dict[str, float]:
-    """SfMLearner / Monodepth2 `evaluate_pose.py` "ATE" (PROTOCOLS §6.2), labelled
+    """SfMLearner / Monodepth2 `evaluate_pose.py` "ATE" (docs/PROTOCOLS.md §6.2), labelled
     as that metric: for every start i, the up-to-5-point snippet of cumulated
     relative poses (identity first), scale-aligned to the GT snippet,
     sqrt(sum |s pred - gt|^2) / n points. gt_poses: Nx4x4 camera-to-world;

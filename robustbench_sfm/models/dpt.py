@@ -1,6 +1,6 @@
 """DPT-style pieces of MT-SfMLearner: reassemble modules (tokens -> maps)
 and the depth decoder (scratch convs, fusion blocks with BatchNorm, heads),
-with MT-SfMLearner's state-dict layout (PROTOCOLS.md §2.3-2.4)."""
+with MT-SfMLearner's state-dict layout (docs/PROTOCOLS.md §2.3-2.4)."""
 from __future__ import annotations
 
 import torch.nn.functional as F

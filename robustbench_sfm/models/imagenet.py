@@ -1,6 +1,6 @@
 """Applying local ImageNet weights (``--pretrained PATH``) to the encoders.
 
-Rules (PROTOCOLS.md §1.1, §2.2, §2.6): the classifier of DeiT is dropped and
+Rules (docs/PROTOCOLS.md §1.1, §2.2, §2.6): the classifier of DeiT is dropped and
 its 14x14 position grid is resized bicubically to the input grid (cls kept);
 for a 6-channel pose input the RGB kernel of the first layer is repeated
 twice along the input channels and divided by 2.

@@ -1,6 +1,6 @@
 """MT-SfMLearner networks (NeurAI-Lab/MT-SfMLearner): transformer depth and
 pose networks with the `.ckpt` state-dict layout (model.depth_net.* /
-model.pose_net.*; PROTOCOLS.md §2)."""
+model.pose_net.*; docs/PROTOCOLS.md §2)."""
 from __future__ import annotations
 
 import torch
@@ -80,7 +80,7 @@ class MTPoseNet(nn.Module):
     Monodepth2, rotation first (channels 0-2, Euler angles despite the
     original's name "axisangle") then translation (3-5); MT-SfMLearner then
     builds the pose vector [t, r] for pose_vec2mat (R = Rx Ry Rz), and the
-    matrix maps target points into the reference frame (PROTOCOLS §2.7).
+    matrix maps target points into the reference frame (docs/PROTOCOLS.md §2.7).
 
     pose_order 'target_first' (MT-SfMLearner, and every released checkpoint):
     the target goes first for both neighbours, no inversion. 'temporal' (the

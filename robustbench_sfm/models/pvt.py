@@ -5,7 +5,7 @@ mlp.{fc1,dwconv.dwconv,fc2}, norm{i}, head), as MT-SfMLearner uses them.
 Spatial-reduction attention with a strided conv (not the 'linear' variant),
 qkv bias, drop-path 0. LayerNorm eps follows the original, which is not uniform:
 1e-6 in the blocks and stage norms (its `norm_layer`), the default 1e-5 in
-the patch embeds and the spatial-reduction norms (PROTOCOLS §2.5). The classifier `head` is kept
+the patch embeds and the spatial-reduction norms (docs/PROTOCOLS.md §2.5). The classifier `head` is kept
 (unused) so official checkpoints load strictly.
 """
 from __future__ import annotations

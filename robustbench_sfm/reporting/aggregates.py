@@ -2,11 +2,11 @@
 
 An aggregate is defined only when every card it needs exists; otherwise it
 is reported as incomplete (with what is missing), never averaged over
-whatever happens to be there (PROTOCOLS §9.1).
+whatever happens to be there (docs/PROTOCOLS.md §9.1).
 
 - mu_rmse_natural: mean RMSE over the 15 corruptions at severity 5 (clean excluded);
 - mu_rmse_flip_h / mu_rmse_flip_v: mean RMSE over eps 1, 2, 4;
-- RoboDepth's scores (PROTOCOLS §9.2) over this benchmark's 15 corruptions,
+- RoboDepth's scores (docs/PROTOCOLS.md §9.2) over this benchmark's 15 corruptions,
   hence named `mce_15` / `mrr_15` (RoboDepth's own use 18): DEE2 =
   (mean abs_rel - mean a1 + 1) / 2 over the severities present,
   CE_i = DEE2_i / DEE2_base,i, RR_i = (1 - DEE2_i) / (1 - DEE2_clean);

@@ -299,7 +299,7 @@ def match_entry(e: dict, index: CardIndex, rule_of: Rules) -> tuple[list[Finding
     """(findings, the current entries it accounts for) of one baseline entry."""
     hits = index.same(e)
     if hits:
-        return compare_entry(e, hits[0], rule_of), hits[:1]
+        return compare_entry(e, hits[0], rule_of), hits
     others = index.other_versions(e)
     if others:
         return [Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "

@@ -1,6 +1,6 @@
 """Training recipes: the papers' (`paper`) and the CPU demo (`demo`).
 
-paper (PROTOCOLS.md §3): 640x192; Adam 1e-4 for CNN (Monodepth2) networks,
+paper (docs/PROTOCOLS.md §3): 640x192; Adam 1e-4 for CNN (Monodepth2) networks,
 AdamW 1e-5 (weight decay 0) for transformer networks, betas (0.9, 0.999),
 each network with its own optimiser; x0.1 after 15 of 20 epochs; batch 12
 (8 with PVT); colour jitter on network inputs (p 0.5, or 1.0 with a

@@ -1,6 +1,6 @@
 """Geometry and the appearance loss against independent references: scipy's
 rotations, closed forms (a plane seen after a sideways step), and a loss
-written again here, loop by loop, from the formulas in PROTOCOLS.md."""
+written again here, loop by loop, from the formulas in docs/PROTOCOLS.md."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Depth metrics against hand-computed values (PROTOCOLS.md §4)."""
+"""Depth metrics against hand-computed values (docs/PROTOCOLS.md §4)."""
 import math
 
 import numpy as np

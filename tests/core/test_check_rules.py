@@ -160,12 +160,31 @@ def test_an_attack_aggregate_is_judged_by_the_attack_tolerance():
     assert found == {("mu_rmse_flip_h", "ok")}  # +0.5 %: within 1 % for attacks, not within 1e-4
 
 
+def test_aggregates_are_matched_by_checkpoint_under_full_match():
+    """Two checkpoints of one model in one baseline: each aggregate is
+    compared with its own checkpoint's, not with the other's; a retrained
+    checkpoint's cards the baseline does not know are new."""
+    retrained = [json.loads(json.dumps(c)) for c in flip_cards(1.5)]
+    for c in retrained:
+        c["model"]["checkpoint_sha256"] = "b" * 64
+        c["key"] = cards.job_key(**cards.identity(c))
+    base = C.make_baseline(flip_cards() + retrained)
+    agg = [f for f in C.compare(base, flip_cards() + retrained) if f.metric == "mu_rmse_flip_h"]
+    assert [f.status for f in agg] == ["ok", "ok"] and all(f.current == f.baseline for f in agg)
+    found = C.compare(C.make_baseline(flip_cards()), flip_cards() + retrained)
+    assert sum(f.status == "new" for f in found) == 3
+    loose = [f for f in C.compare(C.make_baseline(flip_cards()), retrained, match="model") if f.metric == "mu_rmse_flip_h"]
+    assert [f.status for f in loose] == ["regression"]  # --match model: the retrained run is judged by the old one
+
+
 def test_the_card_index_finds_same_stale_and_changed_cards():
     e = C._entry(card(level=5.0))
     stale = C._entry(card(level=5.0, version="p:2;suite:1"))
     other = C._entry(card(level=5.0, sha="b" * 64))
     index = C.CardIndex([stale, other])
     assert index.same(e) == [] and index.other_versions(e) == [stale] and index.other_checkpoints(e) == [stale, other]
+    empty = C.CardIndex([])
+    assert empty.same(e) == empty.other_versions(e) == empty.other_checkpoints(e) == []
     assert C.CardIndex([other], "model").same(e) == [other]  # --match model: the checkpoint is not identity
     with pytest.raises(InputError, match="--match"):
         C.CardIndex([], "fuzzy")
