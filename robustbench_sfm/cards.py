@@ -22,7 +22,9 @@ from typing import Any, Required, TypedDict, get_type_hints
 
 from .errors import InputError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: per-image (and per-segment) values, `images` in the identity of a limited run
+READS = (1, 2)  # schema-1 cards still load, render and gate (their numbers have no interval)
+ENCODING = "base64 little-endian float64"  # per-image values; int32 for block ids
 
 
 class ModelInfo(TypedDict, total=False):
@@ -60,6 +62,22 @@ class ProtocolInfo(TypedDict, total=False):
     resize: str  # how predictions reach GT size
 
 
+class PerImage(TypedDict, total=False):
+    encoding: str  # ENCODING
+    n: int  # samples scored, in the run's sample order
+    ids_sha256: str  # sha256 of their ids joined by newlines: two cards pair only when these agree
+    metrics: dict[str, str]  # metric -> the n per-sample values (NaN: no valid GT) of the card's mean
+
+
+class PerSegment(TypedDict, total=False):
+    encoding: str
+    unit: str  # what is resampled: the 100 m stretch of GT path a segment (or snippet) starts in
+    units_sha256: str  # digest of the segments' layout: cards of one run's frames share it
+    n_units: int
+    segments: dict[str, str]  # block (int32), length, t_err (%), r_err (deg/100 m) per devkit segment
+    snippets: dict[str, str]  # block (int32), track (int32), ate per 5-frame snippet
+
+
 class Card(TypedDict, total=False):
     schema_version: Required[int]  # SCHEMA_VERSION of the rbsfm that wrote it
     key: Required[str]  # job_key of IDENTITY: 24 hex digits
@@ -81,6 +99,8 @@ class Card(TypedDict, total=False):
     pose: dict  # sequence splits: alignment, segments, pairs, trajectories
     efficiency: dict  # the efficiency card's details (timers, threads, device)
     preview: str  # file name of the preview saved beside the card (inputs, disparities, trajectory)
+    per_image: PerImage  # schema 2: per-sample values of the depth and K metrics (for intervals, pairing)
+    per_segment: PerSegment  # schema 2, pose cards: per-segment devkit errors and per-snippet ATE
 
 
 #: card field -> how to read it off a card. Identity, and the order of rows' first columns.
@@ -89,6 +109,9 @@ IDENTITY: dict[str, Callable[[dict], Any]] = {
     "checkpoint_sha256": lambda c: c["model"].get("checkpoint_sha256"),
     "dataset": lambda c: c["dataset"]["name"],
     "split": lambda c: c["dataset"]["split"],
+    # which samples of the split: None for all of them, 'first16' for --limit 16 (a card on 16 images
+    # answers another question than one on the whole split; older cards did not say: None)
+    "images": lambda c: c["dataset"].get("images"),
     "perturbation": lambda c: c["perturbation"]["name"],
     "level": lambda c: c["perturbation"].get("level"),
     "protocol_version": lambda c: c["protocol"]["version"],
@@ -111,13 +134,16 @@ def identity(card: dict) -> dict:
 
 
 def job_key(*, model: str, checkpoint_sha256: str | None, dataset: str, split: str, perturbation: str, level: Any,
-            protocol_version: str, seed: int) -> str:
-    """Stable hex key of a job: same question, same key, on any machine."""
+            protocol_version: str, seed: int, images: str | None = None) -> str:
+    """Stable hex key of a job: same question, same key, on any machine.
+    ``images`` enters only when set, so whole-split cards keep their keys."""
     payload = {
         "model": model, "checkpoint_sha256": checkpoint_sha256, "dataset": dataset, "split": split,
         "perturbation": perturbation, "level": None if level is None else float(level),
         "protocol_version": str(protocol_version), "seed": int(seed),
     }
+    if images is not None:
+        payload["images"] = str(images)
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
@@ -183,7 +209,7 @@ def validate_card(card: Any, source: str = "<card>") -> dict:
             raise CardError(f"{source}: missing field {name!r}")
         if not isinstance(card[name], typ) or isinstance(card[name], bool):
             raise CardError(f"{source}: field {name!r} must be {typ.__name__}, got {type(card[name]).__name__}")
-    if card["schema_version"] > SCHEMA_VERSION:
+    if card["schema_version"] > max(READS):
         raise NewerSchemaError(
             f"{source}: card schema version {card['schema_version']} is newer than the version this rbsfm "
             f"reads ({SCHEMA_VERSION}); upgrade robustbench-sfm"
@@ -192,6 +218,34 @@ def validate_card(card: Any, source: str = "<card>") -> dict:
         if v is not None and not isinstance(v, (int, float)):
             raise CardError(f"{source}: metric {k!r} must be a number or null, got {v!r}")
     return card
+
+
+def encode(values, dtype: str = "<f8") -> str:
+    import base64
+
+    import numpy as np
+
+    return base64.b64encode(np.ascontiguousarray(np.asarray(values, dtype=dtype)).tobytes()).decode("ascii")
+
+
+def decode(text: str, dtype: str = "<f8"):
+    import base64
+
+    import numpy as np
+
+    return np.frombuffer(base64.b64decode(text), dtype=dtype).astype(np.float64 if dtype.endswith("f8") else np.int64)
+
+
+def ids_sha256(ids) -> str:
+    return hashlib.sha256("\n".join(ids).encode()).hexdigest()
+
+
+def per_image(card: dict, metric: str):
+    """The card's per-sample values of a metric (NaN: no valid GT), or None
+    (a schema-1 card, or a metric it has no per-sample values of)."""
+    pi = card.get("per_image") or {}
+    text = (pi.get("metrics") or {}).get(metric)
+    return None if text is None else decode(text)
 
 
 def flatten_card(card: dict) -> dict:

@@ -46,7 +46,31 @@ def _add_report(sub) -> None:
     p.add_argument("--results", default="results", help="folder with result cards")
     p.add_argument("--out", default="reports", help="output folder (default: ./reports)")
     p.add_argument("--baseline-model", default="monodepth2", help="the model mCE is relative to (default monodepth2)")
+    p.add_argument("--resamples", type=int, default=None, help="bootstrap resamples per interval (default 10,000)")
     p.set_defaults(func=_cmd_report)
+
+
+def _add_compare(sub) -> None:
+    p = sub.add_parser("compare", help="model A against model B per perturbation, with paired intervals",
+                       description="For every perturbation both models were measured under on the same images: the "
+                                   "difference A - B with its paired 95 %% interval, and each model's robustness "
+                                   "drop (perturbed - clean).")
+    p.add_argument("a", help="model name (name@SHA when the folder holds several checkpoints of it)")
+    p.add_argument("b", help="the model to compare with")
+    p.add_argument("--results", default="results", help="folder with result cards")
+    p.add_argument("--metric", default="rmse", help="a card metric (default rmse)")
+    p.add_argument("--format", default="text", choices=["text", "md", "json"])
+    p.add_argument("--resamples", type=int, default=None, help="bootstrap resamples (default 10,000)")
+    p.set_defaults(func=_cmd_compare)
+
+
+def _cmd_compare(args) -> int:
+    from .reporting.compare import compare_models, render
+    from .reporting.intervals import RESAMPLES
+
+    result = compare_models(args.results, args.a, args.b, args.metric, args.resamples or RESAMPLES)
+    print(render(result, args.format))
+    return EXIT_OK
 
 
 def _add_check(sub) -> None:
@@ -62,6 +86,9 @@ def _add_check(sub) -> None:
     p.add_argument("--match", default="full", choices=["full", "model"],
                    help="full: same checkpoint hash (default); model: compare a retrained checkpoint of the same model")
     p.add_argument("--format", default="text", choices=["text", "md", "json"], help="verdict table format")
+    p.add_argument("--rule", default="fixed", choices=["fixed", "noise"],
+                   help="fixed: beyond tolerance is a regression (default); noise: and the paired 95 %% interval of "
+                        "the change against the baseline's per-image values excludes 0 (schema-1 baselines: fixed)")
     p.set_defaults(func=_cmd_check)
 
 
@@ -133,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"rbsfm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for add in (_add_run, _add_sweep, _add_report, _add_check, _add_export, _add_train, _add_listing):
+    for add in (_add_run, _add_sweep, _add_report, _add_compare, _add_check, _add_export, _add_train, _add_listing):
         add(sub)
     return parser
 
@@ -269,9 +296,11 @@ def _fmt(v) -> str:
 
 
 def _cmd_report(args) -> int:
+    from .reporting.intervals import RESAMPLES
     from .reporting.report import render_report
 
-    written = render_report(args.results, args.out, baseline_model=args.baseline_model)
+    written = render_report(args.results, args.out, baseline_model=args.baseline_model,
+                            resamples=args.resamples or RESAMPLES)
     print(f"wrote {len(written)} files to {args.out}/ (open {args.out}/index.html; {args.out}/leaderboard.md)")
     return EXIT_OK
 
@@ -291,7 +320,7 @@ def _cmd_check(args) -> int:
         b = gate.save_baseline(args.results, args.baseline, args.tolerance, keep_tolerances=old.get("tolerances"))
         print(f"updated baseline {args.baseline}: {len(b['entries'])} cards (was {len(old['entries'])})")
         return EXIT_OK
-    code, findings = gate.run_check(args.baseline, args.results, args.tolerance, args.match)
+    code, findings = gate.run_check(args.baseline, args.results, args.tolerance, args.match, args.rule)
     print(gate.render(findings, args.format))
     return code
 

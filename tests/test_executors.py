@@ -31,12 +31,14 @@ def checkpoints(tmp_path_factory):
 
 
 def card_values(results) -> dict:
-    """key -> what a card measured (its timings differ by nature)."""
+    """key -> what a card measured (its timings differ by nature), per-image
+    values included: the intervals are a function of these and the keys."""
     out = {}
     for c in R.load_cards_list(results):
         assert c["key"] not in out, f"two cards with key {c['key']}"
         out[c["key"]] = {"metrics": c["metrics"], "checks": c.get("checks"), "flags": c.get("flags"),
-                         "n_images": c["n_images"], "perturbation": c["perturbation"]["name"]}
+                         "n_images": c["n_images"], "perturbation": c["perturbation"]["name"],
+                         "per_image": c.get("per_image"), "per_segment": c.get("per_segment")}
     return out
 
 
@@ -62,6 +64,7 @@ def test_two_worker_processes_write_the_cards_one_process_writes(checkpoints, tm
     one = run_small(checkpoints, tmp_path / "one")
     two = run_small(checkpoints, tmp_path / "two", jobs=2)
     assert len(one) == 8 and one == two
+    assert all(v["per_image"]["n"] == 3 for v in one.values())  # every card pairs image by image
     # and a plain run (default threads, in-process) has the same cards: keys and metrics
     plain = card_values(tmp_path / "one")
     assert set(plain) == set(two)

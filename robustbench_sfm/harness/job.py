@@ -50,7 +50,8 @@ def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
     """The card of ``job`` from its measurements (not yet written)."""
     setup = ctx.setup
     p = job.as_perturbation()
-    extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency") if k in out}
+    extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency", "per_image", "per_segment")
+             if k in out}
     pert = p.as_card()
     if "attack" in out:
         pert["params"] = {**pert["params"], **out["attack"]}

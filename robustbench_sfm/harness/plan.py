@@ -175,7 +175,10 @@ class Context:
 
     def stub(self, suite: tuple[str, str], p: Perturbation) -> dict:
         """The card without outcomes: what identifies it (its key)."""
-        return make_card(model=self.model_card, dataset={"name": self.ident["key"], "split": self.setup.split},
+        dataset = {"name": self.ident["key"], "split": self.setup.split}
+        if self.ident.get("images"):
+            dataset["images"] = self.ident["images"]
+        return make_card(model=self.model_card, dataset=dataset,
                          perturbation=p.as_card(), protocol=self.protocol_card(suite), seed=self.setup.seed,
                          metrics={}, n_images=0)
 
@@ -218,8 +221,10 @@ def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Conte
                   "checkpoint": getattr(adapter, "checkpoint_path", None), "weights": weights,
                   "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
     mt_depth = adapter.config().get("depth", {}).get("type") == "mt"
-    ctx = Context(setup, adapter, weights, dataset, proto, list(range(n)), trajectory,
-                  dataset_identity(dataset, setup.data, setup.split, setup.split_file), model_card,
+    ident = dataset_identity(dataset, setup.data, setup.split, setup.split_file)
+    if n < len(dataset):  # a limited run measures other images than the whole split: part of the identity
+        ident["images"] = f"first{n}"
+    ctx = Context(setup, adapter, weights, dataset, proto, list(range(n)), trajectory, ident, model_card,
                   LossConfig(upsample="nearest" if mt_depth else "bilinear"))
     _CONTEXTS[cache_key] = ctx
     while len(_CONTEXTS) > _KEEP:

@@ -34,6 +34,7 @@ import torch
 import attacks
 
 from ..adapter import ModelAdapter
+from ..cards import ENCODING, encode, ids_sha256
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..suites import Perturbation
@@ -45,6 +46,7 @@ from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
 
 PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
+K_TERMS = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}  # metrics/intrinsics.py's terms
 
 
 def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
@@ -91,7 +93,10 @@ class CardTally:
         self.finisher = finisher  # a thread that scores predictions while the model predicts the next batch
         self.device, self.loss_config = device, loss_config
         self.rows: list = []  # per batch: metric rows, or the finisher's future of them
+        self.row_positions: list[tuple[int, ...]] = []  # where each batch's rows go in the run's sample order
         self.k_rows: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self.k_positions: list[tuple[int, ...]] = []
+        self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
         self.checks: dict = {}
         self.effect = EffectTally()
@@ -113,6 +118,7 @@ class CardTally:
             x = inputs["x"]
             preds = predict_depth(model, x)
             self.clock.add("predict", time.perf_counter() - t)
+        self.ids.update(zip(batch.positions, (s.id for s in batch.samples), strict=True))
         t = time.perf_counter()
         if not self.preview:  # the first images of the card, for the report's qualitative panels
             k = min(PREVIEW_IMAGES, len(x))
@@ -122,11 +128,13 @@ class CardTally:
         if all(s.depth_gt is not None for s in batch.samples):
             score = (self.clock.timed, "score", score_depth, preds, batch.samples, self.protocol)
             self.rows.append(self.finisher.submit(*score) if self.finisher else score[0](*score[1:]))
+            self.row_positions.append(batch.positions)
         if "intrinsics" in model.capabilities and batch.offsets:
             t = time.perf_counter()
             with torch.no_grad():
                 K = model.intrinsics(x.to(model.device), inputs["source"].to(model.device)).cpu()
             self.k_rows.append((torch.stack([s.K for s in batch.samples]), K))
+            self.k_positions.append(batch.positions)
             self.clock.add("predict", time.perf_counter() - t)
         self.chunk += list(zip(batch.samples, x, batch.images, strict=True))
 
@@ -142,6 +150,27 @@ class CardTally:
         self.chunk = []
         return n
 
+    def per_image(self, rows: list[np.ndarray]) -> dict:
+        """Every sample's depth errors and signed K errors, in the run's
+        sample order (NaN: no valid GT, or no K), with the digest of the ids
+        that lets two cards be paired image by image."""
+        n = len(self.ids)
+        values: dict[str, np.ndarray] = {}
+        if rows:
+            full = np.full((n, len(METRIC_NAMES)), np.nan)
+            for pos, r in zip(self.row_positions, rows, strict=True):
+                full[list(pos)] = r
+            values.update({m: full[:, j] for j, m in enumerate(METRIC_NAMES)})
+        if self.k_rows:
+            for term, (r, c) in K_TERMS.items():
+                full = np.full(n, np.nan)
+                for pos, (gt, pred) in zip(self.k_positions, self.k_rows, strict=True):
+                    g, q = gt[:, r, c].double().numpy(), pred[:, r, c].double().numpy()
+                    full[list(pos)] = 100.0 * (q - g) / g
+                values[f"{term}_err"] = full
+        return {"encoding": ENCODING, "n": n, "ids_sha256": ids_sha256([self.ids[i] for i in range(n)]),
+                "metrics": {m: encode(v) for m, v in values.items()}}
+
     def result(self, n_indices: int) -> dict:
         p = self.p
         rows = [r.result() if isinstance(r, Future) else r for r in self.rows]  # in batch order
@@ -150,11 +179,14 @@ class CardTally:
             metrics.update(intrinsics_errors(torch.cat([a for a, _ in self.k_rows]),
                                              torch.cat([b for _, b in self.k_rows])))
         out = {"metrics": metrics, "n_images": n or n_indices, "stages": dict(self.clock.seconds)}
+        if self.ids:
+            out["per_image"] = self.per_image(rows)
         if self.traj is not None:
             pose = self.traj.metrics()
             if pose:
                 metrics.update(pose["metrics"])
                 out["pose"] = pose["info"]
+                out["per_segment"] = pose["per_segment"]
                 self.preview.update(self.traj.preview() or {})
         out["preview"] = self.preview
         if self.iterations:
@@ -188,7 +220,7 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
 
     def load_chunk(k: int) -> list[Batch]:
         start, stop = bounds[k]
-        return load_batch(dataset, indices[start:stop], model.input_size)
+        return load_batch(dataset, indices[start:stop], model.input_size, first=start)
 
     def prepare_card(c: int, batches: list[Batch]) -> list[dict]:
         stage = "corrupt" if perturbations[c].kind == "corruption" else "inputs"

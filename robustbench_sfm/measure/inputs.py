@@ -32,16 +32,19 @@ class Batch:
     samples: list[Sample]
     images: torch.Tensor  # Bx3xHxW at the model input size
     offsets: tuple[int, ...]
+    positions: tuple[int, ...] = ()  # each sample's place in the run's sample order (per-image values)
 
 
-def load_batch(dataset, idx: list[int], size) -> list[Batch]:
+def load_batch(dataset, idx: list[int], size, first: int = 0) -> list[Batch]:
     """Samples at the model's input size, grouped so that all samples of a
-    group have the same neighbours (the attack loss needs one shape)."""
+    group have the same neighbours (the attack loss needs one shape).
+    ``first``: the run position of ``idx[0]`` (each batch says where its samples are)."""
     samples = [resize_sample(dataset[i], size) for i in idx]
-    groups: dict[tuple, list[Sample]] = {}
-    for s in samples:
-        groups.setdefault(tuple(sorted(s.context)), []).append(s)
-    return [Batch(g, torch.stack([s.image for s in g]), off) for off, g in groups.items()]
+    groups: dict[tuple, list[tuple[int, Sample]]] = {}
+    for pos, s in enumerate(samples, first):
+        groups.setdefault(tuple(sorted(s.context)), []).append((pos, s))
+    return [Batch([s for _, s in g], torch.stack([s.image for _, s in g]), off, tuple(p for p, _ in g))
+            for off, g in groups.items()]
 
 
 def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, offset: int = 0) -> torch.Tensor:

@@ -30,6 +30,47 @@ from .attack_losses import call_pose
 ALIGNMENTS = ("scale", "7dof")
 
 
+#: the unit a pose interval resamples: segments (and 5-frame snippets) by the stretch of GT path they start in
+BLOCK_METRES = 100.0
+
+
+def per_segment(trajs, segments, ates) -> dict:
+    """The card's per-segment values: per devkit segment its block (the
+    100 m stretch of GT path its first frame lies in, numbered across
+    trajectories), length, t_err (%) and r_err (deg / 100 m), whose means
+    are the card's t_err / r_err; per 5-frame snippet its block, trajectory
+    and ATE. Segments that start close together share most of their frames,
+    so an interval resamples blocks, not segments or frames."""
+    from ..cards import ENCODING, encode
+    from ..metrics.pose import trajectory_distances
+
+    seg_block, seg_len, seg_t, seg_r, snip_block, snip_track, snip_ate = [], [], [], [], [], [], []
+    offset = 0
+    for k, ((gt, _), seg, ate) in enumerate(zip(trajs, segments, ates, strict=True)):
+        dist = trajectory_distances(np.linalg.inv(gt[0]) @ gt)
+        blocks = (dist // BLOCK_METRES).astype(int)
+        if seg is not None and len(seg):
+            first = seg[:, 0].astype(int)
+            seg_block += list(offset + blocks[first])
+            seg_len += list(seg[:, 3])
+            seg_t += list(100.0 * seg[:, 2])
+            seg_r += list(100.0 * 180.0 / np.pi * seg[:, 1])
+        snip = ate.get("per_snippet", np.zeros(0))
+        snip_block += list(offset + blocks[: len(snip)])
+        snip_track += [k] * len(snip)
+        snip_ate += list(snip)
+        offset += int(blocks.max()) + 1
+    layout = encode(seg_block, "<i4") + "|" + encode(seg_len) + "|" + encode(snip_block, "<i4")
+    import hashlib
+
+    return {"encoding": ENCODING, "unit": f"the {BLOCK_METRES:g} m stretch of GT path a segment or snippet starts in",
+            "units_sha256": hashlib.sha256(layout.encode()).hexdigest(), "n_units": offset,
+            "segments": {"block": encode(seg_block, "<i4"), "length": encode(seg_len), "t_err": encode(seg_t),
+                         "r_err": encode(seg_r)},
+            "snippets": {"block": encode(snip_block, "<i4"), "track": encode(snip_track, "<i4"),
+                         "ate": encode(snip_ate)}}
+
+
 def has_trajectories(dataset, n: int) -> bool:
     """Whether the first n samples are consecutive frames of sequences with
     GT poses (spot-checked on the first two and the last)."""
@@ -88,8 +129,8 @@ class TrajectoryTally:
         if not tracks:
             return {}
         trajs = [(np.stack(t.gt), chain_relative_poses(np.stack(t.rel))) for t in tracks]
-        odo = pooled_odometry_errors(trajs, alignment=self.alignment)
-        ates = [five_frame_ate(np.stack(t.gt), np.stack(t.rel)) for t in tracks]
+        odo = pooled_odometry_errors(trajs, alignment=self.alignment, segments=True)
+        ates = [five_frame_ate(np.stack(t.gt), np.stack(t.rel), snippets=True) for t in tracks]
         weights = np.array([len(t.rel) for t in tracks], dtype=float)
         out = {"t_err": odo["t_err"], "r_err": odo["r_err"],
                "ate": float(np.average([a["ate"] for a in ates], weights=weights)),
@@ -98,7 +139,7 @@ class TrajectoryTally:
                 "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (docs/PROTOCOLS.md §6.2)",
                 "perturbation_applies_to": "every frame (corruption)" if self.kind == "corruption" else
                 "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
-        return {"metrics": out, "info": info}
+        return {"metrics": out, "info": info, "per_segment": per_segment(trajs, odo["per_segment"], ates)}
 
     def preview(self, max_points: int = 2000) -> dict | None:
         """GT and aligned predicted positions of the longest trajectory (for plots)."""

@@ -102,7 +102,7 @@ def odometry_segment_errors(gt_poses, pred_poses) -> np.ndarray:
     return np.array(rows, dtype=np.float64).reshape(-1, 5)
 
 
-def kitti_odometry_errors(gt_poses, pred_poses, *, alignment: str = "none") -> dict[str, float]:
+def kitti_odometry_errors(gt_poses, pred_poses, *, alignment: str = "none", segments: bool = False) -> dict:
     """Devkit t_err (%) and r_err (deg / 100 m) of camera-to-world trajectories.
 
     Poses are Nx4x4 (or Nx3x4 / Nx12) camera-to-world; both are first
@@ -115,13 +115,15 @@ def kitti_odometry_errors(gt_poses, pred_poses, *, alignment: str = "none") -> d
     pred = np.linalg.inv(pred[0]) @ pred
     pred = align_trajectory(gt, pred, alignment)
     seg = odometry_segment_errors(gt, pred)
+    extra = {"per_segment": seg} if segments else {}  # the Kx5 rows the means are taken over
     if len(seg) == 0:
-        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0, "alignment": alignment}
+        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0, "alignment": alignment, **extra}
     return {
         "t_err": float(100.0 * seg[:, 2].mean()),
         "r_err": float(100.0 * 180.0 / math.pi * seg[:, 1].mean()),
         "segments": int(len(seg)),
         "alignment": alignment,
+        **extra,
     }
 
 
@@ -139,7 +141,7 @@ def chain_relative_poses(relative) -> np.ndarray:
     return out
 
 
-def five_frame_ate(gt_poses, pred_relative) -> dict[str, float]:
+def five_frame_ate(gt_poses, pred_relative, *, snippets: bool = False) -> dict:
     """SfMLearner / Monodepth2 `evaluate_pose.py` "ATE" (docs/PROTOCOLS.md §6.2), labelled
     as that metric: for every start i, the up-to-5-point snippet of cumulated
     relative poses (identity first), scale-aligned to the GT snippet,
@@ -165,23 +167,28 @@ def five_frame_ate(gt_poses, pred_relative) -> dict[str, float]:
         denom = float(np.sum(p**2))
         s = float(np.sum(g * p)) / denom if denom > 0 else 1.0
         errs.append(float(np.sqrt(np.sum((p * s - g) ** 2)) / len(g)))
+    extra = {"per_snippet": np.array(errs)} if snippets else {}  # the values the mean and std are taken over
     if not errs:
-        return {"ate": float("nan"), "ate_std": float("nan")}
-    return {"ate": float(np.mean(errs)), "ate_std": float(np.std(errs))}
+        return {"ate": float("nan"), "ate_std": float("nan"), **extra}
+    return {"ate": float(np.mean(errs)), "ate_std": float(np.std(errs)), **extra}
 
 
-def pooled_odometry_errors(trajectories, *, alignment: str = "scale") -> dict[str, float]:
+def pooled_odometry_errors(trajectories, *, alignment: str = "scale", segments: bool = False) -> dict:
     """Devkit t_err / r_err over several (gt, pred) camera-to-world
     trajectories, segments pooled over all of them as the devkit does; each
-    trajectory is aligned on its own."""
+    trajectory is aligned on its own. ``segments``: also each trajectory's
+    segment rows (odometry_segment_errors) as `per_segment`, a list."""
     t_sum = r_sum = 0.0
     n = 0
+    rows = []
     for gt, pred in trajectories:
-        res = kitti_odometry_errors(gt, pred, alignment=alignment)
+        res = kitti_odometry_errors(gt, pred, alignment=alignment, segments=segments)
+        rows.append(res.get("per_segment"))
         if res["segments"]:
             t_sum += res["t_err"] * res["segments"]
             r_sum += res["r_err"] * res["segments"]
             n += res["segments"]
+    extra = {"per_segment": rows} if segments else {}
     if not n:
-        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0}
-    return {"t_err": t_sum / n, "r_err": r_sum / n, "segments": n}
+        return {"t_err": float("nan"), "r_err": float("nan"), "segments": 0, **extra}
+    return {"t_err": t_sum / n, "r_err": r_sum / n, "segments": n, **extra}

@@ -17,6 +17,7 @@ whatever happens to be there (docs/PROTOCOLS.md §9.1).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -40,34 +41,53 @@ class Aggregate:
     value: float | None
     n_parts: int
     missing: list = field(default_factory=list)
+    #: (card key, metric) of every card mean the value is a function of, and that function:
+    #: value == f(*those means); what an interval of the aggregate resamples (evidence.py)
+    sources: list = field(default_factory=list)
+    f: Callable | None = None
 
     @property
     def complete(self) -> bool:
         return not self.missing and self.value is not None
 
 
-def _mean_of(cards: pd.DataFrame, parts, metric: str) -> tuple[float | None, list]:
-    """Mean of `metric` over the (perturbation, level) parts, None unless all exist."""
-    values, missing = [], []
+def _mean(*means):
+    return sum(means) / len(means)
+
+
+def _hit(cards: pd.DataFrame, name: str, level, metric: str) -> pd.Series | None:
+    """The card row of (perturbation, level) that has ``metric``, or None."""
+    if metric not in cards:
+        return None
+    at = cards["level"].isna() if level is None else cards["level"] == level
+    hit = cards[(cards["perturbation"] == name) & at]
+    hit = hit[hit[metric].notna()]
+    return hit.iloc[0] if len(hit) else None
+
+
+def _mean_of(cards: pd.DataFrame, parts, metric: str) -> tuple[float | None, list, list]:
+    """Mean of `metric` over the (perturbation, level) parts, None unless all
+    exist; what is missing; the (card key, metric) sources."""
+    values, missing, sources = [], [], []
     for name, level in parts:
-        hit = cards[(cards["perturbation"] == name) & (cards["level"] == level)] if metric in cards else cards.iloc[0:0]
-        hit = hit[hit[metric].notna()]
-        if len(hit):
-            values.append(float(hit[metric].iloc[0]))
+        row = _hit(cards, name, level, metric)
+        if row is not None:
+            values.append(float(row[metric]))
+            sources.append((row.get("key"), metric))
         else:
             missing.append(f"{name}@{level:g}")
-    return (sum(values) / len(values) if values and not missing else None), missing
+    return (sum(values) / len(values) if values and not missing else None), missing, sources
 
 
 def mu_rmse_natural(cards: pd.DataFrame, metric: str = "rmse") -> Aggregate:
-    value, missing = _mean_of(cards, [(n, 5.0) for n in CORRUPTIONS], metric)
-    return Aggregate("mu_rmse_natural", value, len(CORRUPTIONS), missing)
+    value, missing, sources = _mean_of(cards, [(n, 5.0) for n in CORRUPTIONS], metric)
+    return Aggregate("mu_rmse_natural", value, len(CORRUPTIONS), missing, sources, _mean)
 
 
 def mu_rmse_flip(cards: pd.DataFrame, direction: str, metric: str = "rmse") -> Aggregate:
     name = f"flip_{direction}"
-    value, missing = _mean_of(cards, [(name, float(e)) for e in FLIP_EPSILONS], metric)
-    return Aggregate(f"mu_rmse_{name}", value, len(FLIP_EPSILONS), missing)
+    value, missing, sources = _mean_of(cards, [(name, float(e)) for e in FLIP_EPSILONS], metric)
+    return Aggregate(f"mu_rmse_{name}", value, len(FLIP_EPSILONS), missing, sources, _mean)
 
 
 def dee2(abs_rel: float, a1: float) -> float:
@@ -75,22 +95,56 @@ def dee2(abs_rel: float, a1: float) -> float:
     return (abs_rel - a1 + 1.0) / 2.0
 
 
-def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None, list]:
-    """({corruption: DEE2 over its severities}, clean DEE2, severities used).
-    A corruption counts only with the same severities as the others."""
+@dataclass
+class DEE:
+    """The DEE2 of each corruption over the severities all of them have, and
+    of clean; `sources` are (key, abs_rel), (key, a1) per severity per
+    corruption in CORRUPTIONS order, then clean's pair (when it exists)."""
+
+    per_corruption: dict
+    clean: float | None
+    severities: list
+    sources: list
+
+
+def corruption_dee(cards: pd.DataFrame) -> DEE:
     corr = cards[cards["kind"] == "corruption"] if "kind" in cards else cards.iloc[0:0]
     if not {"abs_rel", "a1"} <= set(cards.columns):
-        return {}, None, []
+        return DEE({}, None, [], [])
     sev = {n: set(g["level"]) for n, g in corr.groupby("perturbation")}
     common = sorted(set.intersection(*sev.values())) if sev else []
-    out = {}
+    out, sources = {}, []
     for name in CORRUPTIONS:
         g = corr[(corr["perturbation"] == name) & corr["level"].isin(common)]
         if len(g) == len(common) and common:
             out[name] = dee2(float(g["abs_rel"].mean()), float(g["a1"].mean()))
+            g = g.sort_values("level")
+            sources += [(k, m) for k in g.get("key", [None] * len(g)) for m in ("abs_rel", "a1")]
     clean = cards[cards["perturbation"] == "clean"]
-    clean_dee = dee2(float(clean["abs_rel"].iloc[0]), float(clean["a1"].iloc[0])) if len(clean) else None
-    return out, clean_dee, [float(v) for v in common]
+    clean_dee = None
+    if len(clean):
+        clean_dee = dee2(float(clean["abs_rel"].iloc[0]), float(clean["a1"].iloc[0]))
+        key = clean["key"].iloc[0] if "key" in clean else None
+        sources += [(key, "abs_rel"), (key, "a1")]
+    return DEE(out, clean_dee, [float(v) for v in common], sources)
+
+
+def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None, list]:
+    """({corruption: DEE2 over its severities}, clean DEE2, severities used).
+    A corruption counts only with the same severities as the others."""
+    d = corruption_dee(cards)
+    return d.per_corruption, d.clean, d.severities
+
+
+def _dee_values(means, n_sev: int, n_corr: int):
+    """DEE2 of each corruption and of clean from the means in DEE.sources order."""
+    dees = []
+    for c in range(n_corr):
+        part = means[2 * n_sev * c : 2 * n_sev * (c + 1)]
+        absrel, a1 = sum(part[0::2]) / n_sev, sum(part[1::2]) / n_sev
+        dees.append((absrel - a1 + 1.0) / 2.0)
+    clean = (means[-2] - means[-1] + 1.0) / 2.0
+    return dees, clean
 
 
 def mce(dees: dict[str, float], base: dict[str, float]) -> float | None:
@@ -107,81 +161,146 @@ def mrr(dees: dict[str, float], clean: float | None, names=CORRUPTIONS) -> float
     return 100.0 * sum((1.0 - dees[c]) / (1.0 - clean) for c in names) / len(names)
 
 
+def mrr_aggregate(d: DEE) -> Aggregate:
+    rr = mrr(d.per_corruption, d.clean)
+    if rr is None:
+        return Aggregate("mrr_15", None, len(CORRUPTIONS), sorted(set(CORRUPTIONS) - set(d.per_corruption)))
+    n_sev, n_corr = len(d.severities), len(CORRUPTIONS)
+
+    def f(*means):
+        dees, clean = _dee_values(means, n_sev, n_corr)
+        return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in dees) / n_corr
+
+    return Aggregate("mrr_15", rr, n_corr, [], d.sources, f)
+
+
+def mce_aggregate(d: DEE, base: DEE) -> Aggregate:
+    """mCE-15 of a run against the baseline model's run on the same images."""
+    value = mce(d.per_corruption, base.per_corruption)
+    if value is None:
+        return Aggregate("mce_15", None, len(CORRUPTIONS), [])
+    n_corr = len(CORRUPTIONS)
+    mine, theirs = d.sources[: 2 * len(d.severities) * n_corr], base.sources[: 2 * len(base.severities) * n_corr]
+    n_mine = len(mine)
+
+    def f(*means):
+        dees, _ = _dee_values((*means[:n_mine], 0.0, 0.0), len(d.severities), n_corr)
+        base_dees, _ = _dee_values((*means[n_mine:], 0.0, 0.0), len(base.severities), n_corr)
+        return 100.0 * sum(a / b for a, b in zip(dees, base_dees, strict=True)) / n_corr
+
+    return Aggregate("mce_15", value, n_corr, [], mine + theirs, f)
+
+
 def pgd_auc(cards: pd.DataFrame, metric: str = "rmse") -> Aggregate:
     parts = [("clean", None)] + [("pgd", float(e)) for e in PGD_EPSILONS]
-    pts, missing = [], []
+    pts, missing, sources = [], [], []
     for name, level in parts:
-        hit = cards[(cards["perturbation"] == name) & (cards["level"].isna() if level is None else cards["level"] == level)]
-        if len(hit) and metric in hit and hit[metric].notna().any():
-            pts.append((0.0 if level is None else level, float(hit[metric].dropna().iloc[0])))
+        row = _hit(cards, name, level, metric)
+        if row is not None:
+            pts.append((0.0 if level is None else level, float(row[metric])))
+            sources.append((row.get("key"), metric))
         else:
             missing.append(name if level is None else f"{name}@{level:g}")
     if missing:
         return Aggregate("pgd_auc", None, len(parts), missing)
+    eps = [e for e, _ in pts]
+
+    def f(*means):
+        return sum((b - a) * (ma + mb) / 2 for a, b, ma, mb in zip(eps, eps[1:], means, means[1:], strict=False))
+
     area = sum((b[0] - a[0]) * (a[1] + b[1]) / 2 for a, b in zip(pts, pts[1:], strict=False))
-    return Aggregate("pgd_auc", area, len(parts), [])
+    return Aggregate("pgd_auc", area, len(parts), [], sources, f)
 
 
 def pose_under_corruption(cards: pd.DataFrame) -> Aggregate:
     """Mean t_err over the 15 corruptions at severity 5 (compare with clean t_err)."""
     if "t_err" not in cards:
         return Aggregate("t_err_natural", None, len(CORRUPTIONS), [f"{n}@5" for n in CORRUPTIONS])
-    value, missing = _mean_of(cards, [(n, 5.0) for n in CORRUPTIONS], "t_err")
-    return Aggregate("t_err_natural", value, len(CORRUPTIONS), missing)
+    value, missing, sources = _mean_of(cards, [(n, 5.0) for n in CORRUPTIONS], "t_err")
+    return Aggregate("t_err_natural", value, len(CORRUPTIONS), missing, sources, _mean)
 
 
 def aggregates_of(cards: pd.DataFrame) -> list[Aggregate]:
-    """Every aggregate for the cards of one group (one model run on one dataset)
-    that does not need another model (mCE needs a baseline: see `robustness_table`)."""
-    dees, clean, _ = corruption_dee2(cards)
-    rr = mrr(dees, clean)
+    """Every aggregate for the cards of one group (one model run on one
+    dataset, one set of images) that does not need another model (mCE needs
+    a baseline: see `robustness_table`)."""
     return [mu_rmse_natural(cards), mu_rmse_flip(cards, "h"), mu_rmse_flip(cards, "v"),
-            Aggregate("mrr_15", rr, len(CORRUPTIONS), [] if rr is not None else sorted(set(CORRUPTIONS) - set(dees))),
-            pgd_auc(cards), pose_under_corruption(cards)]
+            mrr_aggregate(corruption_dee(cards)), pgd_auc(cards), pose_under_corruption(cards)]
 
 
-def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2") -> pd.DataFrame:
+def _images_groups(cards: pd.DataFrame):
+    """(identity of the run, its cards) per model run and set of images: an
+    aggregate combines cards of one set of images only (a paired design)."""
+    keys = [k for k in GROUP if k in cards.columns]
+    cards = cards.assign(images=cards["images"] if "images" in cards else None)
+    for ident, part in cards.groupby(keys + ["images"], dropna=False):
+        ident = ident if isinstance(ident, tuple) else (ident,)
+        images = None if not isinstance(ident[-1], str) else ident[-1]  # groupby gives NaN for None
+        yield dict(zip(keys, ident[:-1], strict=True)), images, part
+
+
+def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", with_aggregates: bool = False
+                     ) -> pd.DataFrame:
     """One row per model run (GROUP) of one dataset / split: every aggregate,
-    mCE against `baseline_model` (same dataset and split), and what is
-    incomplete. A baseline without cards there is an InputError when mCE is
-    asked of a run that has corruption cards."""
+    mCE against `baseline_model` (same dataset, split and images), and what
+    is incomplete. Where a run has cards of several sets of images (a
+    whole-split corruption suite, attacks on its first 16), each aggregate
+    comes from the set with the most images that completes it.
+    ``with_aggregates``: also a column `aggregates` with the Aggregate objects."""
     rows = []
     if cards.empty:
         return pd.DataFrame(rows)
-    keys = [k for k in GROUP if k in cards.columns]
-    base = cards[cards["model"] == baseline_model]
-    base_dees = corruption_dee2(base)[0] if len(base) else {}
-    for ident, part in cards.groupby(keys, dropna=False):
-        ident = ident if isinstance(ident, tuple) else (ident,)
-        row = dict(zip(keys, ident, strict=True))
-        incomplete = {}
-        for agg in aggregates_of(part):
-            row[agg.name] = agg.value
-            if agg.missing and len(agg.missing) < agg.n_parts:
-                incomplete[agg.name] = agg.missing
-        dees, _, sevs = corruption_dee2(part)
-        row["mce_15"] = mce(dees, base_dees) if dees else None
-        row["severities"] = sevs
-        if dees and not base_dees:
+    base_dee: dict = {}
+    for ident, images, part in _images_groups(cards[cards["model"] == baseline_model]):
+        base_dee[(ident.get("dataset"), ident.get("split"), images)] = corruption_dee(part)
+    runs: dict = {}
+    for ident, images, part in _images_groups(cards):
+        key = tuple(ident.items())
+        run = runs.setdefault(key, {"ident": ident, "candidates": {}, "severities": [], "has_dees": False,
+                                    "dee": None})
+        n = int(part["n_images"].max()) if "n_images" in part else 0
+        aggs = aggregates_of(part)
+        d = corruption_dee(part)
+        base = base_dee.get((ident.get("dataset"), ident.get("split"), images))
+        if d.per_corruption:
+            run["has_dees"] = True
+            if run["dee"] is None or len(d.per_corruption) > len(run["dee"].per_corruption):
+                run["dee"], run["severities"] = d, d.severities
+            run["has_base"] = run.get("has_base", False) or bool(base and base.per_corruption)
+            aggs.append(mce_aggregate(d, base) if base else Aggregate("mce_15", None, len(CORRUPTIONS), []))
+        for agg in aggs:
+            run["candidates"].setdefault(agg.name, []).append((agg.value is not None, n, agg))
+    for run in runs.values():
+        row, incomplete, chosen = dict(run["ident"]), {}, {}
+        for name, cands in run["candidates"].items():
+            complete = [c for c in cands if c[0]]
+            best = max(complete or cands, key=lambda c: (c[0], c[1]))[2]
+            chosen[name] = best
+            row[name] = best.value
+            if best.value is None and best.missing and len(best.missing) < best.n_parts:
+                incomplete[name] = best.missing
+        row.setdefault("mce_15", None)
+        row["severities"] = run["severities"]
+        if run["has_dees"] and not run.get("has_base"):
             incomplete["mce_15"] = [f"no corruption cards of the baseline model {baseline_model!r}"]
-        elif dees and row["mce_15"] is None:
-            incomplete["mce_15"] = sorted(set(CORRUPTIONS) - set(dees)) or ["baseline incomplete"]
+        elif run["has_dees"] and row["mce_15"] is None:
+            incomplete["mce_15"] = sorted(set(CORRUPTIONS) - set(run["dee"].per_corruption)) or ["baseline incomplete"]
         row["incomplete"] = incomplete
+        if with_aggregates:
+            row["aggregates"] = chosen
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def group_aggregates(cards: pd.DataFrame) -> pd.DataFrame:
-    """One row per (group, aggregate) that has at least one of its parts:
-    GROUP columns, aggregate, value (None when incomplete), missing."""
+    """One row per (group, images, aggregate) that has at least one of its
+    parts: GROUP columns, images, aggregate, value (None when incomplete), missing."""
     rows = []
     if cards.empty:
         return pd.DataFrame(rows)
-    keys = [k for k in GROUP if k in cards.columns]
-    for ident, part in cards.groupby(keys, dropna=False):
-        ident = ident if isinstance(ident, tuple) else (ident,)
+    for ident, images, part in _images_groups(cards):
         for agg in aggregates_of(part):
             if len(agg.missing) < agg.n_parts:
-                rows.append({**dict(zip(keys, ident, strict=True)), "aggregate": agg.name, "value": agg.value,
+                rows.append({**ident, "images": images, "aggregate": agg.name, "value": agg.value,
                              "missing": agg.missing})
     return pd.DataFrame(rows)

@@ -37,7 +37,10 @@ def text_colour(rgba) -> str:
     return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "white"
 
 
-def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)") -> list[Path]:
+def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)", marks: dict | None = None) -> list[Path]:
+    """Annotated heatmap; ``marks[(row, column)]`` is appended to a cell's number
+    (e.g. ▲ / ▼: resolved worse / better than the baseline model)."""
+    marks = marks or {}
     plt = _plt()
     values = t.to_numpy(dtype=float)
     fig, ax = plt.subplots(figsize=(max(6, 0.75 * values.shape[1] + 2.5), max(2.5, 0.5 * values.shape[0] + 1.6)))
@@ -54,7 +57,9 @@ def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)") ->
         for j in range(values.shape[1]):
             v = values[i, j]
             if np.isfinite(v):
-                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color=text_colour(cmap(norm(v))))
+                mark = marks.get((t.index[i], t.columns[j]), "")
+                ax.text(j, i, f"{v:.2f}{mark}", ha="center", va="center", fontsize=7,
+                        color=text_colour(cmap(norm(v))))
     ax.set_title(title)
     fig.colorbar(im, ax=ax, label=label)
     fig.tight_layout()
@@ -68,8 +73,13 @@ def flip_bars(t: pd.DataFrame, title: str, path: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(t) + 3), 3.6))
     width = 0.8 / max(len(cols), 1)
     x = np.arange(len(t))
+    intervals = t.attrs.get("intervals", {})
     for k, col in enumerate(cols):
-        ax.bar(x + k * width, t[col].to_numpy(dtype=float), width, label=f"{col[0]} eps {col[1]:g}")
+        y = t[col].to_numpy(dtype=float)
+        err = np.array([[y[i] - iv.lo, iv.hi - y[i]] if (iv := intervals.get((r, col))) is not None and iv.available
+                        else [np.nan, np.nan] for i, r in enumerate(t.index)]).T
+        ax.bar(x + k * width, y, width, label=f"{col[0]} eps {col[1]:g}",
+               yerr=None if np.isnan(err).all() else np.nan_to_num(err), capsize=2, error_kw={"lw": 0.8})
     ax.set_xticks(x + width * (len(cols) - 1) / 2)
     ax.set_xticklabels([str(i) for i in t.index], rotation=20, ha="right")
     ax.set_ylabel("RMSE (m)")
@@ -79,13 +89,18 @@ def flip_bars(t: pd.DataFrame, title: str, path: Path) -> list[Path]:
     return _save(fig, path)
 
 
-def lines(series: dict[str, tuple[list, list]], title: str, xlabel: str, path: Path, ylabel: str = "RMSE (m)"
-          ) -> list[Path]:
-    """One line per label: (x, y)."""
+def lines(series: dict[str, tuple], title: str, xlabel: str, path: Path, ylabel: str = "RMSE (m)") -> list[Path]:
+    """One line per label: (x, y) or (x, y, [(lo, hi) or None per point]), with error bars."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    for label, (x, y) in series.items():
-        ax.plot(x, y, marker="o", label=label)
+    for label, (x, y, *rest) in series.items():
+        bounds = rest[0] if rest else None
+        if bounds and any(b is not None for b in bounds):
+            err = np.array([[yy - b[0], b[1] - yy] if b is not None else [0.0, 0.0]
+                            for yy, b in zip(y, bounds, strict=True)]).T
+            ax.errorbar(x, y, yerr=err, marker="o", capsize=2, label=label)
+        else:
+            ax.plot(x, y, marker="o", label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -32,6 +32,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from ..cards import IDENTITY as CARD_IDENTITY
@@ -43,7 +44,9 @@ from ..results import load_cards_list
 from ..suites import perturbation_kind
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
 
-BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 1
+BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 2  # 2: entries keep their cards' per-image values
+BASELINE_READS = (1, 2)  # a schema-1 baseline still gates, with the fixed rule
+RULES = ("fixed", "noise")
 
 
 @dataclass(frozen=True)
@@ -166,21 +169,36 @@ def _readable_cards(results: str | os.PathLike) -> list[dict]:
 
 
 def _entry(card: dict) -> dict:
-    """A baseline entry: the card's identity, what else describes it, its gated metrics."""
-    return {
+    """A baseline entry: the card's identity, what else describes it, its
+    gated metrics, and their per-image values (for `--rule noise`)."""
+    entry = {
         "key": card["key"], **identity(card), "weights": card["model"].get("weights"),
         "kind": card["perturbation"].get("kind"),
         "suite": (card.get("suite") or {}).get("name"), "suite_version": (card.get("suite") or {}).get("version"),
         "n_images": card["n_images"],
         "metrics": {k: v for k, v in card["metrics"].items() if k in METRICS and v is not None},
     }
+    pi = card.get("per_image")
+    if pi:
+        kept = {m: v for m, v in (pi.get("metrics") or {}).items() if m in entry["metrics"]}
+        if kept:
+            entry["per_image"] = {**{k: v for k, v in pi.items() if k != "metrics"}, "metrics": kept}
+    return entry
+
+
+#: the aggregates a baseline holds: absolute robustness. mRR (relative to the model's own clean score:
+#: a better clean card lowers it) and mCE (relative to another model) are reported, not gated.
+GATED_AGGREGATES = ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v", "pgd_auc", "t_err_natural")
 
 
 def _aggregate_rows(entries: list[dict]) -> list[dict]:
     if not entries:
         return []
-    flat = pd.DataFrame([{**{k: e[k] for k in IDENTITY}, **e["metrics"]} for e in entries])
+    flat = pd.DataFrame([{"key": e["key"], **{k: e.get(k) for k in IDENTITY}, "n_images": e.get("n_images", 0),
+                          "kind": e.get("kind") or perturbation_kind(e["perturbation"]), **e["metrics"]}
+                         for e in entries])
     rows = group_aggregates(flat)
+    rows = rows[rows["aggregate"].isin(GATED_AGGREGATES)] if not rows.empty else rows
     return [] if rows.empty else [
         {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
         for r in rows[rows["value"].notna()].drop(columns=["missing"]).to_dict("records")]
@@ -214,11 +232,11 @@ def read_baseline(path: str | os.PathLike) -> dict:
     if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
         raise InputError(f"{path} is not an rbsfm baseline (no \"format\": \"{BASELINE_FORMAT}\"); "
                          "write one with `rbsfm check --results DIR --save-baseline FILE`")
-    if data.get("schema_version") != BASELINE_SCHEMA:
+    if data.get("schema_version") not in BASELINE_READS:
         raise InputError(f"baseline {path} has schema version {data.get('schema_version')!r}; this rbsfm reads "
-                         f"version {BASELINE_SCHEMA} (re-save it with --save-baseline)")
+                         f"versions {', '.join(map(str, BASELINE_READS))} (re-save it with --save-baseline)")
     for i, e in enumerate(data.get("entries", [])):
-        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e]
+        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k != "images"]
         if missing or not isinstance(e.get("metrics"), dict):
             raise InputError(f"baseline {path}: entry {i} lacks {', '.join(missing) or 'a metrics object'}")
         unknown = [m for m in e["metrics"] if m not in METRICS]
@@ -239,6 +257,8 @@ class Finding:
     current: float | None = None
     tolerance: float | None = None
     note: str = ""
+    lo: float | None = None  # --rule noise: the paired 95 % interval of current - baseline
+    hi: float | None = None
 
     @property
     def failing(self) -> bool:
@@ -254,36 +274,64 @@ class CardIndex:
     """The current cards' entries, found by a baseline entry's identity:
     with the same protocol version (comparable), under other versions only
     (stale), or only with another checkpoint (changed). ``match`` 'model'
-    leaves the checkpoint hash out of the identity."""
+    leaves the checkpoint hash out of the identity. A schema-1 baseline's
+    entries do not say which images they scored: they match on the rest of
+    the identity and the same number of images."""
 
     def __init__(self, current: list[dict], match: str = "full"):
         if match not in ("full", "model"):
             raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
-        self.fields = IDENTITY if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+        self.fields = tuple(IDENTITY) if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
         self.loose = tuple(k for k in IDENTITY if k != "checkpoint_sha256")
-        self.by_version: dict = {}
-        self.by_identity: dict = {}
-        self.by_model: dict = {}
+        self.by: dict = {}
         for e in current:
-            self.by_version.setdefault(self._key(e) + (e["protocol_version"],), []).append(e)
-            self.by_identity.setdefault(self._key(e), []).append(e)
-            self.by_model.setdefault(tuple(e[k] for k in self.loose), []).append(e)
+            for old in (False, True):
+                for name, fields in (("version", self.fields), ("identity", self.fields), ("model", self.loose)):
+                    self.by.setdefault(self._key(name, fields, e, old), []).append(e)
 
-    def _key(self, e: dict) -> tuple:
-        return tuple(e[k] for k in self.fields)
+    @staticmethod
+    def _key(name: str, fields: tuple, e: dict, old: bool) -> tuple:
+        if old:  # schema 1: no `images`; the count of images stands in for it
+            fields = tuple(k for k in fields if k != "images")
+        key = (name, old, *(e.get(k) for k in fields))
+        key += (e.get("n_images"),) if old else ()
+        return key + ((e["protocol_version"],) if name == "version" else ())
+
+    def _find(self, name: str, fields: tuple, e: dict) -> list[dict]:
+        return self.by.get(self._key(name, fields, e, "images" not in e), [])
 
     def same(self, e: dict) -> list[dict]:
-        return self.by_version.get(self._key(e) + (e["protocol_version"],), [])
+        return self._find("version", self.fields, e)
 
     def other_versions(self, e: dict) -> list[dict]:
-        return self.by_identity.get(self._key(e), [])
+        return self._find("identity", self.fields, e)
 
     def other_checkpoints(self, e: dict) -> list[dict]:
-        return self.by_model.get(tuple(e[k] for k in self.loose), [])
+        return self._find("model", self.loose, e)
 
 
-def compare_entry(e: dict, cur: dict, rule_of: Rules) -> list[Finding]:
-    """Every metric of a baseline entry against its card's entry."""
+def noise_interval(e: dict, cur: dict, metric: str):
+    """The paired interval of (current - baseline) of a metric over the same
+    images, from the entries' per-image values; or why there is none."""
+    from ..cards import decode
+    from .intervals import mean_interval
+
+    pe, pc = e.get("per_image") or {}, cur.get("per_image") or {}
+    if metric not in (pe.get("metrics") or {}) or metric not in (pc.get("metrics") or {}):
+        return "no per-image values (a schema-1 baseline or card): the fixed rule decides"
+    if pe.get("ids_sha256") != pc.get("ids_sha256"):
+        return "the baseline and the card scored different images: the fixed rule decides"
+    a, b = decode(pc["metrics"][metric]), decode(pe["metrics"][metric])
+    if METRICS[metric].better == "closer_to_zero":
+        a, b = np.abs(a), np.abs(b)
+    iv = mean_interval(a - b, key=f"gate|{pe['ids_sha256']}|{metric}")
+    return iv if iv.available else f"{iv.why}: the fixed rule decides"
+
+
+def compare_entry(e: dict, cur: dict, rule_of: Rules, rule: str = "fixed") -> list[Finding]:
+    """Every metric of a baseline entry against its card's entry. Under the
+    noise rule a value beyond tolerance is a regression (or an improvement)
+    only when the paired interval of the difference excludes 0 too."""
     out = []
     for m, base in e["metrics"].items():
         now = cur["metrics"].get(m)
@@ -291,15 +339,25 @@ def compare_entry(e: dict, cur: dict, rule_of: Rules) -> list[Finding]:
             out.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
             continue
         r = rule_of.for_kind(m, e.get("kind") or perturbation_kind(e["perturbation"]))
-        out.append(Finding(verdict(r, base, now), _what(e), m, base, now, r.tolerance))
+        status = verdict(r, base, now)
+        found = Finding(status, _what(e), m, base, now, r.tolerance)
+        if rule == "noise":
+            iv = noise_interval(e, cur, m)
+            if isinstance(iv, str):
+                found.note = iv
+            else:
+                found.lo, found.hi = iv.lo, iv.hi
+                if status != "ok" and not iv.excludes(0.0):
+                    found.status, found.note = "within_noise", f"beyond tolerance, but the {status} is not resolved"
+        out.append(found)
     return out
 
 
-def match_entry(e: dict, index: CardIndex, rule_of: Rules) -> tuple[list[Finding], list[dict]]:
+def match_entry(e: dict, index: CardIndex, rule_of: Rules, rule: str = "fixed") -> tuple[list[Finding], list[dict]]:
     """(findings, the current entries it accounts for) of one baseline entry."""
     hits = index.same(e)
     if hits:
-        return compare_entry(e, hits[0], rule_of), hits
+        return compare_entry(e, hits[0], rule_of, rule), hits
     others = index.other_versions(e)
     if others:
         return [Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
@@ -316,11 +374,15 @@ def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, matc
     """The baseline's aggregate scores against the same aggregates of the
     matched cards (missing when some of their cards are)."""
     fields = [g for g in GROUP if g != "checkpoint_sha256" or match == "full"]
-    current = {tuple(a[k] for k in fields) + (a["aggregate"],): a for a in _aggregate_rows(matched)}
+    rows = _aggregate_rows(matched)
+    current = {tuple(a.get(k) for k in fields) + (a.get("images"), a["aggregate"]): a for a in rows}
+    # a schema-1 baseline's aggregates do not say which images: the matched cards' (those its entries found)
+    old = {tuple(a.get(k) for k in fields) + (a["aggregate"],): a for a in rows}
     out = []
     for a in baseline.get("aggregates", []):
         what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
-        now = current.get(tuple(a[k] for k in fields) + (a["aggregate"],))
+        ident = tuple(a.get(k) for k in fields)
+        now = current.get(ident + (a["images"], a["aggregate"])) if "images" in a else old.get(ident + (a["aggregate"],))
         if now is not None:
             r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
             out.append(Finding(verdict(r, a["value"], now["value"]), what, a["aggregate"], a["value"], now["value"],
@@ -332,16 +394,20 @@ def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, matc
 
 
 def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, match: str = "full",
-            source: str = "<baseline>") -> list[Finding]:
+            source: str = "<baseline>", rule: str = "fixed") -> list[Finding]:
     """Every finding of comparing ``cards`` with ``baseline``: per entry, per
-    aggregate, and the cards the baseline does not know (new)."""
+    aggregate, and the cards the baseline does not know (new). ``rule``
+    'noise' also asks every card metric's paired interval (compare_entry);
+    aggregates keep the fixed rule."""
+    if rule not in RULES:
+        raise InputError(f"--rule: expected one of {', '.join(RULES)}, got {rule!r}")
     rule_of = rules(baseline.get("tolerances", {}), parse_tolerance(tolerance))
     current = [_entry(c) for c in cards if c["model"].get("weights") != "random"]
     index = CardIndex(current, match)
     entries = baseline.get("entries", [])
     findings, used = [], set()
     for e in entries:
-        found, accounted = match_entry(e, index, rule_of)
+        found, accounted = match_entry(e, index, rule_of, rule)
         findings += found
         used.update(c["key"] for c in accounted)
     if entries and not used and not any(f.status == "checkpoint_changed" for f in findings):
@@ -362,7 +428,7 @@ def exit_code(findings: list[Finding]) -> int:
 
 
 # ----------------------------------------------------------------- verdicts
-SHOWN = ("regression", "missing", "checkpoint_changed", "stale", "improvement", "new")
+SHOWN = ("regression", "missing", "checkpoint_changed", "stale", "improvement", "within_noise", "new")
 
 
 def _num(v) -> str:
@@ -385,8 +451,11 @@ def render(findings: list[Finding], fmt: str = "text") -> str:
     if fmt == "json":
         return json.dumps({"exit_code": exit_code(findings), "counts": counts,
                            "findings": [asdict(f) for f in shown]}, indent=1)
-    head = ["status", "card", "metric", "baseline", "current", "change", "tolerance", "note"]
-    rows = [[f.status, f.what, f.metric, _num(f.baseline), _num(f.current), _change(f), _num(f.tolerance), f.note]
+    noise = any(f.lo is not None for f in findings)
+    head = ["status", "card", "metric", "baseline", "current", "change", "tolerance",
+            *(["95 % interval of the change"] if noise else []), "note"]
+    rows = [[f.status, f.what, f.metric, _num(f.baseline), _num(f.current), _change(f), _num(f.tolerance),
+             *([f"[{f.lo:+.4g}, {f.hi:+.4g}]" if f.lo is not None else ""] if noise else []), f.note]
             for f in shown]
     if fmt == "md":
         esc = lambda s: str(s).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")  # noqa: E731
@@ -401,10 +470,11 @@ def render(findings: list[Finding], fmt: str = "text") -> str:
 
 
 def run_check(baseline: str, results: str = "results", tolerance: str | None = None,
-              match: str = "full") -> tuple[int, list[Finding]]:
+              match: str = "full", rule: str = "fixed") -> tuple[int, list[Finding]]:
     """(exit code, findings) of comparing the cards under ``results`` with ``baseline``."""
     data = read_baseline(baseline)
-    findings = compare(data, _readable_cards(results), tolerance=tolerance, match=match, source=str(baseline))
+    findings = compare(data, _readable_cards(results), tolerance=tolerance, match=match, source=str(baseline),
+                       rule=rule)
     return exit_code(findings), findings
 
 

@@ -36,15 +36,26 @@ def _slug(c) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in str(c)).strip("_").lower()
 
 
-def _cell(v, flag: str = "", mark: str = "") -> dict:
-    """data-v (what sorting reads) and the text shown."""
+def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "") -> dict:
+    """data-v (what sorting reads: the estimate), the text shown, and the
+    interval as a second line with its details on hover."""
     if v is None or (isinstance(v, (float, np.floating)) and not np.isfinite(v)):
         return {"na": True}
+    cell = {"na": False, "flag": "", "mark": "", "ci": "", "title": "", "versus": "", "versus_title": ""}
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
-        return {"na": False, "v": str(int(v)), "text": str(int(v)), "flag": "", "mark": ""}
-    if isinstance(v, (float, np.floating)):
-        return {"na": False, "v": f"{float(v):.6g}", "text": f"{float(v):.3f}", "flag": flag, "mark": mark}
-    return {"na": False, "v": str(v), "text": str(v), "flag": "", "mark": ""}
+        return {**cell, "v": str(int(v)), "text": str(int(v))}
+    if not isinstance(v, (float, np.floating)):
+        return {**cell, "v": str(v), "text": str(v)}
+    cell.update(v=f"{float(v):.6g}", text=f"{float(v):.3f}", flag=flag, mark=mark)
+    if iv is not None and iv.available:
+        cell["ci"] = f"[{iv.lo:.3f}, {iv.hi:.3f}]"
+        cell["title"] = f"95 % interval {iv.lo:.4f}–{iv.hi:.4f}, standard error {iv.se:.4f} (BCa, {iv.n} units)"
+    elif iv is not None:
+        cell["ci"] = "no interval"
+        cell["title"] = f"no interval: {iv.why}"
+    if versus:
+        cell["versus"] = "▲" if versus == "+" else "▼"
+    return cell
 
 
 def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortable", marks: bool = True) -> dict:
@@ -52,14 +63,28 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
     tooltip beside the number; the best / second value of a column is marked."""
     flags = flags or {}
     best = best_marks(t) if marks else {}
+    intervals, vs = t.attrs.get("intervals", {}), t.attrs.get("versus", {})
+    vs_model = str(t.attrs.get("versus_model", "")).split(" (")[0]
+    bands = t.attrs.get("rank_bands", {})
     columns = []
     for c in t.columns:
         m = metric(column_metric(t, c) or "")
         columns.append({"slug": _slug(col_label(c)), "label": col_label(c), "title": m.describe() if m else ""})
     rows = []
     for idx, row in t.iterrows():
-        cells = [_cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""))
-                 for c, v in zip(t.columns, row.values, strict=True)]
+        cells = []
+        for c, v in zip(t.columns, row.values, strict=True):
+            if c == "rank" and idx in bands:
+                lo, hi = bands[idx]
+                cells.append({**_cell(v), "text": f"{lo}" if lo == hi else f"{lo}–{hi}",
+                              "title": f"rank {v}; band {lo}–{hi} over the paired bootstrap"})
+                continue
+            cell = _cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""), intervals.get((idx, c)),
+                         vs.get((idx, c), ""))
+            if cell.get("versus"):
+                cell["versus_title"] = (f"{'worse' if vs[(idx, c)] == '+' else 'better'} than {vs_model}: "
+                                        "the paired 95 % interval of the difference excludes 0")
+            cells.append(cell)
         rows.append({"name": str(idx), "cells": cells})
     return {"css": css, "columns": columns, "rows": rows}
 

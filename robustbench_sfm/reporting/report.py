@@ -17,7 +17,27 @@ import pandas as pd
 from ..cards import flatten_card
 from ..results import load_cards_list
 from . import figures
-from .tables import col_label, latex, markdown, md_escape, tables
+from .evidence import Evidence
+from .intervals import RESAMPLES
+from .tables import (
+    NO_INTERVAL,
+    attach_intervals,
+    latex,
+    markdown,
+    md_escape,
+    tables,
+    versus,
+    why_no_interval,
+    with_interval_columns,
+)
+
+INTERVALS_NOTE = ("BCa bootstrap over the images, or the 100 m stretches of path for pose, resampled jointly "
+                  "across the cards of a split, {resamples} resamples")
+TABLE_NOTES = {
+    "leaderboard": "Rank: the band of ranks over the paired bootstrap (models whose difference is within noise "
+                   "share it); sorted by the estimate.",
+    "drop": "Robustness drop: RMSE under each corruption minus clean RMSE, paired over the same images.",
+}
 
 
 # ------------------------------------------------------------------ rendering
@@ -30,26 +50,44 @@ def human_title(part: pd.DataFrame) -> str:
     return f"{names.get(kind, kind)}, split {part['split'].iloc[0]}" + (f", {size.replace('x', '×')}" if size else "")
 
 
+def _bounds(t: pd.DataFrame, row, cols) -> list:
+    """(lo, hi) of each cell of a row (None where it has no interval)."""
+    out = []
+    for c in cols:
+        iv = t.attrs.get("intervals", {}).get((row, c))
+        out.append((iv.lo, iv.hi) if iv is not None and iv.available else None)
+    return out
+
+
 def _figures(t: dict, part: pd.DataFrame, cards: list[dict], results: Path, out: Path, safe: str, title: str) -> list:
     made = []
     if "corruptions" in t and figures.available(t["corruptions"].drop(columns="mean-15")):
-        made.append(("RMSE under the 15 corruptions (severity 5)",
-                     figures.heatmap(t["corruptions"].drop(columns="mean-15"), f"RMSE, corruptions: {title}",
-                                     out / f"heatmap_corruptions_{safe}")))
+        c = t["corruptions"]
+        marks = {k: ("▲" if v == "+" else "▼") for k, v in c.attrs.get("versus", {}).items()}
+        base = str(c.attrs.get("versus_model", "")).split(" (")[0]
+        note = f" (▲/▼: worse/better than {base}, paired 95 %)" if marks else ""
+        made.append((f"RMSE under the 15 corruptions (severity 5){note}",
+                     figures.heatmap(c.drop(columns="mean-15"), f"RMSE, corruptions: {title}",
+                                     out / f"heatmap_corruptions_{safe}", marks=marks)))
     for name, what in (("pgd", "the paper's PGD"), ("pgd_gt", "pgd_gt (label-based)")):
         if name in t and figures.available(t[name]):
             made.append((f"RMSE under {what} by eps", figures.heatmap(t[name], f"RMSE, {what}: {title}",
                                                                       out / f"heatmap_{name}_{safe}")))
-            series = {str(r): ([float(c) for c in t[name].columns], t[name].loc[r].tolist()) for r in t[name].index}
-            made.append((f"{what}: RMSE vs eps", figures.lines(series, f"{what}: {title}", "eps (0-255)",
-                                                                out / f"lines_{name}_{safe}")))
+            cols = list(t[name].columns)
+            series = {str(r): ([float(c) for c in cols], t[name].loc[r].tolist(), _bounds(t[name], r, cols))
+                      for r in t[name].index}
+            made.append((f"{what}: RMSE vs eps (95 % intervals)", figures.lines(
+                series, f"{what}: {title}", "eps (0-255)", out / f"lines_{name}_{safe}")))
     if "flip" in t and figures.available(t["flip"]):
-        made.append(("Flip attacks", figures.flip_bars(t["flip"], f"flip attacks: {title}", out / f"bars_flip_{safe}")))
+        made.append(("Flip attacks (95 % intervals)", figures.flip_bars(t["flip"], f"flip attacks: {title}",
+                                                                         out / f"bars_flip_{safe}")))
     if "severities" in t:
         s = t["severities"]
-        series = {f"{r} {p}": ([float(c) for c in s.columns], s.loc[(r, p)].tolist()) for r, p in s.index}
-        made.append(("RMSE by severity", figures.lines(series, f"severities: {title}", "severity",
-                                                       out / f"lines_severity_{safe}")))
+        cols = list(s.columns)
+        series = {f"{r} {p}": ([float(c) for c in cols], s.loc[(r, p)].tolist(), _bounds(s, (r, p), cols))
+                  for r, p in s.index}
+        made.append(("RMSE by severity (95 % intervals)", figures.lines(series, f"severities: {title}", "severity",
+                                                                         out / f"lines_severity_{safe}")))
     if "pose" in t and figures.available(t["pose"]):
         made.append(("t_err (%) under the corruptions", figures.heatmap(t["pose"], f"t_err: {title}",
                                                                         out / f"heatmap_pose_{safe}", "t_err (%)")))
@@ -100,8 +138,10 @@ def load_published() -> dict:
     return json.loads((Path(__file__).with_name("published.json")).read_text())
 
 
-def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2") -> list[Path]:
-    """Render everything from the cards under ``results`` into ``out``."""
+def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2",
+                  resamples: int = RESAMPLES) -> list[Path]:
+    """Render everything from the cards under ``results`` into ``out``; every
+    number with its 95 % interval (``resamples`` bootstrap resamples)."""
     from ..errors import InputError
     from .page import render_page
 
@@ -121,24 +161,33 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
     written = [out_dir / "cards.csv"]
     df.to_csv(written[0], index=False)
     md = ["# robustbench-sfm report", "",
-          f"Rendered from {len(df)} result cards in `{md_escape(results)}/`; cells are RMSE in metres unless named.", ""]
+          f"Rendered from {len(df)} result cards in `{md_escape(results)}/`; cells are RMSE in metres unless named, "
+          f"each with its 95 % interval in brackets ({INTERVALS_NOTE.format(resamples=resamples)}); "
+          f"{NO_INTERVAL} marks a number without one.", ""]
     sections = []
     for (dataset, split), part in ranked.groupby(["dataset", "split"]):
+        keys = set(part["key"])
+        section_cards = [c for c in cards if c["key"] in keys]
+        evidence = Evidence(section_cards, resamples)
         t = tables(part, baseline_model=baseline_model)
+        for table in t.values():
+            attach_intervals(table, evidence)
+        if "corruptions" in t:
+            versus(t["corruptions"], baseline_model, evidence)
         title = human_title(part)
         safe = "".join(c if c.isalnum() else "_" for c in f"{dataset}_{split}")[:80]
-        keys = set(part["key"])
-        figs = _figures(t, part, [c for c in cards if c["key"] in keys], Path(results), out_dir, safe, title)
+        figs = _figures(t, part, section_cards, Path(results), out_dir, safe, title)
         written += [p for _, paths in figs for p in paths]
         md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`.", ""]
         for name, table in sorted(t.items(), key=lambda kv: kv[0] != "leaderboard"):
             stem = out_dir / f"{name}_{safe}"
-            flat = table.copy()
-            flat.columns = [col_label(c) for c in flat.columns]
-            flat.to_csv(stem.with_suffix(".csv"))
+            with_interval_columns(table).to_csv(stem.with_suffix(".csv"))
             stem.with_suffix(".tex").write_text(latex(table))
             written += [stem.with_suffix(".csv"), stem.with_suffix(".tex")]
-            md += [f"### {name}", "", markdown(table), ""]
+            md += [f"### {name}", "", *([TABLE_NOTES[name], ""] if name in TABLE_NOTES else []), markdown(table), ""]
+            reasons = why_no_interval(table)
+            if reasons:
+                md += [f"{NO_INTERVAL} no interval: " + md_escape("; ".join(reasons)), ""]
         incomplete = t["leaderboard"].attrs.get("incomplete", {})
         if incomplete:
             md += ["Incomplete aggregates (not averaged over what happens to exist):", ""]

@@ -11,16 +11,36 @@ Aggregates come from aggregates.py; an incomplete one is shown as such.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
 from corruptions import NAMES as CORRUPTIONS
 
-from ..metrics.table import CLOSER_TO_ZERO, HIGHER, NEITHER, better
+from ..metrics.table import CLOSER_TO_ZERO, HIGHER, LOWER, NEITHER, better
 from ..suites import FLIP_EPSILONS
 from .aggregates import robustness_table
 
 METRIC = "rmse"
+
+
+def _one(*means):
+    return means[0]
+
+
+def _mean(*means):
+    return sum(means) / len(means)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Where a table cell's number comes from: f of the means of its sources,
+    each a (card key, metric); its interval resamples those (evidence.py)."""
+
+    sources: tuple
+    f: Callable = _one
 
 
 def row_label(df: pd.DataFrame) -> pd.Series:
@@ -28,84 +48,188 @@ def row_label(df: pd.DataFrame) -> pd.Series:
     return df["model"].astype(str) + np.where(short != "", " (" + short + ")", "")
 
 
-def _pivot(df: pd.DataFrame, name: str, metric: str = METRIC) -> pd.DataFrame | None:
-    part = df[df["perturbation"] == name]
-    if part.empty or metric not in part:
-        return None
-    return part.pivot_table(index="row", columns="level", values=metric, aggfunc="mean")
+def most_images(df: pd.DataFrame) -> pd.DataFrame:
+    """One card per (row, perturbation, level): the one measured on the most images."""
+    order = df.sort_values("n_images", ascending=False, kind="stable")
+    return order.drop_duplicates(["row", "perturbation", "level"], keep="first").sort_index()
+
+
+def card_table(df: pd.DataFrame, index, columns, metric: str) -> pd.DataFrame:
+    """A pivot of one metric of cards (one card per cell), its cells' sources in attrs."""
+    part = df[df[metric].notna()] if metric in df else df.iloc[0:0]
+    if part.empty:
+        return pd.DataFrame()
+    t = part.pivot_table(index=index, columns=columns, values=metric, aggfunc="first")
+    keys = part.pivot_table(index=index, columns=columns, values="key", aggfunc="first")
+    cells = {}
+    for r in keys.index:
+        for c in keys.columns:
+            k = keys.at[r, c]
+            if isinstance(k, str):
+                cells[(r, c)] = Cell(((k, metric),))
+    t.attrs = {"metric": metric, "cells": cells}
+    return t
+
+
+def _set_column(t: pd.DataFrame, col, values: pd.Series, cells: dict) -> None:
+    t[col] = values.reindex(t.index)
+    t.attrs.setdefault("cells", {}).update({(r, col): cell for r, cell in cells.items() if r in t.index})
+
+
+def _column_of(df: pd.DataFrame, name: str, metric: str, level=None, images=None) -> tuple[pd.Series, dict]:
+    """One card per row of (perturbation, level): its metric and cell
+    (``images``: prefer the cards on that set of images)."""
+    at = df["level"].isna() if level is None else df["level"] == level
+    part = df[(df["perturbation"] == name) & at]
+    if metric not in part:
+        return pd.Series(dtype=float), {}
+    part = part[part[metric].notna()]
+    if images is not None and "images" in part:
+        same = part["images"].fillna("") == (images or "")
+        part = pd.concat([part[same], part[~same]])
+    part = part.drop_duplicates("row", keep="first")
+    return part.set_index("row")[metric], {r: Cell(((k, metric),)) for r, k in zip(part["row"], part["key"],
+                                                                                    strict=True)}
 
 
 def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monodepth2") -> dict[str, pd.DataFrame]:
-    """The tables of one dataset / split; rows are labelled model (checkpoint)."""
+    """The tables of one dataset / split; rows are labelled model (checkpoint).
+    Each table's attrs say which metric it shows and where each cell comes
+    from (`cells`), so that `attach_intervals` can give every number its interval."""
     df = df.copy()
     df["row"] = row_label(df)
+    full = df
+    df = most_images(df)
     out: dict[str, pd.DataFrame] = {}
-    clean = df[df["perturbation"] == "clean"].groupby("row")[metric].mean() if metric in df else pd.Series(dtype=float)
+    clean, clean_cells = _column_of(df, "clean", metric)
     corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0)]
     if len(corr) and metric in corr:
-        t = corr.pivot_table(index="row", columns="perturbation", values=metric, aggfunc="mean")
-        t = t.reindex(columns=[c for c in CORRUPTIONS if c in t.columns])
-        t.insert(0, "clean", clean.reindex(t.index))
-        complete = t[list(CORRUPTIONS)].notna().all(axis=1) if set(CORRUPTIONS) <= set(t.columns) else pd.Series(False, t.index)
-        t["mean-15"] = t[[c for c in CORRUPTIONS if c in t.columns]].mean(axis=1).where(complete)
-        if t.drop(columns=["clean", "mean-15"]).notna().any().any():  # a split without depth GT has no RMSE
-            out["corruptions"] = t
+        t = card_table(corr, "row", "perturbation", metric)
+        if not t.empty:
+            cells = t.attrs["cells"]
+            t = t.reindex(columns=[c for c in CORRUPTIONS if c in t.columns])
+            t.attrs = {"metric": metric, "cells": cells}
+            t.insert(0, "clean", clean.reindex(t.index))
+            t.attrs["cells"].update({(r, "clean"): c for r, c in clean_cells.items()})
+            present = [c for c in CORRUPTIONS if c in t.columns]
+            complete = t[list(CORRUPTIONS)].notna().all(axis=1) if set(CORRUPTIONS) <= set(t.columns) \
+                else pd.Series(False, t.index)
+            t["mean-15"] = t[present].mean(axis=1).where(complete)
+            for r in t.index[complete]:
+                t.attrs["cells"][(r, "mean-15")] = Cell(tuple(t.attrs["cells"][(r, c)].sources[0] for c in CORRUPTIONS),
+                                                        _mean)
+            if t.drop(columns=["clean", "mean-15"]).notna().any().any():  # a split without depth GT has no RMSE
+                out["corruptions"] = t
     for name in ("pgd", "pgd_gt"):
-        t = _pivot(df, name, metric)
-        if t is not None:
-            t.insert(0, 0.0, clean.reindex(t.index))
+        part = df[df["perturbation"] == name]
+        t = card_table(part, "row", "level", metric) if len(part) else pd.DataFrame()
+        if not t.empty:
+            images = part["images"].dropna().iloc[0] if "images" in part and part["images"].notna().any() else ""
+            zero, zero_cells = _column_of(full, "clean", metric, images=images)  # clean on the attacks' images
+            t.insert(0, 0.0, zero.reindex(t.index))
+            t.attrs["cells"].update({(r, 0.0): c for r, c in zero_cells.items()})
             out[name] = t
     flip = df[df["perturbation"].isin(["flip_h", "flip_v"])]
     if len(flip) and metric in flip:
-        t = flip.pivot_table(index="row", columns=["perturbation", "level"], values=metric, aggfunc="mean")
-        for d in ("flip_h", "flip_v"):
-            if d in t.columns.get_level_values(0):
-                sub = t[d].reindex(columns=list(FLIP_EPSILONS))
-                t[(d, "mean")] = sub.mean(axis=1).where(sub.notna().all(axis=1))
-        out["flip"] = t.sort_index(axis=1)
+        t = card_table(flip, "row", ["perturbation", "level"], metric)
+        if not t.empty:
+            cells = t.attrs["cells"]
+            for d in ("flip_h", "flip_v"):
+                if d in t.columns.get_level_values(0):
+                    sub = t[d].reindex(columns=list(FLIP_EPSILONS))
+                    ok = sub.notna().all(axis=1)
+                    t[(d, "mean")] = sub.mean(axis=1).where(ok)
+                    for r in t.index[ok]:
+                        cells[(r, (d, "mean"))] = Cell(tuple(cells[(r, (d, e))].sources[0] for e in FLIP_EPSILONS),
+                                                       _mean)
+            t = t.sort_index(axis=1)
+            t.attrs = {"metric": metric, "cells": cells}
+            out["flip"] = t
     sev = df[df["kind"] == "corruption"]
     if len(sev) and sev["level"].nunique() > 1 and metric in sev:
-        out["severities"] = sev.pivot_table(index=["row", "perturbation"], columns="level", values=metric,
-                                            aggfunc="mean")
+        t = card_table(sev, ["row", "perturbation"], "level", metric)
+        if not t.empty:
+            out["severities"] = t
     if "t_err" in df and df["t_err"].notna().any():
         pose = df[df["kind"].isin(["clean", "corruption"]) & df["t_err"].notna()]
         pose = pose[(pose["kind"] == "clean") | (pose["level"] == 5.0)]
-        t = pose.pivot_table(index="row", columns="perturbation", values="t_err", aggfunc="mean")
-        out["pose"] = t.reindex(columns=[c for c in ["clean", *CORRUPTIONS] if c in t.columns])
-    for name, t in out.items():
-        t.attrs["metric"] = "t_err" if name == "pose" else metric
-    out["leaderboard"] = leaderboard(df, out, clean, baseline_model)
-    table9 = out["leaderboard"][[c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15")
-                                 if c in out["leaderboard"]]].copy()
-    if table9.shape[1]:
-        table9.attrs = {"metrics": {c: LEADERBOARD_METRICS[c] for c in table9.columns}}
+        t = card_table(pose, "row", "perturbation", "t_err")
+        cells = t.attrs["cells"]
+        t = t.reindex(columns=[c for c in ["clean", *CORRUPTIONS] if c in t.columns])
+        t.attrs = {"metric": "t_err", "cells": cells}
+        out["pose"] = t
+    if "corruptions" in out:
+        out["drop"] = robustness_drop(out["corruptions"])
+    out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model)
+    board = out["leaderboard"]
+    cols = [c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15") if c in board]
+    if cols:
+        table9 = board[cols].copy()
+        table9.attrs = {"metrics": {c: LEADERBOARD_METRICS[c] for c in cols},
+                        "cells": {k: v for k, v in board.attrs.get("cells", {}).items() if k[1] in cols}}
         out["table9"] = table9
     return out
 
 
-def leaderboard(df: pd.DataFrame, t: dict, clean: pd.Series, baseline_model: str) -> pd.DataFrame:
-    agg = robustness_table(df, baseline_model)
+def _minus(a, b):
+    return a - b
+
+
+def robustness_drop(corruptions: pd.DataFrame) -> pd.DataFrame:
+    """Per model and corruption: RMSE under the corruption minus clean RMSE,
+    a paired difference over the same images (its cell: both cards)."""
+    cols = [c for c in corruptions.columns if c not in ("clean", "mean-15")]
+    t = corruptions[cols].sub(corruptions["clean"], axis=0)
+    cells = {}
+    src = corruptions.attrs.get("cells", {})
+    for r in t.index:
+        for c in cols:
+            if (r, c) in src and (r, "clean") in src:
+                cells[(r, c)] = Cell((src[(r, c)].sources[0], src[(r, "clean")].sources[0]), _minus)
+    t.attrs = {"metric": corruptions.attrs.get("metric", METRIC), "cells": cells, "difference": True}
+    return t
+
+
+def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series, clean_cells: dict,
+                baseline_model: str) -> pd.DataFrame:
+    agg = robustness_table(full, baseline_model, with_aggregates=True)
     agg["row"] = row_label(agg)
     agg = agg.set_index("row")
     board = pd.DataFrame(index=sorted(set(df["row"])))
+    board.attrs["cells"] = {}
     for col, metric in (("clean RMSE", "rmse"), ("clean abs rel", "abs_rel"), ("clean a1", "a1")):
         if metric in df:
-            board[col] = df[df["perturbation"] == "clean"].groupby("row")[metric].mean()
-    board["µRMSE natural"] = agg["mu_rmse_natural"]
-    board["mCE-15"] = agg["mce_15"]
-    board["mRR-15"] = agg["mrr_15"]
+            values, cells = _column_of(df, "clean", metric)
+            _set_column(board, col, values, cells)
+
+    def aggregate_column(col, name):
+        if name not in agg:
+            return
+        cells = {}
+        for r, aggs in agg["aggregates"].items():
+            a = aggs.get(name)
+            if a is not None and a.value is not None and a.sources:
+                cells[r] = Cell(tuple(a.sources), a.f)
+        _set_column(board, col, agg[name], cells)
+
+    aggregate_column("µRMSE natural", "mu_rmse_natural")
+    aggregate_column("mCE-15", "mce_15")
+    aggregate_column("mRR-15", "mrr_15")
     for name in ("pgd", "pgd_gt"):
         if name in t:
             for eps in (4.0, 16.0):
                 if eps in t[name].columns:
-                    board[f"{name}@{eps:g}"] = t[name][eps]
-    board["µRMSE flip H"] = agg["mu_rmse_flip_h"]
-    board["µRMSE flip V"] = agg["mu_rmse_flip_v"]
+                    cells = {r: c for (r, e), c in t[name].attrs["cells"].items() if e == eps}
+                    _set_column(board, f"{name}@{eps:g}", t[name][eps], cells)
+    aggregate_column("µRMSE flip H", "mu_rmse_flip_h")
+    aggregate_column("µRMSE flip V", "mu_rmse_flip_v")
     if "t_err" in df:
-        board["t_err clean"] = df[df["perturbation"] == "clean"].groupby("row")["t_err"].mean()
-        board["t_err natural"] = agg["t_err_natural"]
+        values, cells = _column_of(df, "clean", "t_err")
+        _set_column(board, "t_err clean", values, cells)
+        aggregate_column("t_err natural", "t_err_natural")
     if "fx_abs_err" in df:
-        board["|fx| err % clean"] = df[df["perturbation"] == "clean"].groupby("row")["fx_abs_err"].mean()
+        values, cells = _column_of(df, "clean", "fx_abs_err")
+        _set_column(board, "|fx| err % clean", values, cells)
     eff = df[df["kind"] == "efficiency"]
     for col, metric in (("fps depth", "fps_depth_b1"), ("J/frame depth", "j_per_frame_depth")):
         if metric in eff:
@@ -114,17 +238,90 @@ def leaderboard(df: pd.DataFrame, t: dict, clean: pd.Series, baseline_model: str
         board["params (M)"] = eff.groupby("row")[["params_depth", "params_pose"]].mean().sum(axis=1, min_count=1) / 1e6
     flagged = df[df["flags"].fillna("") != ""].groupby("row")["flags"].count()
     board["flagged cards"] = flagged.reindex(board.index).fillna(0).astype(int)
+    cells = board.attrs["cells"]
     board = board.dropna(axis=1, how="all")
-    board.attrs["metrics"] = {c: m for c, m in LEADERBOARD_METRICS.items() if c in board}
+    board.attrs = {"metrics": {c: m for c, m in LEADERBOARD_METRICS.items() if c in board},
+                   "cells": {k: v for k, v in cells.items() if k[1] in board.columns}}
     # rank by depth robustness, else clean depth, else (pose-only splits) pose robustness
     key = next((k for k in ("µRMSE natural", "clean RMSE", "t_err natural", "t_err clean")
                 if k in board and board[k].notna().any()), "clean RMSE")
+    attrs = board.attrs
     board = board.sort_values(key, na_position="last") if key in board else board
+    board.attrs = attrs
     ranked = board[key].notna() if key in board else pd.Series(False, board.index)
     board.insert(0, "rank", [str(i) for i in range(1, int(ranked.sum()) + 1)] + ["–"] * int((~ranked).sum()))
     board.attrs["sort_key"] = key
     board.attrs["incomplete"] = {r: v for r, v in agg["incomplete"].items() if v} if "incomplete" in agg else {}
     return board
+
+
+def attach_intervals(t: pd.DataFrame, evidence) -> pd.DataFrame:
+    """Every cell's interval (attrs 'intervals': (row, column) -> Interval),
+    computed from its sources; for the leaderboard, rank bands from the
+    bootstrap of its ranking column (attrs 'rank_bands')."""
+    cells = t.attrs.get("cells", {})
+    evidence.precompute([s for c in cells.values() if c.f is _one for s in c.sources])
+    out = {}
+    for (r, col), cell in cells.items():
+        if col not in t.columns or r not in t.index or not np.isfinite(t.at[r, col]):
+            continue
+        if cell.f is _one and len(cell.sources) == 1:
+            out[(r, col)] = evidence.metric(*cell.sources[0])  # its estimate: the card's own value
+        else:
+            out[(r, col)] = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
+    t.attrs["intervals"] = out
+    key = t.attrs.get("sort_key")
+    if key and key in t.columns:
+        t.attrs["rank_bands"] = rank_band_of(t, key, evidence)
+    return t
+
+
+def versus(t: pd.DataFrame, baseline_model: str, evidence) -> dict:
+    """(row, column) -> '+' / '-' where a model's number is resolved to be
+    worse / better than the baseline model's in the same column (the paired
+    difference of their cards on the same images excludes 0); attrs 'versus'."""
+    cells = t.attrs.get("cells", {})
+    base_rows = [r for r in t.index if str(r).split(" (")[0] == baseline_model]
+    out = {}
+    if len(base_rows) != 1:
+        return out
+    base = base_rows[0]
+    direction = better(t.attrs.get("metric"))
+    for (r, c), cell in cells.items():
+        if r == base or (base, c) not in cells or len(cell.sources) != 1 or len(cells[(base, c)].sources) != 1:
+            continue
+        (ka, m), (kb, _) = cell.sources[0], cells[(base, c)].sources[0]
+        d = evidence.difference(ka, kb, m)
+        if d.excludes(0.0) and direction in (LOWER, HIGHER):
+            worse = d.estimate > 0 if direction == LOWER else d.estimate < 0
+            out[(r, c)] = "+" if worse else "-"
+    t.attrs["versus"] = out
+    t.attrs["versus_model"] = base
+    return out
+
+
+def rank_band_of(board: pd.DataFrame, key: str, evidence) -> dict:
+    """row -> (best, worst) rank over the paired bootstrap of the ranking column;
+    empty when its cells cannot be resampled together (other images, no per-unit values)."""
+    from .intervals import rank_bands
+
+    cells = board.attrs.get("cells", {})
+    rows = [r for r in board.index if (r, key) in cells and pd.notna(board.at[r, key])]
+    reps = []
+    for r in rows:
+        cell = cells[(r, key)]
+        _, rep = evidence.combine(list(cell.sources), cell.f, float(board.at[r, key]), replicates=True)
+        if rep is None:
+            return {}
+        reps.append(rep)
+    if len(rows) < 2 or len({len(x) for x in reps}) != 1:
+        return {}
+    units = {evidence.unit_key(cells[(r, key)].sources[0]) for r in rows}
+    if len(units) != 1:
+        return {}
+    better_is_lower = better(LEADERBOARD_METRICS.get(key)) != HIGHER
+    bands = rank_bands(np.stack(reps, axis=1), lower_is_better=better_is_lower)
+    return dict(zip(rows, bands, strict=True))
 
 
 # ------------------------------------------------------------------ text formats
@@ -147,11 +344,50 @@ def md_escape(s) -> str:
         .replace("*", "\\*").replace("_", "\\_").replace("`", "\\`")
 
 
+NO_INTERVAL = "†"  # marks a measured number without an interval (its legend says why)
+
+
+def interval_of(t: pd.DataFrame, row, col):
+    return t.attrs.get("intervals", {}).get((row, col))
+
+
+def cell_text(t: pd.DataFrame, row, col, v) -> str:
+    """A number with its 95 % interval ('8.523 [8.391, 8.660]'), or marked as
+    having none ('8.523†'); the rank column shows its band ('1–3')."""
+    if col == "rank" and row in t.attrs.get("rank_bands", {}):
+        lo, hi = t.attrs["rank_bands"][row]
+        return f"{lo}" if lo == hi else f"{lo}–{hi}"
+    text = _fmt(v)
+    iv = interval_of(t, row, col)
+    if iv is None or text == "–":
+        return text
+    return f"{text} [{iv.lo:.3f}, {iv.hi:.3f}]" if iv.available else text + NO_INTERVAL
+
+
 def markdown(t: pd.DataFrame) -> str:
     lines = ["| model | " + " | ".join(md_escape(col_label(c)) for c in t.columns) + " |", "|---" * (len(t.columns) + 1) + "|"]
     for idx, row in t.iterrows():
-        lines.append(f"| {md_escape(col_label(idx))} | " + " | ".join(md_escape(_fmt(v)) for v in row.values) + " |")
+        cells = [md_escape(cell_text(t, idx, c, v)) for c, v in zip(t.columns, row.values, strict=True)]
+        lines.append(f"| {md_escape(col_label(idx))} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def why_no_interval(t: pd.DataFrame) -> list[str]:
+    """The reasons some of the table's numbers have no interval (for the legend)."""
+    return sorted({iv.why for iv in t.attrs.get("intervals", {}).values() if not iv.available and iv.why})
+
+
+def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
+    """The table for CSV: each column with intervals followed by `<column>_lo` and `<column>_hi`."""
+    flat = pd.DataFrame(index=t.index)
+    for c in t.columns:
+        name = col_label(c)
+        flat[name] = [cell_text(t, r, c, v) if c == "rank" else v for r, v in t[c].items()]
+        ivs = [interval_of(t, r, c) for r in t.index]
+        if any(iv is not None for iv in ivs):
+            flat[f"{name}_lo"] = [iv.lo if iv is not None else None for iv in ivs]
+            flat[f"{name}_hi"] = [iv.hi if iv is not None else None for iv in ivs]
+    return flat
 
 
 def latex_escape(s) -> str:
@@ -186,7 +422,8 @@ def best_marks(t: pd.DataFrame) -> dict:
 
 
 def latex(t: pd.DataFrame) -> str:
-    """booktabs; per numeric column the best value bold, the second underlined."""
+    """booktabs; per numeric column the best value bold, the second
+    underlined; a number with an interval is followed by ± half its width."""
     cols = list(t.columns)
     marks = {k: {"best": "textbf", "second": "underline"}[v] for k, v in best_marks(t).items()}
     lines = [r"\begin{tabular}{l" + "r" * len(cols) + "}", r"\toprule",
@@ -194,8 +431,12 @@ def latex(t: pd.DataFrame) -> str:
     for idx, row in t.iterrows():
         cells = []
         for c, v in zip(cols, row.values, strict=True):
-            s = latex_escape(_fmt(v))
-            cells.append(f"\\{marks[(idx, c)]}{{{s}}}" if (idx, c) in marks else s)
+            s = latex_escape(cell_text(t, idx, c, v) if c == "rank" else _fmt(v))
+            s = f"\\{marks[(idx, c)]}{{{s}}}" if (idx, c) in marks else s
+            iv = interval_of(t, idx, c)
+            if iv is not None and _fmt(v) != "–":  # +- half the 95 % interval, or the no-interval mark
+                s += f"$\\pm${(iv.hi - iv.lo) / 2:.3f}" if iv.available else r"$^{\dagger}$"
+            cells.append(s)
         lines.append(latex_escape(col_label(idx)) + " & " + " & ".join(cells) + r" \\")
     return "\n".join(lines + [r"\bottomrule", r"\end{tabular}"]) + "\n"
 

@@ -282,7 +282,7 @@ def test_baseline_files_are_validated(tmp_path, base_cards):
         "missing.json": (None, "does not exist"),
         "bad.json": ("{", "cannot read baseline"),
         "other.json": (json.dumps({"format": "x"}), "is not an rbsfm baseline"),
-        "schema.json": (json.dumps({**good, "schema_version": 2}), "schema version 2"),
+        "schema.json": (json.dumps({**good, "schema_version": 3}), "schema version 3"),
         "entry.json": (json.dumps({**good, "entries": [{"key": "k"}]}), "entry 0 lacks"),
         "metric.json": (json.dumps({**good, "entries": [{**good["entries"][0], "metrics": {"zz": 1}}]}),
                         "unknown metric\\(s\\) zz"),

@@ -80,7 +80,7 @@ def edit_card(results, model, perturbation, level, **metrics):
 
 def test_baseline_is_versioned_data_with_one_entry_per_card(cards, tmp_path):
     b = save(cards, tmp_path / "b.json")
-    assert b["format"] == "rbsfm-baseline" and b["schema_version"] == 1
+    assert b["format"] == "rbsfm-baseline" and b["schema_version"] == 2
     assert len(b["entries"]) == len(R.iter_card_files(cards)) == 2 * (1 + 15 + 4 + 6)
     e = next(e for e in b["entries"] if e["model"] == "good" and e["perturbation"] == "fog")
     assert e["checkpoint_sha256"] == "abcdef0123" and e["protocol_version"] == "1" and e["n_images"] == 10

@@ -1,0 +1,122 @@
+"""`rbsfm compare --results DIR A B`: is A more robust than B, and by how much?
+
+For every perturbation both models were measured under on the same images
+(same dataset, split, perturbation, level, seed, and the same sample ids),
+the difference A - B of a metric with its paired 95 % interval (BCa over the
+images, both cards resampled together), and whether the interval resolves it
+(excludes 0); then each model's robustness drop (perturbed - clean) with its
+interval. A model is named as in the leaderboard: its name, or name@sha256
+prefix when the folder holds several checkpoints of it.
+"""
+from __future__ import annotations
+
+import json
+
+from ..cards import identity
+from ..errors import InputError
+from ..metrics.table import HIGHER, better, metric
+from ..results import load_cards_list
+from .evidence import Evidence
+from .intervals import RESAMPLES
+
+
+def _pick(cards: list[dict], name: str) -> list[dict]:
+    model, _, sha = name.partition("@")
+    mine = [c for c in cards if c["model"]["name"] == model and str(c["model"].get("checkpoint_sha256") or "")
+            .startswith(sha)]
+    if not mine:
+        known = sorted({c["model"]["name"] for c in cards})
+        raise InputError(f"no cards of model {name!r} in the results folder (models there: {', '.join(known)})")
+    shas = sorted({str(c["model"].get("checkpoint_sha256"))[:8] for c in mine})
+    if len(shas) > 1:
+        raise InputError(f"model {name!r} has cards of {len(shas)} checkpoints ({', '.join(shas)}): name one as "
+                         f"{model}@SHA")
+    return [c for c in mine if c["model"].get("weights") != "random"]
+
+
+def _where(c: dict) -> tuple:
+    i = identity(c)
+    return i["dataset"], i["split"], i["images"], i["perturbation"], i["level"], i["seed"]
+
+
+def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resamples: int = RESAMPLES) -> dict:
+    """{'rows': per shared perturbation the difference A - B, 'drops': per
+    model the perturbed - clean differences}, every number with its interval."""
+    cards = load_cards_list(results)
+    ca, cb = _pick(cards, a), _pick(cards, b)
+    ev = Evidence(ca + cb, resamples)
+    by_b = {_where(c): c for c in cb}
+    rows = []
+    def order(c):
+        d, s, images, name, level, seed = _where(c)
+        return d, s, images or "", c["perturbation"]["kind"] != "clean", name, level or 0.0, seed
+
+    for c in sorted(ca, key=order):
+        other = by_b.get(_where(c))
+        if other is None or c["metrics"].get(metric_name) is None or other["metrics"].get(metric_name) is None:
+            continue
+        d = ev.difference(c["key"], other["key"], metric_name)
+        rows.append({"dataset": c["dataset"]["name"], "split": c["dataset"]["split"],
+                     "perturbation": c["perturbation"]["name"], "level": c["perturbation"].get("level"),
+                     "n": c["n_images"], "a": c["metrics"][metric_name], "b": other["metrics"][metric_name],
+                     "difference": d})
+    drops = []
+    for name, mine in ((a, ca), (b, cb)):
+        clean = {(_where(c)[:3], _where(c)[5]): c for c in mine if c["perturbation"]["name"] == "clean"}
+        for c in mine:
+            base = clean.get((_where(c)[:3], _where(c)[5]))
+            if c["perturbation"]["kind"] == "clean" or base is None or c["metrics"].get(metric_name) is None:
+                continue
+            drops.append({"model": name, "perturbation": c["perturbation"]["name"],
+                          "level": c["perturbation"].get("level"),
+                          "drop": ev.difference(c["key"], base["key"], metric_name)})
+    if not rows:
+        raise InputError(f"{a} and {b} have no cards on the same images and perturbations in {results}")
+    return {"a": a, "b": b, "metric": metric_name, "rows": rows, "drops": drops}
+
+
+def _verdict(d, metric_name: str, a: str, b: str) -> str:
+    if not d.available:
+        return f"no interval ({d.why})"
+    if not d.excludes(0.0):
+        return "within noise"
+    lower_better = better(metric_name) != HIGHER
+    a_better = (d.estimate < 0) == lower_better
+    return f"{a if a_better else b} better"
+
+
+def render(result: dict, fmt: str = "text") -> str:
+    a, b, m = result["a"], result["b"], result["metric"]
+    if fmt == "json":
+        return json.dumps({**result, "rows": [{**r, "difference": r["difference"].as_dict()} for r in result["rows"]],
+                           "drops": [{**r, "drop": r["drop"].as_dict()} for r in result["drops"]]}, indent=1)
+    label = metric(m).describe() if metric(m) else m
+    head = ["data / split", "perturbation", "images", a, b, f"{a} - {b}", "95 % interval", "verdict"]
+    body = []
+    for r in result["rows"]:
+        d = r["difference"]
+        lvl = "" if r["level"] is None else f"@{r['level']:g}"
+        body.append([f"{r['dataset']}/{r['split']}", r["perturbation"] + lvl, str(r["n"]), f"{r['a']:.4f}",
+                     f"{r['b']:.4f}", f"{d.estimate:+.4f}",
+                     f"[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-", _verdict(d, m, a, b)])
+    resolved = sum(r["difference"].excludes(0.0) for r in result["rows"])
+    summary = (f"{label}: {a} vs {b} on {len(body)} perturbation(s); {resolved} resolved (the paired 95 % interval "
+               f"of the difference excludes 0), {len(body) - resolved} within noise or without an interval")
+    drop_head = ["model", "perturbation", "drop (perturbed - clean)", "95 % interval"]
+    drop_body = [[r["model"], r["perturbation"] + ("" if r["level"] is None else f"@{r['level']:g}"),
+                  f"{r['drop'].estimate:+.4f}",
+                  f"[{r['drop'].lo:+.4f}, {r['drop'].hi:+.4f}]" if r["drop"].available else "-"]
+                 for r in result["drops"]]
+    if fmt == "md":
+        def md(h, rows):
+            return "\n".join(["| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
+                             + ["| " + " | ".join(x.replace("|", "\\|") for x in row) + " |" for row in rows])
+        return f"{md(head, body)}\n\n{md(drop_head, drop_body)}\n\n**rbsfm compare**: {summary}"
+    if fmt != "text":
+        raise InputError(f"--format: expected text, md or json, got {fmt!r}")
+
+    def text(h, rows):
+        widths = [max(len(str(x)) for x in col) for col in zip(h, *rows, strict=True)]
+        return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [h, *rows])
+
+    return f"{text(head, body)}\n\n{text(drop_head, drop_body) if drop_body else ''}\nrbsfm compare: {summary}"
