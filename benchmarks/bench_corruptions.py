@@ -6,6 +6,10 @@ fidelity tests use, and prints per-corruption median times and the ratio of
 the suite totals. Needs `pip install --no-deps imagecorruptions==1.1.2`.
 
     python benchmarks/bench_corruptions.py [--repeats 5] [--size 640x192]
+
+Then RoboDepth's three extras and the depth-aware corruptions (on a
+ground-plane-plus-sky depth map: 3 m at the bottom row to 80 m at the
+horizon), per image on one core, severity 5; target <= 20 ms each.
 """
 from __future__ import annotations
 
@@ -27,7 +31,7 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import reference_imagecorruptions as reference  # noqa: E402
 
-from corruptions import NAMES, corrupt  # noqa: E402
+from corruptions import DEPTH_NAMES, EXTRA_NAMES, NAMES, corrupt, corrupt_depth_aware  # noqa: E402
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -72,6 +76,22 @@ def main() -> None:
     for name, ref, ours in rows:
         print(f"{name:<20} {ref:>20.1f} {ours:>10.1f} {ref / ours:>8.1f}x")
     print(f"{'total (15)':<20} {ref_total:>20.1f} {ours_total:>10.1f} {ref_total / ours_total:>8.1f}x")
+    print(f"{'mean (15)':<20} {ref_total / 15:>20.1f} {ours_total / 15:>10.1f}")
+    rows_h = np.linspace(0.0, 1.0, h)[:, None]
+    depth = np.broadcast_to(np.where(rows_h < 0.4, 80.0, 3.0 + 77.0 * ((1.0 - rows_h) / 0.6) ** 2), (h, w)).copy()
+    print(f"\nRoboDepth's extras and the depth-aware corruptions, {w}x{h}, one core (target <= 20 ms)")
+    print(f"{'corruption':<24} {'sev 1 ms':>9} {'sev 5 ms':>9}")
+    for name in (*EXTRA_NAMES, *DEPTH_NAMES):
+        seeds = iter(range(10**6))
+
+        def run(s, name=name, seeds=seeds):
+            if name in DEPTH_NAMES:
+                return corrupt_depth_aware(image, depth, name, s, next(seeds))
+            return corrupt(image, name, s, next(seeds))
+        run(5)
+        t1, t5 = median_ms(lambda: run(1), args.repeats), median_ms(lambda: run(5), args.repeats)
+        flag = "" if max(t1, t5) <= 20 else "  (over target)"
+        print(f"{name:<24} {t1:>9.1f} {t5:>9.1f}{flag}")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,11 @@ def _init_worker() -> None:
 
 
 def _work(args):
-    image, name, severity, seed_or_rng = args
+    image, name, severity, seed_or_rng, depth = args
+    if depth is not None:
+        from .depth_aware import corrupt_depth_aware
+
+        return corrupt_depth_aware(image, depth, name, severity, seed_or_rng)
     return corrupt(image, name, severity, seed_or_rng)
 
 
@@ -44,15 +48,25 @@ def corrupt_batch(
     seed: int = 0,
     rngs: Sequence | None = None,
     workers: int = 0,
+    depths: Sequence[np.ndarray] | None = None,
 ) -> list[np.ndarray] | np.ndarray:
     """Corrupt every image with ``name`` at ``severity``.
 
     rngs: one Generator / int seed per image; default: ``image_rng(seed, i)``.
     workers: 0 runs in this process; N > 0 uses N processes (spawned, so it is
     safe after torch or OpenMP have started threads).
+    depths: one dense HxW depth map in metres per image, for the depth-aware
+    corruptions (corruptions.depth_aware.DEPTH_NAMES); required for them only.
     Returns a list, or an NxHxWx3 array when given one.
     """
-    check_name(name)
+    from .depth_aware import DEPTH_NAMES
+
+    if name in DEPTH_NAMES:
+        if depths is None:
+            raise ValueError(f"depths: {name!r} needs one depth map (HxW metres) per image")
+    else:
+        check_name(name)
+        depths = None
     check_severity(severity)
     stacked = isinstance(images, np.ndarray)
     items = list(images)
@@ -60,7 +74,10 @@ def corrupt_batch(
         rngs = [image_rng(seed, i) for i in range(len(items))]
     elif len(rngs) != len(items):
         raise ValueError(f"rngs: got {len(rngs)} generators for {len(items)} images")
-    jobs = [(img, name, severity, r) for img, r in zip(items, rngs, strict=True)]
+    if depths is not None and len(depths) != len(items):
+        raise ValueError(f"depths: got {len(depths)} depth maps for {len(items)} images")
+    dmaps = list(depths) if depths is not None else [None] * len(items)
+    jobs = [(img, name, severity, r, d) for img, r, d in zip(items, rngs, dmaps, strict=True)]
     if workers and workers > 0 and len(items) > 1:
         n = min(int(workers), len(items), os.cpu_count() or 1)
         ctx = mp.get_context("spawn")

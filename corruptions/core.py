@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from . import blur, digital, noise, weather
+from . import blur, digital, noise, robodepth, weather
 from ._rng import RngLike, as_rng
 
 #: imagecorruptions' canonical order
@@ -19,11 +19,19 @@ NAMES: tuple[str, ...] = (
 GROUPS: dict[str, tuple[str, ...]] = {
     "noise": NAMES[0:3], "blur": NAMES[3:7], "weather": NAMES[7:11], "digital": NAMES[11:15],
 }
+#: RoboDepth's three beyond the 15 (robodepth.py)
+EXTRA_NAMES: tuple[str, ...] = ("dark", "color_quant", "iso_noise")
+#: KITTI-C's 18, in RoboDepth's leaderboard order (weather & lighting, sensor & movement, data & processing)
+KITTI_C_NAMES: tuple[str, ...] = (
+    "brightness", "dark", "fog", "frost", "snow", "contrast",
+    "defocus_blur", "glass_blur", "motion_blur", "zoom_blur", "elastic_transform", "color_quant",
+    "gaussian_noise", "impulse_noise", "shot_noise", "iso_noise", "pixelate", "jpeg_compression",
+)
 SEVERITIES = (1, 2, 3, 4, 5)
 #: corruptions whose output depends on `rng`
 RANDOM = frozenset({
     "gaussian_noise", "shot_noise", "impulse_noise", "glass_blur", "motion_blur",
-    "snow", "frost", "fog", "elastic_transform",
+    "snow", "frost", "fog", "elastic_transform", "dark", "iso_noise",
 })
 MIN_SIZE = 32  # imagecorruptions' minimum height and width
 
@@ -43,15 +51,23 @@ _FUNCS: dict[str, Callable] = {
     "elastic_transform": digital.elastic_transform,
     "pixelate": digital.pixelate,
     "jpeg_compression": digital.jpeg_compression,
+    "dark": robodepth.dark,
+    "color_quant": robodepth.color_quant,
+    "iso_noise": robodepth.iso_noise,
 }
-assert tuple(_FUNCS) == NAMES
+assert tuple(_FUNCS) == NAMES + EXTRA_NAMES and sorted(KITTI_C_NAMES) == sorted(_FUNCS)
 
 
 def check_name(name) -> str:
     if name not in _FUNCS:
-        close = difflib.get_close_matches(str(name), NAMES, n=1)
+        from .depth_aware import DEPTH_NAMES
+
+        if name in DEPTH_NAMES:
+            raise ValueError(f"name: {name!r} needs the image's depth: corruptions.depth_aware.corrupt_depth_aware")
+        allowed = NAMES + EXTRA_NAMES
+        close = difflib.get_close_matches(str(name), allowed, n=1)
         hint = f" Did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"name: unknown corruption {name!r}.{hint} Allowed: {', '.join(NAMES)}")
+        raise ValueError(f"name: unknown corruption {name!r}.{hint} Allowed: {', '.join(allowed)}")
     return name
 
 
@@ -80,7 +96,8 @@ def check_image(image) -> np.ndarray:
 def corrupt(image: np.ndarray, name: str, severity: int = 5, rng: RngLike = None) -> np.ndarray:
     """Corrupt a uint8 HxWx3 RGB image; returns uint8 of the same shape.
 
-    Same algorithms and parameters as imagecorruptions 1.1.2. Every random
+    The 15: same algorithms and parameters as imagecorruptions 1.1.2; the
+    extras (EXTRA_NAMES): RoboDepth's definitions. Every random
     draw comes from ``rng`` (a numpy Generator or an int seed; None means seed
     0), so the same seed gives byte-identical output. Float results are
     truncated to uint8 like the reference's final ``np.uint8(...)``.

@@ -40,7 +40,15 @@ def zoom_factors(severity: int) -> np.ndarray:
     return np.arange(start, stop, step)  # the same float arange as the reference
 
 
-def params_hash() -> str:
-    """Short hash of the whole table, recorded with results."""
-    blob = json.dumps(PARAMS, sort_keys=True).encode()
+def params_hash(name: str | None = None) -> str:
+    """Short hash of the severity table a corruption reads, recorded with
+    results: the 15's (PARAMS; also for name None), RoboDepth's extras' or
+    the depth-aware ones' (with the fog normaliser)."""
+    from .depth_aware import DEPTH_NAMES, params_hash_3d
+    from .robodepth import ROBODEPTH_PARAMS
+
+    if name in DEPTH_NAMES:
+        return params_hash_3d()
+    table = ROBODEPTH_PARAMS if name in ROBODEPTH_PARAMS else PARAMS
+    blob = json.dumps(table, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]

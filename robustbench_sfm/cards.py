@@ -114,6 +114,11 @@ IDENTITY: dict[str, Callable[[dict], Any]] = {
     "images": lambda c: c["dataset"].get("images"),
     "perturbation": lambda c: c["perturbation"]["name"],
     "level": lambda c: c["perturbation"].get("level"),
+    # depth-aware corruptions: where their depth came from ('gt/nearest-fill-v1', 'model:NAME@SHA/...');
+    # None for every other card
+    "corruption_depth": lambda c: (c["perturbation"].get("params") or {}).get("depth"),
+    # corrupted targets read from a stored tree (--corrupted-from: 'tree:<manifest sha>'); None: drawn here
+    "corrupted_from": lambda c: (c["perturbation"].get("params") or {}).get("stored"),
     "protocol_version": lambda c: c["protocol"]["version"],
     "seed": lambda c: c["seed"],
 }
@@ -134,9 +139,11 @@ def identity(card: dict) -> dict:
 
 
 def job_key(*, model: str, checkpoint_sha256: str | None, dataset: str, split: str, perturbation: str, level: Any,
-            protocol_version: str, seed: int, images: str | None = None) -> str:
+            protocol_version: str, seed: int, images: str | None = None, corruption_depth: str | None = None,
+            corrupted_from: str | None = None) -> str:
     """Stable hex key of a job: same question, same key, on any machine.
-    ``images`` enters only when set, so whole-split cards keep their keys."""
+    ``images``, ``corruption_depth`` and ``corrupted_from`` enter only when
+    set, so the cards that have none of them keep their keys."""
     payload = {
         "model": model, "checkpoint_sha256": checkpoint_sha256, "dataset": dataset, "split": split,
         "perturbation": perturbation, "level": None if level is None else float(level),
@@ -144,6 +151,10 @@ def job_key(*, model: str, checkpoint_sha256: str | None, dataset: str, split: s
     }
     if images is not None:
         payload["images"] = str(images)
+    if corruption_depth is not None:
+        payload["corruption_depth"] = str(corruption_depth)
+    if corrupted_from is not None:
+        payload["corrupted_from"] = str(corrupted_from)
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 

@@ -99,7 +99,11 @@ def _add_export(sub) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N samples")
     p.add_argument("--out", required=True, help="export folder (<corruption>/<severity>/<sample>.png + manifest.json)")
     p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (default 1-5)")
-    p.add_argument("--corruptions", default=None, help="comma-separated names (default: all 15)")
+    p.add_argument("--corruptions", default=None, help="comma-separated names (default: all 15; with --suite kitti-c "
+                                                       "RoboDepth's 18)")
+    p.add_argument("--suite", default=None, choices=["kitti-c"],
+                   help="kitti-c: RoboDepth's 18 corruptions in its KITTI-C layout "
+                        "(kitti_data/<date>/<drive>/image_02/data/<frame>.png for KITTI samples)")
     p.add_argument("--size", default=None, help="HxW the images are resized to before corrupting "
                                                 "(default 192x640; synthetic: 96x320, the demo models' size)")
     p.add_argument("--seed", type=int, default=0)
@@ -116,7 +120,8 @@ def _cmd_export(args) -> int:
     size = parse_size(args.size) if args.size else ((96, 320) if kind == "synthetic" else (192, 640))
     res = export_corrupted(args.data, args.out, split=args.split, limit=args.limit, severities=args.severities,
                            size=size, seed=args.seed, workers=args.workers,
-                           names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet)
+                           names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet,
+                           layout="kitti-c" if args.suite == "kitti-c" else "rbsfm")
     print(f"exported {res['written']} images ({res['skipped']} already there) of {res['n_images']} samples to "
           f"{args.out}/ (manifest {res['manifest']})")
     return EXIT_OK

@@ -52,6 +52,13 @@ class RunOptions:
                              sweep_type=(str, int, float))
     limit: int | None = option(None, "evaluate only the first N samples", type=int, metavar="N")
     seed: int = option(0, "seeds every random draw (with the sample id)", type=int, sweep=None)  # `seeds` list
+    corruption_depth: str = option("gt", "where the depth-aware corruptions (suite corruptions-3d) get depth: gt "
+                                   "(the split's GT, holes filled by nearest-fill-v1) or MODEL[:CHECKPOINT] (a fixed "
+                                   "reference model's prediction, median-scaled to GT; never the model under test)",
+                                   metavar="SOURCE")
+    corrupted_from: str | None = option(None, "score corrupted targets stored in DIR (an `rbsfm export-corrupted` "
+                                        "tree or RoboDepth's KITTI-C: <corruption>/<severity>/...) instead of "
+                                        "drawing them", metavar="DIR")
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))
     batch_size: int = option(4, "images per forward pass", type=int)

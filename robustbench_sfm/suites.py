@@ -9,7 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from corruptions import DEPTH_NAMES, KITTI_C_NAMES
 from corruptions import NAMES as CORRUPTION_NAMES
+from corruptions.depth_aware import COUNTERPART
 
 from .errors import unknown_name
 
@@ -70,6 +72,17 @@ def _corruptions(*severities: int) -> tuple[Perturbation, ...]:
     return tuple(Perturbation("corruption", n, float(s)) for n in CORRUPTION_NAMES for s in (severities or (5,)))
 
 
+def _kitti_c() -> tuple[Perturbation, ...]:
+    """RoboDepth's 18 (KITTI-C order) at all five severities."""
+    return tuple(Perturbation("corruption", n, float(s)) for n in KITTI_C_NAMES for s in range(1, 6))
+
+
+def _corruptions_3d() -> tuple[Perturbation, ...]:
+    """Each depth-aware corruption after its 2D counterpart, severity 5."""
+    names = list(dict.fromkeys(n for d in DEPTH_NAMES for n in (COUNTERPART[d], d)))
+    return tuple(Perturbation("corruption", n, 5.0) for n in names)
+
+
 def _pgd(name: str = "pgd", params: dict = PGD_PARAMS) -> tuple[Perturbation, ...]:
     return tuple(Perturbation("attack", name, e, params) for e in PGD_EPSILONS)
 
@@ -88,6 +101,11 @@ SUITES: dict[str, Suite] = {
         Suite("corruptions-full", "1", "clean + the 15 corruptions at severities 1-5 (RoboDepth's KITTI-C sweep)",
               (CLEAN, *_corruptions(1, 2, 3, 4, 5))),
         # v2: the loss compares clean frames; effect checks on every attack card
+        Suite("kitti-c", "1", "clean + RoboDepth's 18 KITTI-C corruptions (the 15, dark, color_quant, iso_noise) at "
+              "severities 1-5; DEE, mCE and mRR against RoboDepth's published Monodepth2-R18", (CLEAN, *_kitti_c())),
+        Suite("corruptions-3d", "1", "clean + depth-aware fog_3d, near/far focus, layered xy/z motion blur (from the "
+              "scene's depth, --corruption-depth), each beside its 2D counterpart, severity 5",
+              (CLEAN, *_corruptions_3d())),
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),
         Suite("pgd-gt", "1", "clean + label-based worst-case L-inf PGD on the scale-invariant log error "
@@ -152,12 +170,15 @@ def with_levels(suite: Suite, severities: str | None = None, eps: str | None = N
     return Suite(suite.name, suite.version, suite.description, tuple(out))
 
 
+ALL_CORRUPTIONS = frozenset(KITTI_C_NAMES) | frozenset(DEPTH_NAMES)
+
+
 def perturbation_kind(name: str) -> str:
     """clean | corruption | attack | efficiency, from a perturbation's name
     (for records that carry only the name, such as older baselines)."""
     if name in ("clean", "efficiency"):
         return name
-    return "corruption" if name in CORRUPTION_NAMES else "attack"
+    return "corruption" if name in ALL_CORRUPTIONS else "attack"
 
 
 def get_suite(name: str) -> Suite:

@@ -20,8 +20,9 @@ from skimage import data
 
 from corruptions import NAMES, RANDOM, corrupt
 
+IC_RANDOM = RANDOM & set(NAMES)  # the 15's random ones (RoboDepth's extras are not imagecorruptions')
 DETERMINISTIC = [n for n in NAMES if n not in RANDOM]
-GLOBAL_RNG = sorted(RANDOM - {"impulse_noise"})
+GLOBAL_RNG = sorted(IC_RANDOM - {"impulse_noise"})
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +140,7 @@ def test_impulse_noise_statistics_match_untouched_reference(ic):
 
 
 # ---------------------------------------------------------------- the Generator path
-@pytest.mark.parametrize("name", sorted(RANDOM))
+@pytest.mark.parametrize("name", sorted(IC_RANDOM))
 def test_generator_draws_give_reference_statistics(ic, name):
     """Production runs use numpy Generators, whose streams differ from the
     global RandomState, so outputs can only agree in distribution: the mean

@@ -25,6 +25,7 @@ from tqdm import tqdm
 import corruptions
 
 from ..cards import library_versions
+from ..data.stored import LAYOUTS, sample_path, stored_file
 from ..errors import InputError
 from ..files import atomic_path
 from ..suites import Perturbation, parse_levels
@@ -42,36 +43,33 @@ def parse_size(spec: str) -> tuple[int, int]:
     return h, w
 
 
-def sample_path(sample_id: str) -> str:
-    rel = sample_id.split("/", 1)[-1]
-    if ".." in rel.split("/"):
-        raise InputError(f"sample id {sample_id!r} cannot be a path")
-    return rel + ".png"
-
-
 def export_corrupted(data: str, out: str, *, split: str | None = None, limit: int | None = None,
                      severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, workers: int = 0,
-                     names: list[str] | None = None, progress: bool = True) -> dict:
+                     names: list[str] | None = None, progress: bool = True, layout: str = "rbsfm") -> dict:
     from ..data.spec import default_split, open_dataset, parse_spec
     from ..measure.inputs import corrupt_images, load_batch
 
     kind, _ = parse_spec(data)
     split = split or default_split(data)
     levels = [int(v) for v in parse_levels(severities, "severities")]
-    names = list(names or corruptions.NAMES)
-    unknown = [n for n in names if n not in corruptions.NAMES]
+    if layout not in LAYOUTS:
+        raise InputError(f"layout: expected one of {', '.join(LAYOUTS)}, got {layout!r}")
+    names = list(names or (corruptions.KITTI_C_NAMES if layout == "kitti-c" else corruptions.NAMES))
+    unknown = [n for n in names if n not in corruptions.KITTI_C_NAMES]
     if unknown:
         from ..errors import unknown_name
 
-        raise unknown_name("corruption", unknown[0], corruptions.NAMES)
+        raise unknown_name("corruption", unknown[0], corruptions.KITTI_C_NAMES)
     root = Path(out)
     manifest = {"format": FORMAT, "version": VERSION, "data": data, "split": split, "size": list(size),
                 "seed": int(seed), "corruptions_params_hash": corruptions.params_hash(),
-                "resize": "PIL LANCZOS to size, before corrupting", "layout": "<corruption>/<severity>/<sample path>.png"}
+                "resize": "PIL LANCZOS to size, before corrupting", "layout": layout,
+                "paths": "<corruption>/<severity>/<sample path>.png"}
     mpath = root / "manifest.json"
     if mpath.exists():
         old = json.loads(mpath.read_text())
-        clash = [k for k in ("format", "data", "split", "size", "seed", "corruptions_params_hash") if old.get(k) != manifest[k]]
+        clash = [k for k in ("format", "data", "split", "size", "seed", "corruptions_params_hash", "layout")
+                 if old.get(k, "rbsfm" if k == "layout" else None) != manifest[k]]
         if clash:
             raise InputError(f"{root} holds another export ({', '.join(f'{k}: {old.get(k)!r}' for k in clash)}); "
                              "use an empty folder")
@@ -90,7 +88,7 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
         batches = None  # loaded lazily: a finished chunk costs only the existence checks
         for name in names:
             for level in levels:
-                targets = [root / name / str(level) / sample_path(i) for i in ids]
+                targets = [root / name / str(level) / sample_path(i, layout) for i in ids]
                 if all(t.exists() for t in targets):
                     skipped += len(targets)
                     bar.update(len(targets))
@@ -102,9 +100,33 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
                     imgs = corrupt_images(b, p, seed, workers)
                     for s, img in zip(b.samples, imgs, strict=True):
                         arr = (img.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-                        with atomic_path(root / name / str(level) / sample_path(s.id)) as tmp:
+                        with atomic_path(root / name / str(level) / sample_path(s.id, layout)) as tmp:
                             Image.fromarray(arr).save(tmp, format="PNG")
                         written += 1
                         bar.update(1)
     bar.close()
     return {"written": written, "skipped": skipped, "manifest": str(mpath), "n_images": n}
+
+
+# ----------------------------------------------------------------- reading a stored tree
+def stored_params(root: str, names_levels: list[tuple[str, float]], first_id: str) -> dict:
+    """The perturbation params of cards whose corrupted targets are read from
+    ``root`` (an export or RoboDepth's KITTI-C tree), checked before any
+    compute: every <corruption>/<severity>/ folder and the first sample's file
+    must exist. The tree is named on the card by its manifest's digest (or,
+    without one, its folder name)."""
+    import hashlib
+
+    base = Path(root)
+    if not base.is_dir():
+        raise InputError(f"--corrupted-from {root}: no such folder")
+    for name, level in names_levels:
+        folder = base / name / f"{level:g}"
+        if not folder.is_dir():
+            raise InputError(f"--corrupted-from {root}: no folder {name}/{level:g}/ for {name}@{level:g}")
+        if stored_file(base, name, level, first_id) is None:
+            raise InputError(f"--corrupted-from {root}: {name}/{level:g}/ has no image of sample {first_id} "
+                             f"(looked for {sample_path(first_id, 'kitti-c')} and {sample_path(first_id)})")
+    manifest = base / "manifest.json"
+    tag = hashlib.sha256(manifest.read_bytes()).hexdigest()[:12] if manifest.is_file() else base.name
+    return {"stored": f"tree:{tag}", "stored_root": str(base.resolve())}

@@ -263,6 +263,38 @@ def run_suite(run: RunOptions) -> Suite:
     return with_levels(suite, run.severities, run.eps)
 
 
+def with_depth_source(suite: Suite, spec: str, ctx: Context) -> Suite:
+    """The suite with its depth-aware corruptions naming their depth source
+    (checked here, before any compute: a split without depth, or the model
+    under test as its own source, is an input error)."""
+    import corruptions
+
+    if not any(p.name in corruptions.DEPTH_NAMES for p in suite.perturbations):
+        return suite
+    from ..measure.scene_depth import resolve_source
+
+    params = resolve_source(spec, ctx.model_card, ctx.dataset, ctx.indices[0])
+    return replace(suite, perturbations=tuple(
+        replace(p, params={**p.params, **params}) if p.name in corruptions.DEPTH_NAMES else p
+        for p in suite.perturbations))
+
+
+def with_stored_corruptions(suite: Suite, root: str | None, ctx: Context) -> Suite:
+    """The suite with its (2D) corruptions read from a stored tree (checked here, before any compute)."""
+    import corruptions
+
+    if root is None:
+        return suite
+    from .export import stored_params
+
+    wanted = [p for p in suite.perturbations if p.kind == "corruption" and p.name not in corruptions.DEPTH_NAMES]
+    if not wanted:
+        raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
+    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], ctx.dataset[ctx.indices[0]].id)
+    return replace(suite, perturbations=tuple(replace(p, params={**p.params, **params}) if p in wanted else p
+                                              for p in suite.perturbations))
+
+
 def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True,
          store: ResultsStore | None = None, plan_device: str | None = None) -> Plan:
     """The jobs of a run. Resolves the weights here (trains a missing demo
@@ -279,6 +311,8 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
     # the jobs carry the resolved weights: a real path, and where it came from
     setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights)
+    suite = with_depth_source(suite, run.corruption_depth, ctx)
+    suite = with_stored_corruptions(suite, run.corrupted_from, ctx)
     suite_card = (suite.name, suite.version)
     store = store or ResultsStore(setup.results)
     jobs, stubs, done = [], [], set()

@@ -1,7 +1,9 @@
 """A card's inputs: samples at the model's input size, corrupted images, attack noise.
 
 Samples are resized to the model's input size before corrupting, as
-RoboDepth does (`load_batch`). Every corruption draw uses a generator
+RoboDepth does (`load_batch`; KITTI-C's 640x192 for a 640x192 model). The
+depth-aware corruptions read each target's depth from the card's source
+(scene_depth.py). Every corruption draw uses a generator
 derived from (seed, sample id, corruption, severity) (`sample_rng`), so
 results do not depend on order, batching, worker count or which cards share
 a pass.
@@ -53,14 +55,43 @@ def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, o
     target's id and the offset (ids of neighbours are not known to every
     dataset; trajectories use each frame as a target, so there every frame
     is drawn from its own id). ``workers``: processes (corruptions.corrupt_batch)."""
+    if offset == 0 and "stored_root" in p.params:
+        return stored_images(batch, p)
     if offset:
         imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
         rngs = [sample_rng(seed, f"{s.id}@{offset:+d}", p) for s in batch.samples]
     else:
         imgs = [s.image_uint8() for s in batch.samples]
         rngs = [sample_rng(seed, s.id, p) for s in batch.samples]
-    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers)
+    depths = None
+    if p.name in corruptions.DEPTH_NAMES:  # a neighbour is corrupted with its target's depth (frames are close)
+        from .scene_depth import depth_maps
+
+        depths = depth_maps(batch, p.params)
+    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers, depths=depths)
     return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
+
+
+def stored_images(batch: Batch, p: Perturbation) -> torch.Tensor:
+    """The batch's corrupted targets read from a stored tree (--corrupted-from),
+    resized to the batch's size with LANCZOS where they differ (as RoboDepth's
+    evaluation resizes KITTI-C's 640x192 images to a model's size)."""
+    from pathlib import Path
+
+    from ..data.images import read_rgb
+    from ..data.sample import resize_image, to_tensor_image
+    from ..data.stored import stored_file
+    from ..errors import InputError
+
+    out = []
+    size = tuple(batch.images.shape[-2:])
+    for s in batch.samples:
+        path = stored_file(Path(p.params["stored_root"]), p.name, float(p.level), s.id)
+        if path is None:
+            raise InputError(f"--corrupted-from {p.params['stored_root']}: no image of sample {s.id} under "
+                             f"{p.name}/{p.level:g}/")
+        out.append(resize_image(to_tensor_image(read_rgb(path)), size))
+    return torch.stack(out)
 
 
 def k_source_offset(batch: Batch) -> int:

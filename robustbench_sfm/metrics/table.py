@@ -60,6 +60,10 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("t_err_natural", "t_err natural", "%", LOWER, "rel", 0.05, True),
     Metric("mrr_15", "mRR-15", "%", HIGHER, "abs", 0.5, True),
     Metric("mce_15", "mCE-15", "%", LOWER, "abs", 0.5, True),
+    # RoboDepth's KITTI-C scores (18 corruptions, against its published Monodepth2-R18; reporting/robodepth.py)
+    Metric("dee2", "DEE2", "", LOWER, "abs", 0.005, True),
+    Metric("robodepth_mce", "mCE (RoboDepth)", "%", LOWER, "abs", 0.5, True),
+    Metric("robodepth_mrr", "mRR (RoboDepth)", "%", HIGHER, "abs", 0.5, True),
     # efficiency (machine-dependent: shown, never gated)
     *(Metric(f"fps_{net}_b{b}", f"fps {net} (batch {b})", "fps", HIGHER) for net in ("depth", "pose") for b in (1, 8)),
     *(Metric(f"j_per_frame_{net}", f"J/frame {net}", "J", LOWER) for net in ("depth", "pose")),

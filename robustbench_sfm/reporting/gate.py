@@ -236,7 +236,7 @@ def read_baseline(path: str | os.PathLike) -> dict:
         raise InputError(f"baseline {path} has schema version {data.get('schema_version')!r}; this rbsfm reads "
                          f"versions {', '.join(map(str, BASELINE_READS))} (re-save it with --save-baseline)")
     for i, e in enumerate(data.get("entries", [])):
-        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k != "images"]
+        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k not in ("images", "corruption_depth", "corrupted_from")]
         if missing or not isinstance(e.get("metrics"), dict):
             raise InputError(f"baseline {path}: entry {i} lacks {', '.join(missing) or 'a metrics object'}")
         unknown = [m for m in e["metrics"] if m not in METRICS]

@@ -37,6 +37,13 @@ TABLE_NOTES = {
     "leaderboard": "Rank: the band of ranks over the paired bootstrap (models whose difference is within noise "
                    "share it); sorted by the estimate.",
     "drop": "Robustness drop: RMSE under each corruption minus clean RMSE, paired over the same images.",
+    "corruptions_3d": "Depth-aware corruptions (from the scene's depth, its source on each card) beside their 2D "
+                      "counterparts, RMSE at severity 5.",
+    "kitti_c": "RoboDepth's KITTI-C scores, computed as RoboDepth does: DEE2 = (abs rel - a1 + 1) / 2 averaged over "
+               "severities 1-5; mCE / mRR / RmCE in % against RoboDepth's published MonoDepth2-R18 mono values (no "
+               "baseline run). Distinct from mCE-15 / mRR-15 above.",
+    "kitti_c_published": "Reported by RoboDepth (its README, docs/PROTOCOLS.md §11.9; the baseline's DEE2 from its "
+                         "code, §9.2), not reproduced here, never ranked with the rows above: no interval.",
 }
 
 
@@ -102,9 +109,11 @@ def _preview_figures(cards: list[dict], results: Path, out: Path, safe: str, tit
     for c in cards:
         if c.get("preview") and c.get("_path"):
             by_model.setdefault((c["model"]["name"], c["model"].get("checkpoint_sha256")), []).append(c)
-    wanted = ("clean", "gaussian_noise", "fog", "snow", "pgd", "pgd_gt", "flip_h")
+    # fog beside fog_3d: the depth-aware corruption next to its 2D counterpart
+    wanted = ("clean", "fog", "fog_3d", "gaussian_noise", "snow", "pgd", "pgd_gt", "flip_h")
     for (model, sha), group in sorted(by_model.items(), key=lambda kv: str(kv[0])):
-        group = sorted(group, key=lambda c: (c["perturbation"]["name"] not in wanted, c["perturbation"]["name"],
+        group = sorted(group, key=lambda c: (wanted.index(c["perturbation"]["name"]) if c["perturbation"]["name"]
+                                             in wanted else len(wanted), c["perturbation"]["name"],
                                              -(c["perturbation"].get("level") or 0)))
         rows, tracks, gt = [], {}, None
         seen = set()

@@ -102,7 +102,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     df = most_images(df)
     out: dict[str, pd.DataFrame] = {}
     clean, clean_cells = _column_of(df, "clean", metric)
-    corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0)]
+    corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0) & df["perturbation"].isin(CORRUPTIONS)]
     if len(corr) and metric in corr:
         t = card_table(corr, "row", "perturbation", metric)
         if not t.empty:
@@ -160,6 +160,13 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
         out["pose"] = t
     if "corruptions" in out:
         out["drop"] = robustness_drop(out["corruptions"])
+    t3 = corruptions_3d_table(df, metric, clean, clean_cells)
+    if not t3.empty:
+        out["corruptions_3d"] = t3
+    kc = kitti_c_table(df)
+    if not kc.empty:
+        out["kitti_c"] = kc
+        out["kitti_c_published"] = kitti_c_published()
     out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model)
     board = out["leaderboard"]
     cols = [c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15") if c in board]
@@ -173,6 +180,79 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
 
 def _minus(a, b):
     return a - b
+
+
+def _dee2_of(*means):
+    """DEE2 from (abs_rel, a1) means of its severities, interleaved."""
+    n = len(means) // 2
+    return (sum(means[0::2]) / n - sum(means[1::2]) / n + 1.0) / 2.0
+
+
+def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
+    """RoboDepth's leaderboard form: model, mCE, mRR, clean DEE2, the 18 DEE2
+    (severity-averaged), from runs that have KITTI-C's extra corruptions at
+    all five severities; CE / RR against RoboDepth's published Monodepth2-R18."""
+    from corruptions import EXTRA_NAMES, KITTI_C_NAMES
+
+    from .robodepth import interval_functions, kitti_c
+
+    rows, cells = {}, {}
+    fns = interval_functions()
+    for r, part in df.groupby("row"):
+        if not part["perturbation"].isin(EXTRA_NAMES).any():
+            continue
+        k = kitti_c(part)
+        row = {"mCE (RoboDepth)": k.mce, "mRR (RoboDepth)": k.mrr, "RmCE": k.rmce, "clean": k.clean}
+        row.update({c: k.dee2.get(c) for c in KITTI_C_NAMES})
+        rows[r] = row
+        if k.clean is not None:
+            cells[(r, "clean")] = Cell(tuple(k.sources[:2]), _dee2_of)
+        at = 2
+        for c in KITTI_C_NAMES:
+            if c in k.dee2:
+                cells[(r, c)] = Cell(tuple(k.sources[at : at + 10]), _dee2_of)
+                at += 10
+        if k.complete:
+            cells[(r, "mCE (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mce"])
+            cells[(r, "mRR (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mrr"])
+    if not rows:
+        return pd.DataFrame()
+    t = pd.DataFrame.from_dict(rows, orient="index").astype(float)
+    t = t.sort_values("mCE (RoboDepth)", na_position="last")
+    t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
+                                              "RmCE": "robodepth_mce"}, "cells": cells}
+    return t
+
+
+def kitti_c_published() -> pd.DataFrame:
+    """RoboDepth's own rows (docs/PROTOCOLS.md §11.9, §9.2): reported, not reproduced; never ranked with ours."""
+    from .report import load_published
+
+    rows = {r["model"]: {"mCE (RoboDepth)": r["mce"], "mRR (RoboDepth)": r["mrr"], **r.get("dee2", {})}
+            for r in load_published().get("robodepth_kitti_c", [])}
+    t = pd.DataFrame.from_dict(rows, orient="index")
+    t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr"},
+               "published": True, "cells": {}}
+    return t
+
+
+def corruptions_3d_table(df: pd.DataFrame, metric: str, clean: pd.Series, clean_cells: dict) -> pd.DataFrame:
+    """Each depth-aware corruption beside its 2D counterpart (severity 5), and their difference."""
+    from corruptions.depth_aware import COUNTERPART, DEPTH_NAMES
+
+    part = df[df["perturbation"].isin(DEPTH_NAMES) & (df["level"] == 5.0)]
+    if part.empty or metric not in part:
+        return pd.DataFrame()
+    names = [n for d in DEPTH_NAMES for n in (COUNTERPART[d], d)]
+    part = df[df["perturbation"].isin(names) & (df["level"] == 5.0)]
+    t = card_table(part, "row", "perturbation", metric)
+    if t.empty:
+        return t
+    cells = t.attrs["cells"]
+    t = t.reindex(columns=[c for c in dict.fromkeys(names) if c in t.columns])
+    t.attrs = {"metric": metric, "cells": cells}
+    _set_column(t, "clean", clean, clean_cells)
+    return t[["clean", *[c for c in t.columns if c != "clean"]]].pipe(lambda x: x.__finalize__(t))
 
 
 def robustness_drop(corruptions: pd.DataFrame) -> pd.DataFrame:

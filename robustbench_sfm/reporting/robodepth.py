@@ -1,0 +1,123 @@
+"""RoboDepth's KITTI-C scores, exactly as RoboDepth defines them
+(docs/PROTOCOLS.md §9.2), against its **published** Monodepth2-R18 mono
+values, so no baseline run is needed.
+
+Per corruption i of the 18, with abs rel and a1 averaged over severities 1-5:
+DEE1 = abs_rel - a1 + 1, DEE2 = DEE1 / 2 (the headline), DEE3 = abs_rel / a1;
+CE_i = DEE2_i / DEE2_base,i and mCE = mean CE_i (%);
+RCE_i = (DEE2_clean - DEE2_i) / (DEE2_base,clean - DEE2_base,i), RmCE = mean (%);
+RR_i = (1 - DEE2_i) / (1 - DEE2_clean), mRR = mean (%).
+Named `robodepth_*`, distinct from this project's `mce_15` / `mrr_15`
+(15 corruptions, against a baseline model's own run).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from corruptions import KITTI_C_NAMES
+
+SEVERITIES = (1.0, 2.0, 3.0, 4.0, 5.0)
+#: RoboDepth zoo/CADepth/utils_kittic.py get_scores_monodepth2_mono: (DES1, DES2, DES3), severity-averaged
+BASELINE = {
+    "clean": (0.238, 0.119, 0.131), "brightness": (0.259, 0.130, 0.140), "dark": (0.561, 0.280, 0.330),
+    "fog": (0.311, 0.155, 0.166), "frost": (0.553, 0.277, 0.327), "snow": (1.023, 0.511, 1.058),
+    "contrast": (0.373, 0.187, 0.199), "defocus_blur": (0.487, 0.244, 0.271), "glass_blur": (0.484, 0.242, 0.270),
+    "motion_blur": (0.433, 0.216, 0.236), "zoom_blur": (0.402, 0.201, 0.221),
+    "elastic_transform": (0.258, 0.129, 0.141), "color_quant": (0.386, 0.193, 0.209),
+    "gaussian_noise": (0.768, 0.384, 0.551), "impulse_noise": (0.779, 0.389, 0.563),
+    "shot_noise": (0.681, 0.340, 0.442), "iso_noise": (0.776, 0.388, 0.557), "pixelate": (0.289, 0.145, 0.158),
+    "jpeg_compression": (0.391, 0.196, 0.215),
+}
+BASELINE_NAME = "MonoDepth2 R18 mono 640x192 (RoboDepth's published values)"
+
+
+def dee(abs_rel: float, a1: float) -> tuple[float, float, float]:
+    d1 = abs_rel - a1 + 1.0
+    return d1, d1 / 2.0, abs_rel / a1
+
+
+def scores(dee2: dict[str, float], clean: float, base: dict = BASELINE) -> dict:
+    """CE / RCE / RR per corruption and mCE / RmCE / mRR (%) from DEE2 values
+    of the 18 and of clean."""
+    b_clean = base["clean"][1]
+    ce = {c: dee2[c] / base[c][1] for c in KITTI_C_NAMES}
+    rce = {c: (clean - dee2[c]) / (b_clean - base[c][1]) for c in KITTI_C_NAMES}
+    rr = {c: (1.0 - dee2[c]) / (1.0 - clean) for c in KITTI_C_NAMES}
+    n = len(KITTI_C_NAMES)
+    return {"ce": ce, "rce": rce, "rr": rr, "mce": 100.0 * sum(ce.values()) / n,
+            "rmce": 100.0 * sum(rce.values()) / n, "mrr": 100.0 * sum(rr.values()) / n}
+
+
+@dataclass
+class KittiC:
+    """One model run's KITTI-C scores (None where a card is missing)."""
+
+    dee2: dict = field(default_factory=dict)  # corruption -> DEE2 (severity-averaged)
+    dee1: dict = field(default_factory=dict)
+    dee3: dict = field(default_factory=dict)
+    clean: float | None = None  # clean DEE2
+    mce: float | None = None
+    rmce: float | None = None
+    mrr: float | None = None
+    missing: list = field(default_factory=list)
+    sources: list = field(default_factory=list)  # (key, metric): clean abs_rel, a1, then per corruption x severity
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+
+def _dee2_from_means(means, n_corr: int, n_sev: int):
+    clean = (means[0] - means[1] + 1.0) / 2.0
+    out = []
+    for c in range(n_corr):
+        part = means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)]
+        out.append((sum(part[0::2]) / n_sev - sum(part[1::2]) / n_sev + 1.0) / 2.0)
+    return clean, out
+
+
+def interval_functions() -> dict:
+    """aggregate -> f(*means of KittiC.sources) (for intervals, reporting/evidence.py)."""
+    n, s = len(KITTI_C_NAMES), len(SEVERITIES)
+    b = [BASELINE[c][1] for c in KITTI_C_NAMES]
+
+    def mce(*m):
+        _, d = _dee2_from_means(m, n, s)
+        return 100.0 * sum(x / y for x, y in zip(d, b, strict=True)) / n
+
+    def mrr(*m):
+        clean, d = _dee2_from_means(m, n, s)
+        return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in d) / n
+
+    return {"robodepth_mce": mce, "robodepth_mrr": mrr}
+
+
+def kitti_c(cards: pd.DataFrame) -> KittiC:
+    """The scores of one model run's cards (one dataset, split and image set)."""
+    out = KittiC()
+    if not {"abs_rel", "a1"} <= set(cards.columns):
+        out.missing = ["abs_rel / a1"]
+        return out
+    clean = cards[cards["perturbation"] == "clean"]
+    if len(clean):
+        r = clean.iloc[0]
+        out.clean = dee(float(r["abs_rel"]), float(r["a1"]))[1]
+        out.sources += [(r.get("key"), "abs_rel"), (r.get("key"), "a1")]
+    else:
+        out.missing.append("clean")
+    for name in KITTI_C_NAMES:
+        g = cards[(cards["perturbation"] == name) & cards["level"].isin(SEVERITIES)].sort_values("level")
+        g = g.drop_duplicates("level")
+        if len(g) != len(SEVERITIES):
+            have = set(g["level"])
+            out.missing += [f"{name}@{v:g}" for v in SEVERITIES if v not in have]
+            continue
+        d1, d2, d3 = dee(float(g["abs_rel"].mean()), float(g["a1"].mean()))
+        out.dee1[name], out.dee2[name], out.dee3[name] = d1, d2, d3
+        out.sources += [(k, m) for k in g.get("key", [None] * len(g)) for m in ("abs_rel", "a1")]
+    if not out.missing:
+        sc = scores(out.dee2, out.clean)
+        out.mce, out.rmce, out.mrr = sc["mce"], sc["rmce"], sc["mrr"]
+    return out
