@@ -1,16 +1,23 @@
 #!/usr/bin/env bash
-# Regenerates the committed demo leaderboard (reports/demo/): the bundled demo
-# models on the embedded default, every suite on 2 test images, and pose
+# Regenerates the committed demo leaderboard (reports/demo/) from the shipped
+# demo weights on the embedded default: clean + the 15 corruptions on 200
+# synthetic test images (enough for intervals that resolve most differences),
+# the attacks (pgd, pgd-gt, flip) on the first 8 of them (they cost ~100
+# forward+backward passes per image), the efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
-# 100-800 m devkit segment), then `rbsfm report`. Cards land in
-# reports/demo/results (committed; their previews are not).
-#   bash reports/make_demo.sh            (demo checkpoints train first if missing)
+# 100-800 m devkit segment), then `rbsfm report`. About 40 min on 2 cores.
+# Cards land in reports/demo/results (committed; their previews are not).
+#   bash reports/make_demo.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 results=reports/demo/results
 for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
-  rbsfm run --model "$model" --suite all --limit 2 --results "$results" --quiet
+  rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
+  rbsfm run --model "$model" --suite efficiency --results "$results" --quiet
+  for suite in pgd pgd-gt flip; do
+    rbsfm run --model "$model" --suite "$suite" --limit 8 --results "$results" --quiet
+  done
 done
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet
