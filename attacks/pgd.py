@@ -35,12 +35,17 @@ class PGDRecord:
     random_start: bool
     #: per iteration, the per-sample loss at that iteration's starting point
     loss: list[list[float]] = field(default_factory=list)
+    restarts: int = 1
+    best_restart: list[int] = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "eps": self.eps, "step": self.step, "iterations": self.iterations,
             "targeted": self.targeted, "random_start": self.random_start, "loss": self.loss,
         }
+        if self.restarts > 1:
+            out.update(restarts=self.restarts, best_restart=self.best_restart)
+        return out
 
 
 class PGDResult(NamedTuple):
@@ -98,6 +103,7 @@ def pgd(
     random_start: bool = False,
     generator: torch.Generator | None = None,
     models: Iterable[nn.Module] = (),
+    restarts: int = 1,
 ) -> PGDResult:
     """Attack the batch ``x`` (BxCxHxW in [0, 1]) on ``loss_fn(x_adv) -> (B,)``.
 
@@ -108,8 +114,15 @@ def pgd(
     the attack. Samples are attacked independently (the summed loss has
     per-sample gradients), parameter gradients are never computed or stored,
     and no graph survives an iteration, so memory stays flat.
+    restarts: runs (restart 0 as ``random_start`` says, the others from a
+    random start drawn from ``generator``), keeping each sample's final
+    iterate with the best loss; the record is restart 0's, with
+    ``best_restart`` per sample.
     Returns ``PGDResult(x_adv, record)``.
     """
+    if restarts > 1:
+        return _restarted(x, loss_fn, eps, step=step, iterations=iterations, targeted=targeted,
+                          random_start=random_start, generator=generator, models=models, restarts=restarts)
     _check_input(x)
     if eps < 0 or step <= 0:
         raise ValueError(f"eps must be >= 0 and step > 0 (0-255 units), got eps={eps}, step={step}")
@@ -135,3 +148,24 @@ def pgd(
             with torch.no_grad():
                 x_adv = project(x_adv.detach() + direction * alpha * grad.sign(), x, radius)
     return PGDResult(x_adv.detach(), record)
+
+
+def _restarted(x, loss_fn, eps, *, step, iterations, targeted, random_start, generator, models, restarts):
+    best, best_f, record, best_r = None, None, None, None
+    sign = -1.0 if targeted else 1.0
+    for r in range(int(restarts)):
+        res = pgd(x, loss_fn, eps, step=step, iterations=iterations, targeted=targeted,
+                  random_start=random_start or r > 0, generator=generator, models=models)
+        with torch.no_grad(), eval_mode(models):
+            f = sign * per_sample_loss(loss_fn, res.x_adv).detach()
+        if best is None:
+            best, best_f, record = res.x_adv, f, res.record
+            best_r = torch.zeros(x.shape[0], dtype=torch.long)
+        else:
+            better = f > best_f
+            best = torch.where(better.view((-1,) + (1,) * (x.ndim - 1)), res.x_adv, best)
+            best_f = torch.where(better, f, best_f)
+            best_r = torch.where(better.cpu(), torch.full_like(best_r, r), best_r)
+    record.restarts = int(restarts)
+    record.best_restart = best_r.tolist()
+    return PGDResult(best, record)

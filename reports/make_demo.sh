@@ -2,7 +2,8 @@
 # Regenerates the committed demo leaderboard (reports/demo/) from the shipped
 # demo weights on the embedded default: clean + the 15 corruptions on 200
 # synthetic test images (enough for intervals that resolve most differences),
-# the attacks (pgd, pgd-gt, flip) on the first 8 of them (they cost ~100
+# the attacks (pgd, pgd-gt, flip; the worst-case ensemble at eps 4 and 16 with
+# the fast budget) on the first 8 of them (they cost ~100
 # forward+backward passes per image), the efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
 # 100-800 m devkit segment), then `rbsfm report`. About 40 min on 2 cores.
@@ -18,6 +19,8 @@ for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
   for suite in pgd pgd-gt flip; do
     rbsfm run --model "$model" --suite "$suite" --limit 8 --results "$results" --quiet
   done
+  # the leaderboard's adversarial column: the worst case per image (fast budget, eps 4 and 16)
+  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4,16 --limit 8 --results "$results" --quiet
 done
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet

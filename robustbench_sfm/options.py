@@ -59,6 +59,9 @@ class RunOptions:
     corrupted_from: str | None = option(None, "score corrupted targets stored in DIR (an `rbsfm export-corrupted` "
                                         "tree or RoboDepth's KITTI-C: <corruption>/<severity>/...) instead of "
                                         "drawing them", metavar="DIR")
+    budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 50 iterations x 2 restarts, "
+                         "300 queries) or fast (10 x 1, 50: CI slices; its cards are named worst_case_fast)",
+                         choices=("standard", "fast"))
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))
     batch_size: int = option(4, "images per forward pass", type=int)

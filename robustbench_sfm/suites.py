@@ -53,6 +53,23 @@ PGD_GT_PARAMS = {
     "loss": "scale-invariant log error to GT depth on valid pixels: mean((e - mean e)^2), e = log d - log gt",
     "uses_labels": True,
 }
+# the worst-case ensemble (measure/worst_case.py): budgets fixed per suite version; `--budget fast` for CI slices
+WORST_CASE_EPSILONS = (1.0, 4.0, 16.0)
+BUDGETS = {
+    "standard": {"apgd_iterations": 50, "restarts": 2, "square_queries": 300},
+    "fast": {"apgd_iterations": 10, "restarts": 1, "square_queries": 50},
+}
+
+
+def worst_case_perturbation(eps: float, budget: str = "standard") -> Perturbation:
+    """`worst_case` (standard budget) or `worst_case_fast`: the name says which budget ran."""
+    return Perturbation("attack", "worst_case" if budget == "standard" else f"worst_case_{budget}", float(eps), {
+        "budget": budget, **BUDGETS[budget], "step": 1.0,
+        "components": ["pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse"],
+        "selection": "per image, the component whose perturbation gives the largest RMSE to GT",
+        "uses_labels": True})
+
+
 FLIP_PARAMS = {"step": 1.0, "iterations": "kurakin", "random_start": False, "loss": "rmse to flipped clean depth"}
 
 
@@ -106,6 +123,9 @@ SUITES: dict[str, Suite] = {
         Suite("corruptions-3d", "1", "clean + depth-aware fog_3d, near/far focus, layered xy/z motion blur (from the "
               "scene's depth, --corruption-depth), each beside its 2D counterpart, severity 5",
               (CLEAN, *_corruptions_3d())),
+        Suite("worst-case", "1", "clean + the worst-case ensemble per image (PGD-GT, APGD on SILog, RMSE and the "
+              "appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard)",
+              (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),
         Suite("pgd-gt", "1", "clean + label-based worst-case L-inf PGD on the scale-invariant log error "

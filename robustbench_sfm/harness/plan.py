@@ -295,6 +295,18 @@ def with_stored_corruptions(suite: Suite, root: str | None, ctx: Context) -> Sui
                                               for p in suite.perturbations))
 
 
+def with_budget(suite: Suite, budget: str) -> Suite:
+    """The suite's worst-case cards at ``budget`` (fast ones are named worst_case_fast)."""
+    from ..suites import BUDGETS, worst_case_perturbation
+
+    if budget not in BUDGETS:
+        raise InputError(f"--budget: expected one of {', '.join(BUDGETS)}, got {budget!r}")
+    if budget == "standard":
+        return suite
+    return replace(suite, perturbations=tuple(
+        worst_case_perturbation(p.level, budget) if p.name == "worst_case" else p for p in suite.perturbations))
+
+
 def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True,
          store: ResultsStore | None = None, plan_device: str | None = None) -> Plan:
     """The jobs of a run. Resolves the weights here (trains a missing demo
@@ -313,6 +325,7 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights)
     suite = with_depth_source(suite, run.corruption_depth, ctx)
     suite = with_stored_corruptions(suite, run.corrupted_from, ctx)
+    suite = with_budget(suite, run.budget)
     suite_card = (suite.name, suite.version)
     store = store or ResultsStore(setup.results)
     jobs, stubs, done = [], [], set()

@@ -107,6 +107,34 @@ def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
     return loss_fn
 
 
+def gt_rmse_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol) -> Callable[[torch.Tensor], torch.Tensor]:
+    """loss_fn(x) for the worst-case ensemble's APGD-RMSE: per sample, the
+    protocol's RMSE to GT (prediction resized as the protocol does, median-scaled
+    when it scales, clamped to [min_depth, max_depth], on valid GT pixels): the
+    number the card reports, so its ascent aims at it directly."""
+    missing = [s.id for s in batch.samples if s.depth_gt is None]
+    if missing:
+        raise InputError(f"the worst-case ensemble needs GT depth; sample {missing[0]} has none")
+    gts = [s.depth_gt[0].float().to(device) for s in batch.samples]
+    masks = [torch.from_numpy(protocol.valid_mask(s.depth_gt[0].numpy())).to(device) for s in batch.samples]
+
+    def loss_fn(x):
+        depth = model.depth(x)
+        out = []
+        for i, (gt, mask) in enumerate(zip(gts, masks, strict=True)):
+            if not bool(mask.any()):
+                out.append(depth[i].sum() * 0.0)
+                continue
+            pred = resize_depth(depth[i : i + 1], gt.shape, protocol.resize)[0, 0][mask]
+            if protocol.median_scaling:
+                pred = pred * (gt[mask].median() / pred.median().clamp(min=1e-6))
+            pred = pred.clamp(protocol.min_depth, protocol.max_depth)
+            out.append(torch.sqrt(((pred - gt[mask]) ** 2).mean()))
+        return torch.stack(out)
+
+    return loss_fn
+
+
 def attack_loss(model: ModelAdapter, batch, name: str, params: dict, device, loss_config: LossConfig,
                 protocol: DepthProtocol) -> tuple[Callable[[torch.Tensor], torch.Tensor], bool]:
     """(loss_fn, targeted) of an attack perturbation, by name."""

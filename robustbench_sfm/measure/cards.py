@@ -16,7 +16,8 @@ Randomness: every corruption draw comes from its sample's own generator
 ascends the appearance loss with the networks reading the perturbed target
 and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
 error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
-depth. Every attack card carries sanity checks (non-zero gradients,
+depth; `worst_case` keeps per image the strongest of several attacks
+(worst_case.py). Every attack card carries sanity checks (non-zero gradients,
 determinism, loss vs noise) and effect checks (attack_checks.py: did the
 prediction get worse, more than uniform noise); failed ones are listed in
 its `flags`.
@@ -39,11 +40,14 @@ from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..suites import Perturbation
 from .attack_effects import EffectTally, failed_checks
-from .attack_losses import attack_loss
+from .attack_losses import attack_loss, gt_rmse_closure
 from .depth import mean_metrics, predict_depth, score_depth
 from .inputs import Batch, card_inputs, load_batch, uniform_noise
 from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
+from .worst_case import ensemble
+
+WORST_CASE = ("worst_case", "worst_case_fast")
 
 PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
 K_TERMS = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}  # metrics/intrinsics.py's terms
@@ -55,11 +59,17 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
     adds this batch's effect measurements to `tally` and, on the card's first
     batch, the sanity checks to `checks`."""
     x = batch.images.to(device)
-    loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
-    adv, record = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
-                              models=model.modules())
+    if p.name in WORST_CASE:
+        adv, _, wc, grad_loss = ensemble(model, batch, p.level, p.params, device, loss_config, protocol, seed)
+        adv = adv.to(device)
+        loss_fn, targeted, record = gt_rmse_closure(model, batch, device, protocol), False, wc
+    else:
+        loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
+        adv, rec = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
+                               models=model.modules())
+        grad_loss, record = loss_fn, rec.as_dict()
     if not checks:  # once per card, on its first batch
-        checks["nonzero_gradients"] = attacks.check_nonzero_gradients(loss_fn, x)
+        checks["nonzero_gradients"] = attacks.check_nonzero_gradients(grad_loss, x)
         checks["deterministic"] = attacks.check_deterministic(model.depth, x)
         checks["beats_random_noise"] = attacks.check_beats_random_noise(
             loss_fn, x, adv, p.level, targeted=targeted, generator=torch.Generator().manual_seed(0))
@@ -79,7 +89,7 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
         tally.rmse_clean += score_depth(preds["clean"], batch.samples, protocol)[:, rmse].tolist()
         tally.rmse_attacked += score_depth(preds["adv"], batch.samples, protocol)[:, rmse].tolist()
         tally.rmse_noise += score_depth(preds["noise"], batch.samples, protocol)[:, rmse].tolist()
-    return adv.cpu(), record.as_dict(), preds["adv"]
+    return adv.cpu(), record, preds["adv"]
 
 
 class CardTally:
@@ -98,6 +108,7 @@ class CardTally:
         self.k_positions: list[tuple[int, ...]] = []
         self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
+        self.worst: dict = {"winners": {}, "component_rmse": {}, "forward": 0, "backward": 0, "skipped": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
         self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
@@ -113,6 +124,14 @@ class CardTally:
             x, rec, preds = attack_images(model, batch, p, self.device, self.loss_config, self.protocol, self.seed,
                                           self.checks, self.effect)
             self.iterations.append(rec["iterations"])
+            if "winners" in rec:  # the worst-case ensemble: who won each image, and at what cost
+                self.worst["winners"].update(zip(batch.positions, rec["winners"], strict=True))
+                for n, v in rec["component_rmse"].items():
+                    self.worst["component_rmse"].setdefault(n, {}).update(zip(batch.positions, v, strict=True))
+                # a pass over the batch is a pass for each of its images
+                self.worst["forward"] += rec["passes"]["forward"] * len(batch.samples)
+                self.worst["backward"] += rec["passes"]["backward"] * len(batch.samples)
+                self.worst["skipped"].update(rec["skipped"])
             self.clock.add("attack", time.perf_counter() - t)
         else:
             x = inputs["x"]
@@ -171,6 +190,20 @@ class CardTally:
         return {"encoding": ENCODING, "n": n, "ids_sha256": ids_sha256([self.ids[i] for i in range(n)]),
                 "metrics": {m: encode(v) for m, v in values.items()}}
 
+    def worst_case_record(self) -> dict:
+        """Per image (run order) the winning component; each component's mean
+        RMSE and wins; forward / backward passes per image."""
+        w = self.worst
+        order = sorted(w["winners"])
+        winners = [w["winners"][i] for i in order]
+        n = max(len(order), 1)
+        comps = {c: float(np.nanmean([v[i] for i in order if i in v])) for c, v in w["component_rmse"].items()}
+        return {"winners": winners, "wins": {c: winners.count(c) for c in w["component_rmse"]},
+                "component_rmse": comps, "skipped": w["skipped"],
+                "passes_per_image": {"forward": w["forward"] / n, "backward": w["backward"] / n},
+                "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",
+                                                             "square_queries")}}
+
     def result(self, n_indices: int) -> dict:
         p = self.p
         rows = [r.result() if isinstance(r, Future) else r for r in self.rows]  # in batch order
@@ -192,6 +225,8 @@ class CardTally:
         if self.iterations:
             out["attack"] = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
                              "eps_01": p.level / 255.0}
+            if self.worst["winners"]:
+                out["attack"]["worst_case"] = self.worst_case_record()
         if self.checks:
             self.checks.update(self.effect.checks(p.name))
             out["checks"] = self.checks

@@ -160,6 +160,9 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
         out["pose"] = t
     if "corruptions" in out:
         out["drop"] = robustness_drop(out["corruptions"])
+    wc = worst_case_table(full, metric)
+    if not wc.empty:
+        out["worst_case"] = wc
     t3 = corruptions_3d_table(df, metric, clean, clean_cells)
     if not t3.empty:
         out["corruptions_3d"] = t3
@@ -236,6 +239,35 @@ def kitti_c_published() -> pd.DataFrame:
     return t
 
 
+def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """Per model and eps: the paper's pgd, pgd_gt and the worst-case ensemble
+    side by side, and the gap (worst case - pgd_gt, paired over the same images)."""
+    names = [n for n in ("worst_case", "worst_case_fast") if (df["perturbation"] == n).any()]
+    if not names or metric not in df:
+        return pd.DataFrame()
+    wc = df[df["perturbation"] == names[0]]
+    label = "worst case" if names[0] == "worst_case" else "worst case (fast)"
+    images = wc["images"].dropna().iloc[0] if "images" in wc and wc["images"].notna().any() else ""
+    t = pd.DataFrame(index=sorted(set(wc["row"])))
+    t.attrs["cells"] = {}
+    for eps in sorted(set(wc["level"].dropna())):
+        cols = {}
+        for name, head in (("pgd", "pgd"), ("pgd_gt", "pgd_gt"), (names[0], "worst case")):
+            values, cells = _column_of(df, name, metric, level=eps, images=images)
+            if len(values):
+                _set_column(t, f"{head}@{eps:g}", values, cells)
+                cols[head] = cells
+        if "worst case" in cols and "pgd_gt" in cols:
+            gap = t[f"worst case@{eps:g}"] - t[f"pgd_gt@{eps:g}"]
+            cells = {r: Cell((cols["worst case"][r].sources[0], cols["pgd_gt"][r].sources[0]), _minus)
+                     for r in t.index if r in cols["worst case"] and r in cols["pgd_gt"]}
+            _set_column(t, f"gap@{eps:g}", gap, cells)
+    cells = t.attrs["cells"]
+    t = t.dropna(axis=1, how="all")
+    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, "label": label}
+    return t
+
+
 def corruptions_3d_table(df: pd.DataFrame, metric: str, clean: pd.Series, clean_cells: dict) -> pd.DataFrame:
     """Each depth-aware corruption beside its 2D counterpart (severity 5), and their difference."""
     from corruptions.depth_aware import COUNTERPART, DEPTH_NAMES
@@ -295,6 +327,14 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     aggregate_column("µRMSE natural", "mu_rmse_natural")
     aggregate_column("mCE-15", "mce_15")
     aggregate_column("mRR-15", "mrr_15")
+    if "worst_case" in t:  # the adversarial column: the best known attack (RobustBench's rule), labelled
+        label = t["worst_case"].attrs.get("label", "worst case")  # 'worst case (fast)' for --budget fast cards
+        for eps in (4.0, 16.0):
+            col = f"worst case@{eps:g}"
+            if col in t["worst_case"].columns:
+                cells = {(r, f"{label}@{eps:g}"): c for (r, e), c in t["worst_case"].attrs["cells"].items() if e == col}
+                board[f"{label}@{eps:g}"] = t["worst_case"][col].reindex(board.index)
+                board.attrs["cells"].update({k: v for k, v in cells.items() if k[0] in board.index})
     for name in ("pgd", "pgd_gt"):
         if name in t:
             for eps in (4.0, 16.0):
@@ -523,7 +563,8 @@ def latex(t: pd.DataFrame) -> str:
 #: the metric each leaderboard column shows (for its best value and its title)
 LEADERBOARD_METRICS = {
     "clean RMSE": "rmse", "clean abs rel": "abs_rel", "clean a1": "a1", "µRMSE natural": "mu_rmse_natural",
-    "mCE-15": "mce_15", "mRR-15": "mrr_15", "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse",
+    "mCE-15": "mce_15", "mRR-15": "mrr_15", "worst case@4": "rmse", "worst case@16": "rmse",
+    "worst case (fast)@4": "rmse", "worst case (fast)@16": "rmse", "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse",
     "pgd_gt@16": "rmse", "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
     "t_err natural": "t_err_natural", "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1",
     "J/frame depth": "j_per_frame_depth", "params (M)": "params_depth",

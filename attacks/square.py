@@ -1,0 +1,93 @@
+"""A square-style random search (after Andriushchenko et al.'s Square
+Attack, L-infinity): gradient-free, so it still finds perturbations when a
+model's gradients are zero, masked or non-finite (a quantised output).
+
+Start from vertical stripes of +-eps (one random sign per channel and
+column), or the clean input where that is worse for the model; each query redraws a random square of side sqrt(p H W) with one
+random +-eps per channel, kept for a sample only if its loss rose. p starts
+at 0.05 and halves at Square Attack's iteration marks, scaled to the query
+budget. Every draw comes from ``generator``. Units as `pgd`.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from .pgd import _check_input, eval_mode, per_sample_loss, project
+
+P_INIT = 0.05
+MARKS = (10, 50, 200, 500, 1000, 2000, 4000, 6000, 8000)  # of 10,000 queries
+
+
+@dataclass
+class SquareRecord:
+    eps: float
+    queries: int
+    accepted: list[int] = field(default_factory=list)  # per sample: queries that raised its loss
+    loss: list[float] = field(default_factory=list)  # per sample: final loss
+    forward_evaluations: int = 0
+
+    def as_dict(self) -> dict:
+        return {"eps": self.eps, "queries": self.queries, "accepted": self.accepted, "loss": self.loss,
+                "forward_evaluations": self.forward_evaluations}
+
+
+class SquareResult(NamedTuple):
+    x_adv: torch.Tensor
+    record: SquareRecord
+
+
+def fraction(query: int, queries: int) -> float:
+    """The share of pixels a square covers at this query."""
+    halvings = sum(query >= m * queries / 10_000 for m in MARKS)
+    return P_INIT / 2**halvings
+
+
+def square_search(x: torch.Tensor, loss_fn: Callable[[torch.Tensor], torch.Tensor], eps: float, *,
+                  queries: int = 100, generator: torch.Generator | None = None,
+                  models: Iterable[nn.Module] = ()) -> SquareResult:
+    """Maximise ``loss_fn(x_adv) -> (B,)`` over the L-inf ball with ``queries`` forward passes."""
+    _check_input(x)
+    if eps < 0 or queries < 0:
+        raise ValueError(f"eps and queries must be >= 0, got {eps}, {queries}")
+    gen = generator if generator is not None else torch.Generator().manual_seed(0)
+    radius = eps / 255.0
+    b, c, h, w = x.shape
+    x = x.detach()
+    record = SquareRecord(float(eps), int(queries))
+
+    def sign(*shape):
+        return (torch.randint(0, 2, shape, generator=gen) * 2 - 1).to(x.dtype).to(x.device)
+
+    with eval_mode(models), torch.no_grad():
+        delta = radius * sign(b, c, 1, w).expand(b, c, h, w).clone()
+        x_best = project(x + delta, x, radius)
+        f_best = per_sample_loss(loss_fn, x_best)
+        f_clean = per_sample_loss(loss_fn, x)  # start from whichever is worse for the model: never below clean
+        record.forward_evaluations += 2
+        keep = f_clean > f_best
+        x_best = torch.where(keep.view(b, 1, 1, 1), x, x_best)
+        f_best = torch.where(keep, f_clean, f_best)
+        accepted = torch.zeros(b, dtype=torch.long)
+        for q in range(queries):
+            side = max(1, min(h, w, round(math.sqrt(fraction(q, queries) * h * w))))
+            cand = x_best.clone()
+            for i in range(b):
+                r0 = int(torch.randint(0, h - side + 1, (1,), generator=gen))
+                c0 = int(torch.randint(0, w - side + 1, (1,), generator=gen))
+                cand[i, :, r0 : r0 + side, c0 : c0 + side] = (
+                    x[i, :, r0 : r0 + side, c0 : c0 + side] + radius * sign(c, 1, 1)).clamp(0.0, 1.0)
+            f = per_sample_loss(loss_fn, cand)
+            record.forward_evaluations += 1
+            better = f > f_best
+            x_best = torch.where(better.view(b, 1, 1, 1), cand, x_best)
+            f_best = torch.where(better, f, f_best)
+            accepted += better.long().cpu()
+    record.accepted = accepted.tolist()
+    record.loss = f_best.tolist()
+    return SquareResult(x_best, record)

@@ -1,0 +1,111 @@
+"""How far below the worst case are the paper's PGD and pgd_gt? The demo
+models on the embedded default's first N test images, at eps 1, 4, 16:
+clean, the paper's `pgd`, `pgd_gt`, APGD on the scale-invariant log error at
+pgd_gt's gradient budget (Kurakin's iteration count), and the worst-case
+ensemble (per image the strongest component; `--budget`), each as RMSE and
+abs rel, with forward + backward passes per image and seconds per image.
+
+    python benchmarks/bench_worst_case.py [--models monodepth2,tc,tt_deit,tt_pvt] [--limit 16] [--budget fast]
+                                          [--threads N]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+import attacks
+from robustbench_sfm.data.spec import open_dataset
+from robustbench_sfm.losses import LossConfig
+from robustbench_sfm.measure.attack_losses import attack_loss, gt_error_closure
+from robustbench_sfm.measure.depth import predict_depth, protocol_of, score_depth
+from robustbench_sfm.measure.inputs import load_batch
+from robustbench_sfm.measure.worst_case import ensemble
+from robustbench_sfm.metrics import METRIC_NAMES
+from robustbench_sfm.registry import create_model
+from robustbench_sfm.suites import BUDGETS, PGD_PARAMS, worst_case_perturbation
+from robustbench_sfm.training.demo_zoo import demo_checkpoint
+
+RMSE, ABS_REL = METRIC_NAMES.index("rmse"), METRIC_NAMES.index("abs_rel")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--models", default="monodepth2,tc,tt_deit,tt_pvt")
+    ap.add_argument("--limit", type=int, default=16)
+    ap.add_argument("--eps", default="1,4,16")
+    ap.add_argument("--budget", default="fast", choices=list(BUDGETS))
+    ap.add_argument("--batch-size", type=int, default=4)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    a = ap.parse_args()
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    rows = []
+    for name in a.models.split(","):
+        model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
+        data = open_dataset("synthetic", "test", size=tuple(model.input_size))
+        proto = protocol_of(data)
+        batches = [b for s in range(0, a.limit, a.batch_size)
+                   for b in load_batch(data, list(range(s, min(s + a.batch_size, a.limit))), model.input_size)]
+        for eps in (float(e) for e in a.eps.split(",")):
+            acc: dict = {}
+
+            def add(key, preds, batch, seconds, passes, acc=acc, proto=proto):
+                m = score_depth(preds, batch.samples, proto)
+                d = acc.setdefault(key, {"rmse": [], "abs_rel": [], "s": 0.0, "passes": 0})
+                d["rmse"] += m[:, RMSE].tolist()
+                d["abs_rel"] += m[:, ABS_REL].tolist()
+                d["s"] += seconds
+                d["passes"] += passes * len(batch.samples)
+
+            p = worst_case_perturbation(eps, a.budget)
+            for b in batches:
+                x = b.images
+                with torch.no_grad():
+                    add("clean", predict_depth(model, x), b, 0.0, 1)
+                n_it = attacks.kurakin_iterations(eps)
+                loss, _ = attack_loss(model, b, "pgd", PGD_PARAMS, "cpu", LossConfig(), proto)
+                t = time.perf_counter()
+                adv = attacks.pgd(x, loss, eps, models=model.modules()).x_adv
+                with torch.no_grad():
+                    add("pgd", predict_depth(model, adv), b, time.perf_counter() - t, 2 * n_it)
+                silog = gt_error_closure(model, b, "cpu", proto)
+                t = time.perf_counter()
+                adv = attacks.pgd(x, silog, eps, models=model.modules()).x_adv
+                with torch.no_grad():
+                    add("pgd_gt", predict_depth(model, adv), b, time.perf_counter() - t, 2 * n_it)
+                t = time.perf_counter()
+                # the same number of gradient evaluations as pgd_gt (its start counts as one)
+                res = attacks.apgd(x, silog, eps, iterations=max(1, n_it - 1), models=model.modules())
+                with torch.no_grad():
+                    add("apgd_silog", predict_depth(model, res.x_adv), b, time.perf_counter() - t,
+                        2 * res.record.gradient_evaluations)
+                t = time.perf_counter()
+                _, pred, rec, _ = ensemble(model, b, eps, p.params, "cpu", LossConfig(), proto, seed=0)
+                add("ensemble", pred, b, time.perf_counter() - t, rec["passes"]["forward"] + rec["passes"]["backward"])
+            n = len(acc["clean"]["rmse"])
+            for key, d in acc.items():
+                rows.append((name, eps, key, float(np.mean(d["rmse"])), float(np.mean(d["abs_rel"])),
+                             d["passes"] / n, d["s"] / n))
+            print(f"{name} eps {eps:g}: " + ", ".join(f"{k} {np.mean(v['rmse']):.3f}" for k, v in acc.items()),
+                  flush=True)
+    print(f"\nworst case vs the single attacks, {a.limit} synthetic test images, budget {a.budget} "
+          f"({BUDGETS[a.budget]}), one process")
+    print("| model | eps | attack | RMSE | abs rel | fwd+bwd passes / image | s / image |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]:g} | {r[2]} | {r[3]:.3f} | {r[4]:.4f} | {r[5]:.0f} | {r[6]:.2f} |")
+    print("\nAPGD-SILog vs pgd_gt at the same gradient budget, and the ensemble's margin over pgd_gt:")
+    by = {(r[0], r[1], r[2]): r for r in rows}
+    for name in a.models.split(","):
+        for eps in (float(e) for e in a.eps.split(",")):
+            g, ap_, en = by[(name, eps, "pgd_gt")], by[(name, eps, "apgd_silog")], by[(name, eps, "ensemble")]
+            print(f"  {name} eps {eps:g}: APGD {'>=' if ap_[3] >= g[3] else '<'} PGD ({ap_[3]:.3f} vs {g[3]:.3f}); "
+                  f"ensemble - pgd_gt = {en[3] - g[3]:+.3f} m ({100 * (en[3] / g[3] - 1):+.1f} %)")
+
+
+if __name__ == "__main__":
+    main()

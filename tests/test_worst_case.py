@@ -1,0 +1,84 @@
+"""The worst-case ensemble: per image the strongest attack, named; never below
+pgd_gt; the gradient-free component where gradients vanish; budgets named."""
+import numpy as np
+import pytest
+import torch
+
+import robustbench_sfm as rb
+from robustbench_sfm import results as R
+from robustbench_sfm.harness.runner import benchmark
+from robustbench_sfm.measure.worst_case import select_worst
+from robustbench_sfm.suites import CLEAN, PGD_GT_PARAMS, Perturbation, Suite, worst_case_perturbation
+from robustbench_sfm.training.demo_zoo import demo_checkpoint
+
+
+def test_per_image_worst_is_the_max_of_the_components_and_names_the_winner():
+    scores = {"a": np.array([1.0, 5.0, 2.0, np.nan]), "b": np.array([3.0, 1.0, 2.0, 1.0]),
+              "c": np.array([2.0, 4.0, 7.0, 0.5])}
+    win = select_worst(scores)
+    names = list(scores)
+    assert [names[w] for w in win] == ["b", "a", "c", "b"]  # NaN never wins; each component wins somewhere
+    table = np.stack(list(scores.values()), axis=1)
+    assert np.allclose([table[i, w] for i, w in enumerate(win)], np.nanmax(table, axis=1))
+    assert [names[w] for w in select_worst({"a": np.array([2.0]), "b": np.array([2.0])})] == ["a"]  # ties: first
+
+
+def cards_by_name(results):
+    return {c["perturbation"]["name"]: c for c in R.load_cards_list(results)}
+
+
+@pytest.mark.parametrize("model", ["monodepth2", "tt_deit"])
+def test_the_ensemble_is_never_below_pgd_gt_on_the_same_images(model, tmp_path):
+    suite = Suite("wc-test", "1", "test", (CLEAN, Perturbation("attack", "pgd_gt", 4.0, PGD_GT_PARAMS),
+                                            worst_case_perturbation(4.0, "fast")))
+    benchmark(model, suite, limit=2, batch_size=2, results=str(tmp_path), progress=False, threads=1)
+    c = cards_by_name(tmp_path)
+    wc, gt, clean = c["worst_case_fast"], c["pgd_gt"], c["clean"]
+    assert wc["per_image"]["ids_sha256"] == gt["per_image"]["ids_sha256"]
+    a, b = rb.cards.per_image(wc, "rmse"), rb.cards.per_image(gt, "rmse")
+    assert (a >= b - 1e-9).all() and wc["metrics"]["rmse"] >= gt["metrics"]["rmse"] > clean["metrics"]["rmse"]
+    rec = wc["attack"]["worst_case"]
+    assert len(rec["winners"]) == 2 and set(rec["winners"]) <= set(rec["wins"])
+    assert rec["wins"][rec["winners"][0]] >= 1 and sum(rec["wins"].values()) == 2
+    assert rec["component_rmse"]["pgd_gt"] == pytest.approx(gt["metrics"]["rmse"], rel=1e-6)
+    assert max(rec["component_rmse"].values()) <= wc["metrics"]["rmse"] + 1e-9  # per-image max >= each mean
+    assert rec["passes_per_image"]["backward"] > 0 and rec["budget"]["budget"] == "fast"
+
+
+class Quantised(rb.ModelAdapter):
+    """The demo Monodepth2 with its depth quantised to 1/64 of its units (its
+    median is ~0.28; the protocol median-scales): zero gradient everywhere."""
+
+    def __init__(self):
+        self.inner = rb.create_model("monodepth2", checkpoint=str(demo_checkpoint("monodepth2", progress=False)))
+        self.input_size = self.inner.input_size
+        self.name = "quantised"
+
+    def depth(self, images):
+        return (torch.round(self.inner.depth(images) * 64.0) / 64.0).clamp(min=1 / 64)
+
+    def modules(self):
+        return self.inner.modules()
+
+
+def test_a_quantised_model_is_flagged_and_the_square_search_still_hurts(tmp_path):
+    suite = Suite("wc-q", "1", "test", (CLEAN, worst_case_perturbation(8.0, "fast")))
+    benchmark(Quantised(), suite, limit=2, batch_size=2, results=str(tmp_path), progress=False, threads=1)
+    c = cards_by_name(tmp_path)
+    wc = c["worst_case_fast"]
+    assert wc["checks"]["nonzero_gradients"]["ok"] is False and "nonzero_gradients" in wc["flags"]
+    rec = wc["attack"]["worst_case"]
+    assert rec["wins"]["square_rmse"] >= 1
+    assert rec["component_rmse"]["square_rmse"] > c["clean"]["metrics"]["rmse"]
+    assert wc["metrics"]["rmse"] > c["clean"]["metrics"]["rmse"]
+
+
+def test_budget_fast_names_its_cards_and_the_suite_runs_from_the_cli(tmp_path, rbsfm_env):
+    from conftest import run_cli
+
+    r = run_cli(["run", "--model", "monodepth2", "--suite", "worst-case", "--budget", "fast", "--eps", "1",
+                 "--limit", "1", "--results", str(tmp_path / "r"), "--quiet"], env=rbsfm_env)
+    assert r.returncode == 0, r.stderr
+    c = cards_by_name(tmp_path / "r")
+    assert set(c) == {"clean", "worst_case_fast"}
+    assert c["worst_case_fast"]["perturbation"]["params"]["apgd_iterations"] == 10
