@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates the committed demo leaderboard (reports/demo/) from the shipped
 # demo weights on the embedded default: clean + the 15 corruptions on 200
-# synthetic test images (enough for intervals that resolve most differences),
+# synthetic test images (enough for intervals that resolve most differences)
+# and the depth-aware corruptions-3d on the same images,
 # the attacks (pgd, pgd-gt, flip; the worst-case ensemble at eps 4 and 16 with
 # the fast budget) on the first 8 of them (they cost ~100
 # forward+backward passes per image), the efficiency card, and pose
@@ -15,6 +16,7 @@ cd "$(dirname "$0")/.."
 results=reports/demo/results
 for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
   rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
+  rbsfm run --model "$model" --suite corruptions-3d --limit 200 --results "$results" --quiet
   rbsfm run --model "$model" --suite efficiency --results "$results" --quiet
   for suite in pgd pgd-gt flip; do
     rbsfm run --model "$model" --suite "$suite" --limit 8 --results "$results" --quiet
