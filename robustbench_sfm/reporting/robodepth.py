@@ -91,7 +91,13 @@ def interval_functions() -> dict:
         clean, d = _dee2_from_means(m, n, s)
         return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in d) / n
 
-    return {"robodepth_mce": mce, "robodepth_mrr": mrr}
+    b_clean = BASELINE["clean"][1]
+
+    def rmce(*m):
+        clean, d = _dee2_from_means(m, n, s)
+        return 100.0 * sum((clean - x) / (b_clean - y) for x, y in zip(d, b, strict=True)) / n
+
+    return {"robodepth_mce": mce, "robodepth_mrr": mrr, "robodepth_rmce": rmce}
 
 
 def kitti_c(cards: pd.DataFrame) -> KittiC:

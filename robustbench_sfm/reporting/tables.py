@@ -218,6 +218,7 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
         if k.complete:
             cells[(r, "mCE (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mce"])
             cells[(r, "mRR (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mrr"])
+            cells[(r, "RmCE")] = Cell(tuple(k.sources), fns["robodepth_rmce"])
     if not rows:
         return pd.DataFrame()
     t = pd.DataFrame.from_dict(rows, orient="index").astype(float)

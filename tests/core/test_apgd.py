@@ -41,8 +41,8 @@ def bumpy(x):
 
 def test_apgd_escapes_a_local_maximum_that_pgd_stays_in_at_equal_gradient_budget():
     pgd = attacks.pgd(X, bumpy, 16.0)  # Kurakin: 20 iterations, 20 gradients
-    res = attacks.apgd(X, bumpy, 16.0, iterations=19)  # 1 + 19 gradients, plus one per restart-from-best
-    assert res.record.gradient_evaluations <= 20 + len(checkpoints(19))
+    res = attacks.apgd(X, bumpy, 16.0, iterations=19)  # 1 + 19 gradients: the same budget
+    assert res.record.gradient_evaluations == 20
     f_pgd, f_apgd = bumpy(pgd.x_adv), bumpy(res.x_adv)
     assert (f_pgd < 1.1).all() and (f_apgd > 2.4).all()
 

@@ -173,3 +173,29 @@ def test_a_697_image_card_stays_well_under_200_kB():
     size = len(json.dumps(c, indent=2, sort_keys=True))
     assert size < 100_000, size
     assert np.array_equal(C.per_image(c, "fx_err"), C.decode(c["per_image"]["metrics"]["fx_err"]))
+
+
+def test_the_robodepth_table_scores_as_robodepth_with_intervals(tmp_path):
+    """KITTI-C's 18 x 5 severities: the report's RoboDepth table has mCE / mRR /
+    RmCE as reporting/robodepth.py computes them from the cards, each with an
+    interval, and RoboDepth's published rows beside it, without intervals."""
+    from corruptions import KITTI_C_NAMES
+    from robustbench_sfm.reporting.robodepth import kitti_c
+    from robustbench_sfm.reporting.tables import row_label
+
+    res = tmp_path / "kc"
+    R.write_card(card("m", "clean", None, 0.0), res)
+    for n in KITTI_C_NAMES:
+        for s in range(1, 6):
+            R.write_card(card("m", n, float(s), 0.5), res)
+    render_report(str(res), str(tmp_path / "rep"))
+    md = (tmp_path / "rep" / "leaderboard.md").read_text()
+    row = next(line for line in md.split("### kitti_c\n")[1].splitlines() if line.startswith("| m "))
+    cells = [c.strip() for c in row.split("|")[2:-1]]
+    df = R.load_cards(res)
+    df["row"] = row_label(df)
+    k = kitti_c(df)
+    assert k.complete and cells[0].startswith(f"{k.mce:.3f} [") and cells[1].startswith(f"{k.mrr:.3f} [")
+    assert cells[2].startswith(f"{k.rmce:.3f} [")
+    published = md.split("### kitti_c_published")[1]
+    assert "| MonoDepth2-R18 mono (baseline) | 100.000 | 84.460 |" in published and "[" not in published.split("###")[0]
