@@ -84,7 +84,7 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
     x_k = start.clone()
     f_k, g = _grad(loss_fn, x_k, sign)
     record.gradient_evaluations += 1
-    best_x, best_f = x_k.clone(), f_k.clone()
+    best_x, best_f, best_g = x_k.clone(), f_k.clone(), g.clone()  # the best point's gradient: no re-evaluation
     losses = [f_k.tolist()]
     schedule = []
     x_prev = x_k.clone()
@@ -103,6 +103,7 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
         improved = f_next > best_f
         best_f = torch.where(improved, f_next, best_f)
         best_x = torch.where(improved.view(view), x_next, best_x)
+        best_g = torch.where(improved.view(view), g_next, best_g)
         x_prev, x_k, f_k, g = x_k, x_next, f_next, g_next
         it = k + 1
         if it in w:
@@ -111,12 +112,12 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
             cond2 = ~halved_last & (best_f <= best_at_last_w)
             halve = cond1 | cond2
             eta = torch.where(halve, eta / 2, eta)
-            if halve.any():  # restart the halved samples from their best point
+            if halve.any():  # restart the halved samples from their best point (its loss and gradient are known)
                 with torch.no_grad():
                     x_k = torch.where(halve.view(view), best_x, x_k)
                     x_prev = torch.where(halve.view(view), best_x, x_prev)
-                f_k, g = _grad(loss_fn, x_k, sign)
-                record.gradient_evaluations += 1
+                    f_k = torch.where(halve, best_f, f_k)
+                    g = torch.where(halve.view(view), best_g, g)
             schedule.append((it, eta.tolist(), halve.tolist()))
             rises.zero_()
             last_w, halved_last, best_at_last_w = it, halve, best_f.clone()
