@@ -85,15 +85,22 @@ def scale_invariant_log_error(pred: torch.Tensor, gt: torch.Tensor, mask: torch.
     return ((e - e.mean()) ** 2).mean()
 
 
+def gt_targets(batch, device, protocol: DepthProtocol, needs: str, hint: str = "") -> tuple[list, list]:
+    """Each sample's GT depth and the protocol's valid mask, on ``device``; an
+    InputError (``needs``, naming the sample) when one has no GT."""
+    missing = [s.id for s in batch.samples if s.depth_gt is None]
+    if missing:
+        raise InputError(f"{needs}; sample {missing[0]} has none" + (f" {hint}" if hint else ""))
+    gts = [s.depth_gt[0].float().to(device) for s in batch.samples]
+    masks = [torch.from_numpy(protocol.valid_mask(s.depth_gt[0].numpy())).to(device) for s in batch.samples]
+    return gts, masks
+
+
 def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol) -> Callable[[torch.Tensor], torch.Tensor]:
     """loss_fn(x) for `pgd_gt`: per sample, the scale-invariant log error of
     model.depth(x), resized to GT size as the protocol does, on valid GT pixels."""
-    missing = [s.id for s in batch.samples if s.depth_gt is None]
-    if missing:
-        raise InputError(f"pgd_gt needs GT depth; sample {missing[0]} has none (use a split with depth, "
-                         "or the paper's appearance-loss attack --suite pgd)")
-    gts = [s.depth_gt[0].float().to(device) for s in batch.samples]
-    masks = [torch.from_numpy(protocol.valid_mask(s.depth_gt[0].numpy())).to(device) for s in batch.samples]
+    gts, masks = gt_targets(batch, device, protocol, "pgd_gt needs GT depth", "(use a split with depth, or the "
+                            "paper's appearance-loss attack --suite pgd)")
     floor = max(protocol.min_depth, 1e-3)  # keep log finite where the prediction is clamped
 
     def loss_fn(x):
@@ -112,11 +119,7 @@ def gt_rmse_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol)
     protocol's RMSE to GT (prediction resized as the protocol does, median-scaled
     when it scales, clamped to [min_depth, max_depth], on valid GT pixels): the
     number the card reports, so its ascent aims at it directly."""
-    missing = [s.id for s in batch.samples if s.depth_gt is None]
-    if missing:
-        raise InputError(f"the worst-case ensemble needs GT depth; sample {missing[0]} has none")
-    gts = [s.depth_gt[0].float().to(device) for s in batch.samples]
-    masks = [torch.from_numpy(protocol.valid_mask(s.depth_gt[0].numpy())).to(device) for s in batch.samples]
+    gts, masks = gt_targets(batch, device, protocol, "the worst-case ensemble needs GT depth")
 
     def loss_fn(x):
         depth = model.depth(x)

@@ -24,7 +24,6 @@ its `flags`.
 """
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -42,7 +41,7 @@ from ..suites import Perturbation
 from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss, gt_rmse_closure
 from .depth import mean_metrics, predict_depth, score_depth
-from .inputs import Batch, card_inputs, load_batch, uniform_noise
+from .inputs import Batch, batch_generator, card_inputs, load_batch, uniform_noise
 from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
 from .worst_case import ensemble
@@ -75,9 +74,7 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
             loss_fn, x, adv, p.level, targeted=targeted, generator=torch.Generator().manual_seed(0))
         for c in checks.values():
             c.pop("pgd_loss", None), c.pop("random_loss", None)
-    ids = ",".join(s.id for s in batch.samples)
-    noisy = uniform_noise(x, p.level, torch.Generator().manual_seed(
-        int.from_bytes(hashlib.sha256(f"{seed}|{ids}|noise|{p.label}".encode()).digest()[:8], "little") >> 1))
+    noisy = uniform_noise(x, p.level, batch_generator(seed, batch, "noise", p.label))
     with torch.no_grad():
         tally.loss_clean += loss_fn(x).tolist()
         tally.loss_attacked += loss_fn(adv).tolist()

@@ -29,6 +29,14 @@ def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.rand
     return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
 
 
+def batch_generator(seed: int, batch, *tags) -> torch.Generator:
+    """A torch generator for one batch of one card's draws (attack noise, a
+    worst-case component), seeded by (seed, the batch's sample ids, tags)."""
+    ids = ",".join(s.id for s in batch.samples)
+    digest = hashlib.sha256("|".join([str(seed), ids, *map(str, tags)]).encode()).digest()
+    return torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") >> 1)
+
+
 @dataclass
 class Batch:
     samples: list[Sample]

@@ -19,8 +19,6 @@ seed and the batch's sample ids.
 """
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 import torch
 
@@ -29,15 +27,10 @@ import attacks
 from ..metrics import METRIC_NAMES
 from .attack_losses import appearance_closure, gt_error_closure, gt_rmse_closure
 from .depth import predict_depth, score_depth
+from .inputs import batch_generator
 
 COMPONENTS = ("pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")
 RMSE = METRIC_NAMES.index("rmse")
-
-
-def component_generator(seed: int, batch, name: str, eps: float) -> torch.Generator:
-    ids = ",".join(s.id for s in batch.samples)
-    digest = hashlib.sha256(f"{seed}|{ids}|{name}|{eps}".encode()).digest()
-    return torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") >> 1)
 
 
 def select_worst(scores: dict[str, np.ndarray]) -> np.ndarray:
@@ -62,7 +55,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     passes = {"forward": 0, "backward": 0}
     skipped = {}
     for name in params.get("components", COMPONENTS):
-        gen = component_generator(seed, batch, name, eps)
+        gen = batch_generator(seed, batch, name, eps)
         if name == "pgd_gt":
             res = attacks.pgd(x, silog, eps, step=params.get("step", 1.0), models=mods)
             passes["forward"] += res.record.iterations

@@ -95,6 +95,13 @@ def dee2(abs_rel: float, a1: float) -> float:
     return (abs_rel - a1 + 1.0) / 2.0
 
 
+def dee2_of_means(*means):
+    """DEE2 from the (abs_rel, a1) means of one corruption's severities,
+    interleaved (vectorised over bootstrap values: any of them may be arrays)."""
+    n = len(means) // 2
+    return dee2(sum(means[0::2]) / n, sum(means[1::2]) / n)
+
+
 @dataclass
 class DEE:
     """The DEE2 of each corruption over the severities all of them have, and
@@ -138,13 +145,8 @@ def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None
 
 def _dee_values(means, n_sev: int, n_corr: int):
     """DEE2 of each corruption and of clean from the means in DEE.sources order."""
-    dees = []
-    for c in range(n_corr):
-        part = means[2 * n_sev * c : 2 * n_sev * (c + 1)]
-        absrel, a1 = sum(part[0::2]) / n_sev, sum(part[1::2]) / n_sev
-        dees.append((absrel - a1 + 1.0) / 2.0)
-    clean = (means[-2] - means[-1] + 1.0) / 2.0
-    return dees, clean
+    dees = [dee2_of_means(*means[2 * n_sev * c : 2 * n_sev * (c + 1)]) for c in range(n_corr)]
+    return dees, dee2(means[-2], means[-1])
 
 
 def mce(dees: dict[str, float], base: dict[str, float]) -> float | None:

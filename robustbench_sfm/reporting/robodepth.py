@@ -18,6 +18,8 @@ import pandas as pd
 
 from corruptions import KITTI_C_NAMES
 
+from .aggregates import dee2, dee2_of_means
+
 SEVERITIES = (1.0, 2.0, 3.0, 4.0, 5.0)
 #: RoboDepth zoo/CADepth/utils_kittic.py get_scores_monodepth2_mono: (DES1, DES2, DES3), severity-averaged
 BASELINE = {
@@ -34,8 +36,8 @@ BASELINE_NAME = "MonoDepth2 R18 mono 640x192 (RoboDepth's published values)"
 
 
 def dee(abs_rel: float, a1: float) -> tuple[float, float, float]:
-    d1 = abs_rel - a1 + 1.0
-    return d1, d1 / 2.0, abs_rel / a1
+    d2 = dee2(abs_rel, a1)
+    return 2.0 * d2, d2, abs_rel / a1
 
 
 def scores(dee2: dict[str, float], clean: float, base: dict = BASELINE) -> dict:
@@ -70,12 +72,8 @@ class KittiC:
 
 
 def _dee2_from_means(means, n_corr: int, n_sev: int):
-    clean = (means[0] - means[1] + 1.0) / 2.0
-    out = []
-    for c in range(n_corr):
-        part = means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)]
-        out.append((sum(part[0::2]) / n_sev - sum(part[1::2]) / n_sev + 1.0) / 2.0)
-    return clean, out
+    out = [dee2_of_means(*means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)]) for c in range(n_corr)]
+    return dee2(means[0], means[1]), out
 
 
 def interval_functions() -> dict:

@@ -21,7 +21,7 @@ from corruptions import NAMES as CORRUPTIONS
 
 from ..metrics.table import CLOSER_TO_ZERO, HIGHER, LOWER, NEITHER, better
 from ..suites import FLIP_EPSILONS
-from .aggregates import robustness_table
+from .aggregates import dee2_of_means, robustness_table
 
 METRIC = "rmse"
 
@@ -185,12 +185,6 @@ def _minus(a, b):
     return a - b
 
 
-def _dee2_of(*means):
-    """DEE2 from (abs_rel, a1) means of its severities, interleaved."""
-    n = len(means) // 2
-    return (sum(means[0::2]) / n - sum(means[1::2]) / n + 1.0) / 2.0
-
-
 def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
     """RoboDepth's leaderboard form: model, mCE, mRR, clean DEE2, the 18 DEE2
     (severity-averaged), from runs that have KITTI-C's extra corruptions at
@@ -209,11 +203,11 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
         row.update({c: k.dee2.get(c) for c in KITTI_C_NAMES})
         rows[r] = row
         if k.clean is not None:
-            cells[(r, "clean")] = Cell(tuple(k.sources[:2]), _dee2_of)
+            cells[(r, "clean")] = Cell(tuple(k.sources[:2]), dee2_of_means)
         at = 2
         for c in KITTI_C_NAMES:
             if c in k.dee2:
-                cells[(r, c)] = Cell(tuple(k.sources[at : at + 10]), _dee2_of)
+                cells[(r, c)] = Cell(tuple(k.sources[at : at + 10]), dee2_of_means)
                 at += 10
         if k.complete:
             cells[(r, "mCE (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mce"])
