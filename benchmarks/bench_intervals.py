@@ -29,7 +29,7 @@ def make_cards(models: int, n_cards: int, n: int) -> list[dict]:
     for m in range(models):
         for k in range(n_cards):
             v = difficulty * (1 + 0.01 * m) + 0.02 * k + rng.normal(0.0, 0.3, n)
-            c = C.make_card(model={"name": f"model{m:02d}", "checkpoint_sha256": f"{m:08x}"},
+            c = C.make_card(model={"name": f"model{m:02d}", "weights_sha256": f"{m:08x}"},
                             dataset={"name": "kitti", "split": "eigen"},
                             perturbation={"kind": "corruption", "name": f"c{k:03d}", "level": 3.0},
                             protocol={"name": "kitti_eigen", "version": "1"}, seed=0,

@@ -36,7 +36,7 @@ def main():
                            {"rmse": base + rng.random() * (p.level or 0), "abs_rel": 0.1 + 0.01 * rng.random(),
                             "a1": 0.8 + 0.1 * rng.random()})
                 R.write_card(cards.make_card(
-                    model={"name": f"model{m:02d}", "checkpoint_sha256": f"{m:064x}", "weights": "checkpoint"},
+                    model={"name": f"model{m:02d}", "weights_sha256": f"{m:064x}", "weights": "checkpoint"},
                     dataset={"name": "synthetic@v1@96x320", "split": "test", "kind": "synthetic", "size": [96, 320]},
                     perturbation=p.as_card(), protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
                     metrics=metrics, n_images=697, suite={"name": "all", "version": "3"}), root + "/r")

@@ -23,7 +23,7 @@ from robustbench_sfm import results as R
 
 def fake_card(model: int, level: int) -> dict:
     return cards.make_card(
-        model={"name": f"model{model:03d}", "checkpoint_sha256": f"{model:064x}", "weights": "checkpoint"},
+        model={"name": f"model{model:03d}", "weights_sha256": f"{model:064x}", "weights": "checkpoint"},
         dataset={"name": "synthetic@v1@96x320", "split": "test"},
         perturbation={"kind": "corruption", "name": f"corruption{level % 15:02d}", "level": float(level // 15 + 1)},
         protocol={"name": "kitti_eigen", "version": "kitti_eigen:1;suite:1;harness:1"}, seed=0,

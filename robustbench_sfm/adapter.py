@@ -58,9 +58,14 @@ class ModelAdapter:
     def config(self) -> dict[str, Any]:
         return {"name": self.name, "input_size": list(self.input_size)}
 
-    #: sha256 of the weights the model was loaded from (None: no checkpoint)
+    #: sha256 of the weights file the model was loaded from (None: no checkpoint); provenance, not identity
     checkpoint_sha256: str | None = None
     checkpoint_path: str | None = None
+    #: what identifies a model whose numbers do not come (only) from the tensors of ``modules()``: a
+    #: string that changes whenever its outputs may (a version, a hash of its parameters). A card's
+    #: identity is the digest of the tensors plus this (digests.weights_sha256); with neither, its
+    #: cards are 'unverified' and measured again on every run.
+    fingerprint: str | None = None
 
     def to(self, device: torch.device | str) -> ModelAdapter:
         for m in self.modules():
@@ -110,6 +115,7 @@ class CallableAdapter(ModelAdapter):
         input_size: tuple[int, int] = (192, 640),
         name: str = "model",
         modules: Iterable[nn.Module] = (),
+        fingerprint: str | None = None,
     ) -> None:
         if not callable(depth):
             raise TypeError("CallableAdapter needs a callable `depth`")
@@ -117,9 +123,15 @@ class CallableAdapter(ModelAdapter):
         self.input_size = tuple(input_size)
         self.name = name
         self._modules = list(modules)
+        self.fingerprint = None if fingerprint is None else str(fingerprint)
 
     def depth(self, images):
-        return self._depth(images)
+        out = self._depth(images)
+        # a plain function may return BxHxW: the harness's contract is Bx1xHxW
+        if torch.is_tensor(out) and out.dim() == 3 and images.dim() == 4 and out.shape[0] == images.shape[0] \
+                and tuple(out.shape[1:]) == tuple(images.shape[2:]):
+            out = out.unsqueeze(1)
+        return out
 
     def pose(self, target, source):
         if self._pose is None:
@@ -146,7 +158,7 @@ class CallableAdapter(ModelAdapter):
 
 def as_adapter(obj: Any, *, name: str = "model") -> ModelAdapter:
     """Accept a ModelAdapter, or duck-type any object with a ``depth`` method
-    (plus optional ``pose``, ``intrinsics``, ``input_size``, ``modules``)."""
+    (plus optional ``pose``, ``intrinsics``, ``input_size``, ``modules``, ``fingerprint``)."""
     if isinstance(obj, ModelAdapter):
         return obj
     depth = getattr(obj, "depth", None)
@@ -170,4 +182,5 @@ def as_adapter(obj: Any, *, name: str = "model") -> ModelAdapter:
         input_size=tuple(getattr(obj, "input_size", (192, 640))),
         name=getattr(obj, "name", name),
         modules=mod_list,
+        fingerprint=getattr(obj, "fingerprint", None),
     )

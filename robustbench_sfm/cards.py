@@ -22,23 +22,30 @@ from typing import Any, Required, TypedDict, get_type_hints
 
 from .errors import InputError
 
-SCHEMA_VERSION = 2  # 2: per-image (and per-segment) values, `images` in the identity of a limited run
-READS = (1, 2)  # schema-1 cards still load, render and gate (their numbers have no interval)
+SCHEMA_VERSION = 3  # 2: per-image values, `images` in a limited run's identity; 3: identity from content
+READS = (1, 2, 3)  # older cards still load, render and gate (schema 1: no interval; <3: identity 'unverified')
 ENCODING = "base64 little-endian float64"  # per-image values; int32 for block ids
 
 
 class ModelInfo(TypedDict, total=False):
     name: Required[str]  # the registered name (or a plugin's own)
-    checkpoint_sha256: Required[str | None]  # sha256 of the weights file (a release folder: of its files); None: none
-    checkpoint: str | None  # where the weights were read from, on the machine that measured (not identity)
+    # identity: sha256 of every parameter and buffer after loading (+ a declared fingerprint; digests.py);
+    # None: nothing identifies the model (identity 'unverified': its cards are never reused)
+    weights_sha256: str | None
+    identity: str  # weights | fingerprint | weights+fingerprint | unverified: what weights_sha256 digests
+    checkpoint_sha256: str | None  # provenance: sha256 of the weights file (a release folder: its files)
+    checkpoint: str | None  # where the weights were read from: `package:...`, `cache:...` or the path as given
     weights: str  # checkpoint | demo | random | plugin: where the weights came from
     config: dict  # the architecture, as models/sfm.py builds it
     capabilities: list[str]  # depth, and pose / intrinsics where the model answers them
 
 
 class DatasetInfo(TypedDict, total=False):
-    name: Required[str]  # the dataset key: kind, generator version and size, split-file hash
+    name: Required[str]  # the dataset key: kind, generator version and size, split-file hash, files digest
     split: Required[str]
+    images: str  # which samples of the split: 'firstN' for --limit N (absent: all of them)
+    files_sha256: str  # data read from disk: digest of every file the split reads (digests.files_sha256)
+    n_files: int
     kind: str  # synthetic | kitti | kitti-odom | ddad | folder
     spec: str  # the --data spec as given
     version: str  # generator version (synthetic)
@@ -106,7 +113,8 @@ class Card(TypedDict, total=False):
 #: card field -> how to read it off a card. Identity, and the order of rows' first columns.
 IDENTITY: dict[str, Callable[[dict], Any]] = {
     "model": lambda c: c["model"]["name"],
-    "checkpoint_sha256": lambda c: c["model"].get("checkpoint_sha256"),
+    # what computes the numbers: the digest of the weights (not the file they came from, nor the name)
+    "weights_sha256": lambda c: c["model"].get("weights_sha256"),
     "dataset": lambda c: c["dataset"]["name"],
     "split": lambda c: c["dataset"]["split"],
     # which samples of the split: None for all of them, 'first16' for --limit 16 (a card on 16 images
@@ -122,8 +130,10 @@ IDENTITY: dict[str, Callable[[dict], Any]] = {
     "protocol_version": lambda c: c["protocol"]["version"],
     "seed": lambda c: c["seed"],
 }
+#: identity fields that enter a key only when set, so the cards that have none of them keep their keys
+OPTIONAL_IDENTITY = ("images", "corruption_depth", "corrupted_from")
 #: the identity of one model run on one split: a leaderboard row
-RUN_IDENTITY = ("model", "checkpoint_sha256", "dataset", "split", "seed")
+RUN_IDENTITY = ("model", "weights_sha256", "dataset", "split", "seed")
 
 
 class CardError(InputError):
@@ -138,23 +148,17 @@ def identity(card: dict) -> dict:
     return {name: read(card) for name, read in IDENTITY.items()}
 
 
-def job_key(*, model: str, checkpoint_sha256: str | None, dataset: str, split: str, perturbation: str, level: Any,
-            protocol_version: str, seed: int, images: str | None = None, corruption_depth: str | None = None,
-            corrupted_from: str | None = None) -> str:
-    """Stable hex key of a job: same question, same key, on any machine.
-    ``images``, ``corruption_depth`` and ``corrupted_from`` enter only when
-    set, so the cards that have none of them keep their keys."""
-    payload = {
-        "model": model, "checkpoint_sha256": checkpoint_sha256, "dataset": dataset, "split": split,
-        "perturbation": perturbation, "level": None if level is None else float(level),
-        "protocol_version": str(protocol_version), "seed": int(seed),
-    }
-    if images is not None:
-        payload["images"] = str(images)
-    if corruption_depth is not None:
-        payload["corruption_depth"] = str(corruption_depth)
-    if corrupted_from is not None:
-        payload["corrupted_from"] = str(corrupted_from)
+def job_key(**ident: Any) -> str:
+    """Stable hex key of a job from its IDENTITY fields: same question, same
+    key, on any machine. The OPTIONAL_IDENTITY fields may be left out (None)."""
+    unknown = sorted(set(ident) - set(IDENTITY))
+    missing = sorted(k for k in IDENTITY if k not in ident and k not in OPTIONAL_IDENTITY)
+    if unknown or missing:
+        raise TypeError(f"job_key: unknown fields {unknown}, missing fields {missing}")
+    payload = {k: ident[k] for k in IDENTITY if k not in OPTIONAL_IDENTITY}
+    payload["level"] = None if payload["level"] is None else float(payload["level"])
+    payload["protocol_version"], payload["seed"] = str(payload["protocol_version"]), int(payload["seed"])
+    payload.update({k: str(ident[k]) for k in OPTIONAL_IDENTITY if ident.get(k) is not None})
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
@@ -228,7 +232,47 @@ def validate_card(card: Any, source: str = "<card>") -> dict:
     for k, v in card["metrics"].items():
         if v is not None and not isinstance(v, (int, float)):
             raise CardError(f"{source}: metric {k!r} must be a number or null, got {v!r}")
+    check_consistency(card, source)
     return card
+
+
+CONSISTENCY_RTOL = 1e-9  # float64 means of the same values agree to ~1e-15; an edited number does not
+
+
+def check_consistency(card: dict, source: str = "<card>") -> None:
+    """A card must agree with itself: each headline metric that has per-image
+    values equals their mean (NaN left out; CONSISTENCY_RTOL relative to the
+    mean, or to the mean magnitude for signed values), and
+    `per_image.n` is the number of values decoded. CardError otherwise: the
+    card is damaged (an edit, a bad merge), its numbers are not what it measured."""
+    import numpy as np
+
+    pi = card.get("per_image")
+    if not pi:
+        return
+    if not isinstance(pi, dict) or not isinstance(pi.get("metrics", {}), dict):
+        raise CardError(f"{source}: per_image must be an object with a metrics object")
+    n = pi.get("n")
+    for m, text in (pi.get("metrics") or {}).items():
+        try:
+            values = decode(text)
+        except (ValueError, TypeError) as exc:
+            raise CardError(f"{source}: per_image.metrics.{m} is not {ENCODING} ({exc})") from None
+        if n is not None and len(values) != n:
+            raise CardError(f"{source}: per_image.n is {n}, but per_image.metrics.{m} holds {len(values)} values")
+        if m not in card["metrics"]:
+            continue
+        finite = values[np.isfinite(values)]
+        mean = float(finite.mean()) if len(finite) else None
+        head = card["metrics"][m]
+        if head is None or mean is None:
+            if head is not mean:
+                raise CardError(f"{source}: metric {m} is {head}, but its per-image values average to {mean}")
+            continue
+        scale = max(abs(mean), float(np.abs(finite).mean()), 1e-300)  # signed errors may average to ~0
+        if abs(head - mean) > CONSISTENCY_RTOL * scale:
+            raise CardError(f"{source}: metric {m} is {head!r}, but the mean of its {len(finite)} per-image "
+                            f"values is {mean!r}: the card does not agree with itself (edited?)")
 
 
 def encode(values, dtype: str = "<f8") -> str:

@@ -167,6 +167,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for add in (_add_run, _add_sweep, _add_report, _add_compare, _add_check, _add_export, _add_train, _add_listing):
         add(sub)
+    debug = "on an input error, also print its traceback (errors are one line without it)"
+    parser.add_argument("--debug", action="store_true", help=debug)
+    for p in sub.choices.values():  # also after the command: `rbsfm run ... --debug`
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug)
     return parser
 
 
@@ -362,6 +366,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(func(args) or 0)
     except InputError as exc:
+        if getattr(args, "debug", False):
+            import traceback
+
+            traceback.print_exc()
         print(f"rbsfm {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except JobFailedError as exc:

@@ -10,6 +10,7 @@ touches this file and the code that uses it, nothing else.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any
 
@@ -18,13 +19,72 @@ from .errors import InputError
 
 def option(default: Any = MISSING, help: str = "", *, flag: bool = True, type: Any = None,  # noqa: A002
            choices: tuple | None = None, sweep: str | None = "top", sweep_key: str | None = None,
-           sweep_type: Any = None, metavar: str | None = None) -> Any:
+           sweep_type: Any = None, metavar: str | None = None, check: Callable | None = None) -> Any:
     """A dataclass field with its command-line and sweep-file facts.
     ``sweep``: where a sweep file sets it ('top', 'model', 'dataset',
-    'executor', or None: not in sweep files)."""
+    'executor', or None: not in sweep files). ``check(value)``: the range of
+    valid values (raises ValueError saying it), applied when the options
+    object is made, so the CLI, sweep files and benchmark() refuse alike."""
     meta = {"help": help, "flag": flag, "type": type, "choices": choices, "sweep": sweep,
-            "sweep_key": sweep_key, "sweep_type": sweep_type, "metavar": metavar}
+            "sweep_key": sweep_key, "sweep_type": sweep_type, "metavar": metavar, "check": check}
     return field(default=default, metadata=meta)
+
+
+def at_least(lo: float, kind: type = int) -> Callable:
+    """A check: a number (an integer for ``kind`` int) >= lo."""
+    what = f"{'an integer' if kind is int else 'a number'} >= {lo:g}"
+
+    def check(value):
+        number = (int, float) if kind is float else int
+        if isinstance(value, bool) or not isinstance(value, number) or value < lo:
+            raise ValueError(f"expected {what}, got {value!r}")
+
+    check.describe = what
+    return check
+
+
+def levels_of(what: str) -> Callable:
+    """A check: a --severities / --eps list (suites.parse_levels says what is wrong)."""
+    def check(value):
+        from .suites import parse_levels
+
+        try:
+            parse_levels(value, what)
+        except InputError as exc:
+            raise ValueError(str(exc).removeprefix(f"--{what}: ")) from None
+
+    check.describe = "1 to 5, e.g. 1,3,5 or 1-5" if what == "severities" else "in (0, 255], e.g. 1,4"
+    return check
+
+
+def check_options(obj) -> None:
+    """Every declared check of an options object: InputError naming the flag (and key)."""
+    for f in fields(obj):
+        check, value = f.metadata.get("check"), getattr(obj, f.name)
+        if check is None or value is None:
+            continue
+        try:
+            check(value)
+        except ValueError as exc:
+            raise InputError(f"{_flag(f.name)} ({f.name}): {exc}") from None
+
+
+def cli_type(f) -> Callable:
+    """argparse's type for an option: converts, then applies its check, so a
+    bad value exits 2 at parse time naming the flag."""
+    convert, check = f.metadata.get("type") or str, f.metadata["check"]
+
+    def parse(text: str):
+        try:
+            value = convert(text)
+            check(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc) if "expected" in str(exc) or convert is str
+                                             else f"expected {check.describe}, got {text!r}") from None
+        return value
+
+    parse.__name__ = f.name  # argparse names the type in its messages
+    return parse
 
 
 @dataclass(frozen=True)
@@ -47,11 +107,13 @@ class RunOptions:
     random_weights: bool = option(False, "run a bundled model with random initialisation (smoke tests; such cards "
                                   "are never ranked or accepted into a baseline)", sweep="model")
     severities: str | None = option(None, "corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)",
-                                    type=str, sweep_type=(str, int))
+                                    type=str, sweep_type=(str, int), check=levels_of("severities"))
     eps: str | None = option(None, "attack eps in 0-255 units, e.g. 1,4 (default: the suite's)", type=str,
-                             sweep_type=(str, int, float))
-    limit: int | None = option(None, "evaluate only the first N samples", type=int, metavar="N")
-    seed: int = option(0, "seeds every random draw (with the sample id)", type=int, sweep=None)  # `seeds` list
+                             sweep_type=(str, int, float), check=levels_of("eps"))
+    limit: int | None = option(None, "evaluate only the first N samples (N >= 1)", type=int, metavar="N",
+                               check=at_least(1))
+    seed: int = option(0, "seeds every random draw (with the sample id)", type=int, sweep=None,  # `seeds` list
+                       check=at_least(0))
     corruption_depth: str = option("gt", "where the depth-aware corruptions (suite corruptions-3d) get depth: gt "
                                    "(the split's GT, holes filled by nearest-fill-v1) or MODEL[:CHECKPOINT] (a fixed "
                                    "reference model's prediction, median-scaled to GT; never the model under test)",
@@ -64,11 +126,14 @@ class RunOptions:
                          choices=("standard", "fast"))
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))
-    batch_size: int = option(4, "images per forward pass", type=int)
+    batch_size: int = option(4, "images per forward pass", type=int, check=at_least(1))
     workers: int = option(1, "threads that load and corrupt the next images while the model predicts "
-                          "(0: one step after the other)", type=int)
+                          "(0: one step after the other)", type=int, check=at_least(0))
     device: str = option("cpu", "torch device", choices=("cpu", "cuda"))
     results: str = option("results", "folder for result cards (default: ./results)", metavar="DIR")
+
+    def __post_init__(self):
+        check_options(self)
 
 
 @dataclass(frozen=True)
@@ -78,14 +143,19 @@ class ExecutionOptions:
     executor: str = option("local", "local (default: this machine) or ray (a Ray cluster; needs the [ray] extra)",
                            choices=("local", "ray"), sweep="executor", sweep_key="kind")
     jobs: int = option(1, "local: worker processes (one GPU each where several exist; default 1: in-process)",
-                       type=int, sweep="executor")
-    threads: int | None = option(None, "torch threads per job (default: cores / jobs)", type=int)
+                       type=int, sweep="executor", check=at_least(1))
+    threads: int | None = option(None, "torch threads per job (default: cores / jobs)", type=int, check=at_least(1))
     address: str | None = option(None, "ray: the cluster to join (auto, or HOST:PORT; default: start a local "
                                  "instance)", sweep="executor")
-    gpus_per_job: float = option(0.0, "ray: GPUs each job requests (e.g. 1 or 0.5)", type=float, sweep="executor")
-    cpus_per_job: float = option(1.0, "ray: CPUs each job requests (default 1)", type=float, sweep="executor")
+    gpus_per_job: float = option(0.0, "ray: GPUs each job requests (e.g. 1 or 0.5)", type=float, sweep="executor",
+                                 check=at_least(0, float))
+    cpus_per_job: float = option(1.0, "ray: CPUs each job requests (default 1)", type=float, sweep="executor",
+                                 check=at_least(0, float))
     max_retries: int = option(3, "ray: times a job is re-run after its worker or node died (default 3)",
-                              type=int, sweep="executor")
+                              type=int, sweep="executor", check=at_least(0))
+
+    def __post_init__(self):
+        check_options(self)
 
     def validate(self) -> ExecutionOptions:
         from .harness.executors import validate_executor
@@ -140,7 +210,9 @@ def add_arguments(parser_or_group, cls, *, skip: tuple[str, ...] = (), defaults:
             if not defaults:
                 kw["default"] = None
         else:
-            if meta.get("type"):
+            if meta.get("check"):
+                kw["type"] = cli_type(f)
+            elif meta.get("type"):
                 kw["type"] = meta["type"]
             if meta.get("choices"):
                 kw["choices"] = list(meta["choices"])

@@ -74,6 +74,8 @@ def test_severities_and_eps_pick_levels_and_reject_bad_ones():
 def test_run_rejects_a_bad_severity_before_any_compute(tmp_path, capsys):
     from robustbench_sfm.cli import main
 
-    assert main(["run", "--model", "monodepth2", "--suite", "corruptions", "--severities", "6",
-                 "--results", str(tmp_path / "r")]) == 2
-    assert "--severities: 6" in capsys.readouterr().err and not (tmp_path / "r").exists()
+    with pytest.raises(SystemExit) as exc:  # refused by the parser itself (options.py declares the range)
+        main(["run", "--model", "monodepth2", "--suite", "corruptions", "--severities", "6",
+              "--results", str(tmp_path / "r")])
+    assert exc.value.code == 2
+    assert "argument --severities: 6 is not a severity" in capsys.readouterr().err and not (tmp_path / "r").exists()

@@ -169,7 +169,7 @@ def test_nearest_fill_is_deterministic_exact_at_gt_and_puts_the_sky_far():
 
 
 def test_the_depth_source_is_part_of_the_card_identity():
-    base = dict(model="m", checkpoint_sha256="a", dataset="d", split="s", perturbation="fog_3d", level=5.0,
+    base = dict(model="m", weights_sha256="a", dataset="d", split="s", perturbation="fog_3d", level=5.0,
                 protocol_version="1", seed=0)
     keys = {job_key(**base), job_key(**base, corruption_depth="gt/nearest-fill-v1"),
             job_key(**base, corruption_depth="model:tt_deit@0123456789ab/median-gt")}
@@ -184,15 +184,22 @@ class NoDepth:
         return self.S()
 
 
-def test_the_model_under_test_is_refused_as_its_own_depth_source_and_no_depth_is_an_error():
-    from robustbench_sfm.files import file_sha256
+def test_the_model_under_test_is_refused_as_its_own_depth_source_and_no_depth_is_an_error(tmp_path):
+    import robustbench_sfm as rb
+    from robustbench_sfm.digests import weights_sha256
     from robustbench_sfm.training.demo_zoo import demo_checkpoint
 
-    sha = file_sha256(demo_checkpoint("monodepth2", progress=False))
-    with pytest.raises(InputError, match="model under test"):
-        resolve_source("monodepth2", {"name": "monodepth2", "checkpoint_sha256": sha}, NoDepth())
-    other = resolve_source("monodepth2", {"name": "tt_deit", "checkpoint_sha256": "x"}, NoDepth())
+    demo = rb.create_model("monodepth2", checkpoint=str(demo_checkpoint("monodepth2", progress=False)))
+    sha = weights_sha256(demo.modules())[0]
+    with pytest.raises(InputError, match="weights of the model under test"):
+        resolve_source("monodepth2", {"name": "monodepth2", "weights_sha256": sha}, NoDepth())
+    # the same weights under another name, in another file, are still the model under test
+    copy = demo.save(tmp_path / "renamed.safetensors")
+    with pytest.raises(InputError, match="weights of the model under test"):
+        resolve_source(f"monodepth2:{copy}", {"name": "my_model", "weights_sha256": sha}, NoDepth())
+    other = resolve_source("monodepth2", {"name": "tt_deit", "weights_sha256": "x"}, NoDepth())
     assert other["depth"] == f"model:monodepth2@{sha[:12]}/median-gt"
+    assert other["depth_model"]["checkpoint"] is None  # the demo checkpoint: no machine's path on the card
     with pytest.raises(InputError, match="no GT depth"):
         resolve_source("gt", {"name": "tt_deit"}, NoDepth())
 

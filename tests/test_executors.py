@@ -105,7 +105,7 @@ def test_cli_executor_errors(rbsfm_env, tmp_path):
     assert r.returncode == 2 and "--gpus-per-job needs --executor ray" in r.stderr
     r = run_cli(["run", "--model", "monodepth2", "--random-weights", "--jobs", "0", "--results", str(tmp_path)],
                 env=rbsfm_env)
-    assert r.returncode == 2 and "--jobs 0" in r.stderr
+    assert r.returncode == 2 and "argument --jobs: expected an integer >= 1, got 0" in r.stderr
 
 
 # ----------------------------------------------------------------- sweep files

@@ -17,7 +17,7 @@ EVIL = "<script>document.title='pwned'</script>evil"
 
 def write(results, model, name, level, rmse, kind="corruption", metrics=None):
     R.write_card(cards.make_card(
-        model={"name": model, "checkpoint_sha256": "abcdef0123", "weights": "checkpoint"},
+        model={"name": model, "weights_sha256": "abcdef0123", "weights": "checkpoint"},
         dataset={"name": "synthetic@v1@96x320", "split": "test", "kind": "synthetic", "size": [96, 320]},
         perturbation={"kind": kind, "name": name, "level": level}, protocol={"name": "kitti_eigen", "version": "1"},
         seed=0, metrics=metrics or {"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 20}, n_images=4,

@@ -15,7 +15,7 @@ from robustbench_sfm import results as R
 
 def card(**over):
     base = dict(
-        model={"name": "m", "checkpoint_sha256": "abc"},
+        model={"name": "m", "weights_sha256": "abc"},
         dataset={"name": "synthetic", "split": "test"},
         perturbation={"kind": "corruption", "name": "fog", "level": 5.0},
         protocol={"name": "kitti_eigen", "version": "1"},
@@ -28,7 +28,7 @@ def card(**over):
     return cards.make_card(**base)
 
 
-KEY_ARGS = dict(model="m", checkpoint_sha256="abc", dataset="synthetic", split="test",
+KEY_ARGS = dict(model="m", weights_sha256="abc", dataset="synthetic", split="test",
                 perturbation="fog", level=5, protocol_version="1", seed=0)
 
 
@@ -36,7 +36,7 @@ def test_job_key_is_stable_and_sensitive_to_every_field():
     k = cards.job_key(**KEY_ARGS)
     assert k == cards.job_key(**{**KEY_ARGS, "level": 5.0})  # int/float of the same level agree
     assert k == card()["key"]
-    for field, other in [("model", "n"), ("checkpoint_sha256", "abd"), ("dataset", "kitti"), ("split", "val"),
+    for field, other in [("model", "n"), ("weights_sha256", "abd"), ("dataset", "kitti"), ("split", "val"),
                          ("perturbation", "snow"), ("level", 4), ("protocol_version", "2"), ("seed", 1)]:
         assert cards.job_key(**{**KEY_ARGS, field: other}) != k, field
 
@@ -97,7 +97,7 @@ WRITER = textwrap.dedent(
     os.fsync = fsync
     i = 0
     while True:
-        c = cards.make_card(model={"name": "m", "checkpoint_sha256": None},
+        c = cards.make_card(model={"name": "m", "weights_sha256": None},
                         dataset={"name": "synthetic", "split": "test"},
                         perturbation={"kind": "corruption", "name": f"p{i % 7}", "level": 5.0},
                         protocol={"name": "x", "version": "1"}, seed=i, metrics={"rmse": float(i)},

@@ -34,7 +34,8 @@ def folder_data(tmp_path):
 
 @pytest.fixture
 def ckpt(tmp_path):
-    torch.manual_seed(0)
+    # not seed 0: --random-weights draws from the run's seed, and the same tensors are the same model
+    torch.manual_seed(123)
     return rb.create_model("monodepth2").save(tmp_path / "md2.safetensors")
 
 

@@ -114,8 +114,9 @@ class DDADDataset(torch.utils.data.Dataset):
         if split == "robust11":
             files = [f for f in files if Path(f).parts[0] in ROBUST11]
         self.items: list[dict] = []
-        for f in files:
-            self._add_scene(root / f)
+        self.scene_files = [root / f for f in files]
+        for f in self.scene_files:
+            self._add_scene(f)
         if not self.items:
             raise InputError(f"{index_path}: split {split!r} has no {camera} frames")
 
@@ -182,6 +183,16 @@ class DDADDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def sample_id(self, idx: int) -> str:
+        return f"ddad/{self.items[idx]['scene']}/{self.items[idx]['timestamp']}"
+
+    def files(self) -> list[Path]:
+        """Every file the split's samples read (index, scenes, images, LiDAR, calibration)."""
+        out = {self.root / "ddad.json", *self.scene_files}
+        for it in self.items:
+            out.update(p for p in (it["image"], it["prev"], it["next"], it["lidar"], it["calibration"]) if p)
+        return sorted(out)
+
     def __getitem__(self, idx: int) -> Sample:
         it = self.items[idx]
         image = read_rgb(it["image"])
@@ -192,7 +203,7 @@ class DDADDataset(torch.utils.data.Dataset):
                 context_pose[off] = torch.from_numpy(it[f"{key}_pose"].copy())
         depth = self.depth(it, image.shape[:2])
         return Sample(
-            id=f"ddad/{it['scene']}/{it['timestamp']}",
+            id=self.sample_id(idx),
             image=to_tensor_image(image),
             K=torch.tensor(self.intrinsics(it["calibration"]), dtype=torch.float32),
             context=context,

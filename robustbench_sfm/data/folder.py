@@ -85,6 +85,17 @@ class FolderDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.images)
 
+    def sample_id(self, idx: int) -> str:
+        return f"folder/{self.root.name}/{self.images[idx].stem}"
+
+    def files(self) -> list[Path]:
+        """Every file the split's samples read (images, depth, config, K, poses)."""
+        out = list(self.images)
+        out += [p for p in (self.root / n for n in ("config.json", "K.txt", "poses.txt")) if p.is_file()]
+        for path in self.images:
+            out += [p for p in (self.root / "depth" / f"{path.stem}{ext}" for ext in (".npy", ".png")) if p.is_file()]
+        return sorted(out)
+
     def __getitem__(self, idx: int) -> Sample:
         path = self.images[idx]
         image = read_rgb(path)
@@ -101,7 +112,7 @@ class FolderDataset(torch.utils.data.Dataset):
             raise InputError(f"depth for {path.name} is {depth.shape[1]}x{depth.shape[0]}, "
                              f"the image {image.shape[1]}x{image.shape[0]}")
         return Sample(
-            id=f"folder/{self.root.name}/{path.stem}",
+            id=self.sample_id(idx),
             image=to_tensor_image(image),
             K=torch.tensor(self._K(*image.shape[:2]), dtype=torch.float32),
             context=context,

@@ -179,6 +179,26 @@ class KittiRawDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def sample_id(self, idx: int) -> str:
+        folder, frame, side = self.items[idx]
+        return f"kitti/{folder}/{frame:010d}{'' if side == 'l' else '_r'}"
+
+    def files(self) -> list[Path]:
+        """Every file the split's samples read (images, neighbours, GT, calibration):
+        what the data's content digest covers (harness/plan.py)."""
+        out: set[Path] = set()
+        for folder, frame, side in self.items:
+            date = self.root / folder.split("/")[0]
+            out.update((date / "calib_cam_to_cam.txt", self._image_path(folder, frame, side)))
+            out.update(p for off in (-1, 1) if (p := self._image_path(folder, frame + off, side)) is not None)
+            if self.gt == "velodyne":
+                out.update((date / "calib_velo_to_cam.txt",
+                            self.root / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"))
+            elif self.gt == "annotated":
+                out.add(self.root / folder / "proj_depth" / "groundtruth" / f"image_0{SIDES[side]}"
+                        / f"{frame:010d}.png")
+        return sorted(out)
+
     def __getitem__(self, idx: int) -> Sample:
         folder, frame, side = self.items[idx]
         image = read_rgb(self._image_path(folder, frame, side))
@@ -189,7 +209,7 @@ class KittiRawDataset(torch.utils.data.Dataset):
                 context[off] = to_tensor_image(read_rgb(p))
         depth = self.depth(folder, frame, side)
         return Sample(
-            id=f"kitti/{folder}/{frame:010d}{'' if side == 'l' else '_r'}",
+            id=self.sample_id(idx),
             image=to_tensor_image(image),
             K=torch.tensor(self._K(folder.split("/")[0], SIDES[side]), dtype=torch.float32),
             context=context,

@@ -63,6 +63,19 @@ class KittiOdomDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def sample_id(self, idx: int) -> str:
+        seq, i = self.items[idx]
+        return f"kitti-odom/{seq}/{i:06d}"
+
+    def files(self) -> list[Path]:
+        """Every file the split's samples read (frames, calibration, poses)."""
+        out: list[Path] = []
+        for seq, s in self._seq.items():
+            out += [*s["frames"], self.root / "sequences" / seq / "calib.txt"]
+            if s["poses"] is not None:
+                out.append(self.root / "poses" / f"{seq}.txt")
+        return sorted(out)
+
     def __getitem__(self, idx: int) -> Sample:
         seq, i = self.items[idx]
         s = self._seq[seq]
@@ -75,7 +88,7 @@ class KittiOdomDataset(torch.utils.data.Dataset):
                 if poses is not None:
                     context_pose[off] = torch.from_numpy(poses[j].copy())
         return Sample(
-            id=f"kitti-odom/{seq}/{i:06d}",
+            id=self.sample_id(idx),
             image=to_tensor_image(read_rgb(frames[i])),
             K=torch.tensor(s["K"], dtype=torch.float32),
             context=context,

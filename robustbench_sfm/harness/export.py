@@ -109,24 +109,32 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
 
 
 # ----------------------------------------------------------------- reading a stored tree
-def stored_params(root: str, names_levels: list[tuple[str, float]], first_id: str) -> dict:
-    """The perturbation params of cards whose corrupted targets are read from
-    ``root`` (an export or RoboDepth's KITTI-C tree), checked before any
-    compute: every <corruption>/<severity>/ folder and the first sample's file
-    must exist. The tree is named on the card by its manifest's digest (or,
-    without one, its folder name)."""
-    import hashlib
+def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str]) -> dict[tuple, dict]:
+    """Per (corruption, severity), the perturbation params of cards whose
+    corrupted targets are read from ``root`` (an export or RoboDepth's KITTI-C
+    tree), checked before any compute: every <corruption>/<severity>/ folder
+    and the image of every sample (``ids``) must exist. A card names the
+    images it scores by their content: `tree:<digest>` of that folder's files
+    for these samples (relative paths, sizes, bytes; digests.files_sha256,
+    cached), never by the tree's folder name, which RoboDepth's archive
+    always unpacks to."""
+    from ..digests import files_sha256
 
     base = Path(root)
     if not base.is_dir():
         raise InputError(f"--corrupted-from {root}: no such folder")
+    out = {}
     for name, level in names_levels:
         folder = base / name / f"{level:g}"
         if not folder.is_dir():
             raise InputError(f"--corrupted-from {root}: no folder {name}/{level:g}/ for {name}@{level:g}")
-        if stored_file(base, name, level, first_id) is None:
-            raise InputError(f"--corrupted-from {root}: {name}/{level:g}/ has no image of sample {first_id} "
-                             f"(looked for {sample_path(first_id, 'kitti-c')} and {sample_path(first_id)})")
-    manifest = base / "manifest.json"
-    tag = hashlib.sha256(manifest.read_bytes()).hexdigest()[:12] if manifest.is_file() else base.name
-    return {"stored": f"tree:{tag}", "stored_root": str(base.resolve())}
+        files = []
+        for sid in ids:
+            f = stored_file(base, name, level, sid)
+            if f is None:
+                raise InputError(f"--corrupted-from {root}: {name}/{level:g}/ has no image of sample {sid} "
+                                 f"(looked for {sample_path(sid, 'kitti-c')} and {sample_path(sid)})")
+            files.append(f)
+        out[(name, float(level))] = {"stored": f"tree:{files_sha256(folder, files)[:16]}",
+                                     "stored_root": str(base.resolve())}
+    return out

@@ -160,7 +160,7 @@ def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list
             raise InputError(f"job {job.label} of {job.setup.model}: this worker computes card key {stub['key']}, "
                              f"the plan said {job.key}; the checkpoint ({ctx.model_card['checkpoint']}) or the data "
                              f"({job.setup.data}) differ between the planning machine and this one")
-        done = finished_card(job, stub)
+        done = finished_card(job, stub) if ctx.verified else None  # an unverified model is always measured
         if done is not None:
             results[i] = {"key": job.key, "path": str(card_path(setup.results, done)), "line": None,
                           "flags": done.get("flags", []), "skipped": True, "pid": os.getpid()}

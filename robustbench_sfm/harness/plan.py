@@ -42,14 +42,16 @@ def uses_demo_checkpoint(spec, checkpoint: str | None, data_kind: str, random_we
 
 
 def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, progress: bool,
-                  random_weights: bool = False) -> tuple[ModelAdapter, str]:
+                  random_weights: bool = False, seed: int = 0) -> tuple[ModelAdapter, str]:
     """An adapter from a name or an object, and where its weights come from:
     'checkpoint' (a file the user named), 'demo' (the cached demo checkpoint:
     the default on synthetic, `--checkpoint demo` elsewhere), 'random'
     (a bundled model with --random-weights) or 'plugin' (a plugin's own).
 
     A bundled model on real data needs its weights named: without them its
-    numbers would come from random initialisation, so that is an input error."""
+    numbers would come from random initialisation, so that is an input error.
+    Random weights are drawn from ``seed`` (the run's): the same seed, the same
+    weights (and so the same weights digest), another seed, other weights."""
     weights = "checkpoint"
     if isinstance(model, str):
         from ..registry import create_model, get_spec
@@ -71,7 +73,12 @@ def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, pr
                 f"(the checkpoint trained on the synthetic world), or --random-weights for a smoke test")
         elif checkpoint is None:
             weights = "random" if bundled else "plugin"
-        adapter = create_model(model, checkpoint=checkpoint)
+        if weights == "random":
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(seed))
+                adapter = create_model(model, checkpoint=None)
+        else:
+            adapter = create_model(model, checkpoint=checkpoint)
     else:
         adapter = as_adapter(model)
         weights = "checkpoint" if checkpoint is not None else "plugin"
@@ -86,9 +93,60 @@ def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, pr
     return adapter.to(device).eval(), weights
 
 
-def dataset_identity(dataset, data: str, split: str, split_file: str | None) -> dict:
+def model_identity(adapter: ModelAdapter, weights: str) -> dict:
+    """The card's `model` part: the digest of the tensors that compute the
+    numbers (digests.weights_sha256, after loading, whatever the origin) is
+    the identity; the checkpoint file's sha256 and path are provenance."""
+    from ..digests import weights_sha256
+
+    digest, how = weights_sha256(adapter.modules(), getattr(adapter, "fingerprint", None))
+    path = getattr(adapter, "checkpoint_path", None)
+    return {"name": adapter.name, "weights_sha256": digest, "identity": how,
+            "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
+            "checkpoint": None if path is None else portable_path(path), "weights": weights,
+            "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
+
+
+def portable_path(path: str) -> str:
+    """A path as a card names it: shipped package data as `package:<path in
+    the package>` and the user cache as `cache:<path in it>`, so a committed
+    card holds no folder of the machine that measured it; a user's own path
+    as given."""
+    from pathlib import Path
+
+    from ..cache import cache_dir
+
+    p = Path(path).resolve()
+    package = Path(__file__).resolve().parents[1]
+    for prefix, root in (("package:" + package.name + "/", package), ("cache:", cache_dir().resolve())):
+        try:
+            return prefix + p.relative_to(root).as_posix()
+        except ValueError:
+            continue
+    return str(path)
+
+
+_WARNED_UNVERIFIED: set[str] = set()
+
+
+def warn_unverified(name: str) -> None:
+    """Once per model name and process: its cards cannot be found again."""
+    if name in _WARNED_UNVERIFIED:
+        return
+    _WARNED_UNVERIFIED.add(name)
+    import warnings
+
+    warnings.warn(f"model {name!r} has no tensors to identify it by and declares no fingerprint: its cards are "
+                  "marked identity 'unverified' and measured again on every run. Give it one: "
+                  "CallableAdapter(..., modules=[net]) or CallableAdapter(..., fingerprint='my-model-v3') "
+                  "(an adapter attribute `fingerprint` for entry points)", UserWarning, stacklevel=3)
+
+
+def dataset_identity(dataset, data: str, split: str, split_file: str | None, progress: bool = False) -> dict:
     """What the card says about the data, and the key string that separates
-    different data under the same name (generator version, split file)."""
+    different data under the same name (generator version, split file, and
+    for data read from disk the digest of every file its split reads:
+    relative paths, sizes and bytes; digests.files_sha256, cached)."""
     kind = data.partition(":")[0]
     ident = {"name": kind, "split": split, "spec": data}
     key = kind
@@ -100,6 +158,20 @@ def dataset_identity(dataset, data: str, split: str, split_file: str | None) -> 
         with open(split_file, "rb") as f:
             ident["split_file_sha256"] = hashlib.sha256(f.read()).hexdigest()
         key += "@" + ident["split_file_sha256"][:12]
+    if hasattr(dataset, "files"):
+        import sys
+        import time
+
+        from ..digests import default_cache, files_sha256
+
+        files, cache = dataset.files(), default_cache()
+        before, t0 = cache.hashed, time.perf_counter()
+        ident["files_sha256"] = files_sha256(dataset.root, files, cache)
+        ident["n_files"] = len(files)
+        if progress and cache.hashed > before:  # said only when files were read (the first plan, or changed files)
+            print(f"rbsfm: data identity: hashed {cache.hashed - before} of {len(files)} files of {data} split "
+                  f"{split!r} ({time.perf_counter() - t0:.1f} s; remembered for the next run)", file=sys.stderr)
+        key += "@" + ident["files_sha256"][:12]
     ident["key"] = key
     return ident
 
@@ -167,6 +239,12 @@ class Context:
     model_card: dict
     loss_config: LossConfig = field(default_factory=LossConfig)
 
+    @property
+    def verified(self) -> bool:
+        """Whether the model's identity comes from its content (weights or a
+        declared fingerprint): only then can a card of it be found again."""
+        return self.model_card.get("weights_sha256") is not None
+
     def protocol_card(self, suite: tuple[str, str]) -> dict:
         proto = self.proto
         return {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite[1]};"
@@ -187,20 +265,56 @@ _CONTEXTS: OrderedDict[tuple, Context] = OrderedDict()
 _KEEP = 2  # contexts kept per process: a worker usually runs many cards of one or two models
 
 
+def _file_signature(path: str | None) -> tuple:
+    """(name, size, mtime_ns) of a checkpoint file or of a release folder's files:
+    a kept context is rebuilt when the weights file changed under it."""
+    if path is None or path == DEMO_CHECKPOINT:
+        return ()
+    from pathlib import Path
+
+    p = Path(path)
+    files = sorted(p.iterdir()) if p.is_dir() else [p] if p.exists() else []
+    return tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.is_file())
+
+
+def _fresh(ctx: Context, model: Any, progress: bool) -> Context:
+    """A kept context with its identities checked again: an adapter object's
+    weights may have changed since (a notebook that trains between runs), and
+    so may the data's files (their digests are cached: only stat calls)."""
+    changes = {}
+    if model is not None:
+        card = model_identity(ctx.adapter, ctx.weights)
+        if card != ctx.model_card:
+            changes["model_card"] = card
+    if "files_sha256" in ctx.ident:
+        s = ctx.setup
+        ident = {**dataset_identity(ctx.dataset, s.data, s.split, s.split_file, progress),
+                 **({"images": ctx.ident["images"]} if "images" in ctx.ident else {})}
+        if ident != ctx.ident:
+            changes["ident"] = ident
+    if not changes:
+        return ctx
+    fresh = replace(ctx, **changes)
+    for k, v in _CONTEXTS.items():
+        if v is ctx:
+            _CONTEXTS[k] = fresh
+    return fresh
+
+
 def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Context:
     """The run's shared parts, built once per process (``model``: an adapter
     object used instead of ``setup.model``; only the local executor has one)."""
     from ..data.spec import open_dataset, parse_spec
 
-    cache_key = (setup, id(model) if model is not None else None)
+    cache_key = (setup, id(model) if model is not None else None, _file_signature(setup.checkpoint))
     if cache_key in _CONTEXTS:
         _CONTEXTS.move_to_end(cache_key)
-        return _CONTEXTS[cache_key]
+        return _fresh(_CONTEXTS[cache_key], model, progress)
     kind, _ = parse_spec(setup.data)
     if setup.device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
     adapter, weights = resolve_model(model if model is not None else setup.model, setup.checkpoint, kind,
-                                     setup.device, progress, setup.random_weights)
+                                     setup.device, progress, setup.random_weights, setup.seed)
     weights = setup.weights or weights
     kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
     if setup.split_file:
@@ -217,11 +331,9 @@ def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Conte
         why = "the model has no pose" if "pose" not in adapter.capabilities else \
             f"{setup.data} split {setup.split!r} has no consecutive frames with GT poses (try --split odom on synthetic)"
         raise InputError(f"--alignment {setup.alignment}: pose metrics need a trajectory, but {why}")
-    model_card = {"name": adapter.name, "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
-                  "checkpoint": getattr(adapter, "checkpoint_path", None), "weights": weights,
-                  "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
+    model_card = model_identity(adapter, weights)
     mt_depth = adapter.config().get("depth", {}).get("type") == "mt"
-    ident = dataset_identity(dataset, setup.data, setup.split, setup.split_file)
+    ident = dataset_identity(dataset, setup.data, setup.split, setup.split_file, progress)
     if n < len(dataset):  # a limited run measures other images than the whole split: part of the identity
         ident["images"] = f"first{n}"
     ctx = Context(setup, adapter, weights, dataset, proto, list(range(n)), trajectory, ident, model_card,
@@ -290,9 +402,18 @@ def with_stored_corruptions(suite: Suite, root: str | None, ctx: Context) -> Sui
     wanted = [p for p in suite.perturbations if p.kind == "corruption" and p.name not in corruptions.DEPTH_NAMES]
     if not wanted:
         raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
-    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], ctx.dataset[ctx.indices[0]].id)
-    return replace(suite, perturbations=tuple(replace(p, params={**p.params, **params}) if p in wanted else p
-                                              for p in suite.perturbations))
+    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], sample_ids(ctx))
+    return replace(suite, perturbations=tuple(
+        replace(p, params={**p.params, **params[(p.name, float(p.level))]}) if p in wanted else p
+        for p in suite.perturbations))
+
+
+def sample_ids(ctx: Context) -> list[str]:
+    """The ids of the run's samples (datasets that know them without reading images answer `sample_id`)."""
+    ds = ctx.dataset
+    if hasattr(ds, "sample_id"):
+        return [ds.sample_id(i) for i in ctx.indices]
+    return [ds[i].id for i in ctx.indices]
 
 
 def with_budget(suite: Suite, budget: str) -> Suite:
@@ -322,7 +443,7 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     device = setup.device
     ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
     # the jobs carry the resolved weights: a real path, and where it came from
-    setup = replace(setup, checkpoint=ctx.model_card["checkpoint"], weights=ctx.weights)
+    setup = replace(setup, checkpoint=getattr(ctx.adapter, "checkpoint_path", None), weights=ctx.weights)
     suite = with_depth_source(suite, run.corruption_depth, ctx)
     suite = with_stored_corruptions(suite, run.corrupted_from, ctx)
     suite = with_budget(suite, run.budget)
@@ -333,8 +454,15 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
         stub = ctx.stub(suite_card, p)
         stubs.append(stub)
         jobs.append(Job(setup, suite_card, p.as_card(), stub["key"], i, len(suite.perturbations)))
-        if store.lookup(stub) is not None:
+        if ctx.verified and store.lookup(stub) is not None:
             done.add(stub["key"])
+    if not ctx.verified:
+        warn_unverified(ctx.model_card["name"])
+    if len(done) < len(jobs):  # the adapter contract, on the first batch, before any job (measure/contract.py)
+        from ..measure.contract import probe
+
+        probe(ctx.adapter, ctx.dataset, ctx.indices)
     if (plan_device or device) == device:  # the local executor reuses this context under the jobs' setup
-        _CONTEXTS[(setup, id(obj) if obj is not None else None)] = replace(ctx, setup=setup)
+        _CONTEXTS[(setup, id(obj) if obj is not None else None, _file_signature(setup.checkpoint))] = \
+            replace(ctx, setup=setup)
     return Plan(jobs, done, stubs, obj, store)

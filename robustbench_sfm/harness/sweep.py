@@ -141,8 +141,11 @@ def read_sweep(path: str | Path) -> Sweep:
                 levels = {"severities": common.get("severities") if "corruption" in kinds else None,
                           "eps": common.get("eps") if "attack" in kinds else None}
                 for seed in seeds:
-                    runs.append(RunOptions(**{**common, **model, **dataset, **levels, "suite": suite, "seed": seed,
-                                              "results": results}))
+                    try:
+                        runs.append(RunOptions(**{**common, **model, **dataset, **levels, "suite": suite,
+                                                  "seed": seed, "results": results}))
+                    except InputError as exc:  # a value outside its declared range: name the file
+                        raise InputError(f"{source}: {exc}") from None
     for run in runs:  # every level list readable before anything runs
         from .plan import run_suite
 

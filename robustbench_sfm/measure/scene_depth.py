@@ -71,13 +71,19 @@ def parse_model_source(spec: str) -> tuple[str, str | None]:
 
 
 def reference_model(name: str, checkpoint: str | None):
-    """The reference depth model (built once per process; threads share it)."""
+    """The reference depth model (built once per process; threads share it);
+    ``checkpoint`` None: its demo checkpoint."""
     with _LOCK:
         key = (name, checkpoint)
         if key not in _MODELS:
             from ..registry import create_model
 
-            _MODELS[key] = create_model(name, checkpoint=checkpoint).eval()
+            path = checkpoint
+            if path is None:
+                from ..training.demo_zoo import demo_checkpoint
+
+                path = str(demo_checkpoint(name, progress=False))
+            _MODELS[key] = create_model(name, checkpoint=path).eval()
         return _MODELS[key]
 
 
@@ -123,19 +129,19 @@ def resolve_source(spec: str, model_card: dict, dataset, first: int = 0) -> dict
                              f"(sample {sample.id}); use --corruption-depth MODEL[:CHECKPOINT]")
         return {"depth": GT_SOURCE}
     name, checkpoint = parse_model_source(spec)
-    from ..registry import create_model, get_spec
+    from ..registry import get_spec
 
     get_spec(name)  # an unknown name is an InputError listing the registered ones
-    if checkpoint is None:
-        from ..training.demo_zoo import demo_checkpoint
+    from ..digests import weights_sha256
 
-        checkpoint = str(demo_checkpoint(name, progress=False))
-    from ..files import file_sha256
-
-    sha = file_sha256(checkpoint)
-    if name == model_card.get("name") and sha == model_card.get("checkpoint_sha256"):
-        raise InputError(f"--corruption-depth {spec}: that is the model under test ({name}, checkpoint "
-                         f"{sha[:12]}); its own prediction would shape the corruption it is scored on. Name a "
-                         "fixed reference model (or gt)")
-    create_model(name, checkpoint=checkpoint)  # fails here, before any job, if the checkpoint does not load
+    # built here, before any job: a checkpoint that does not load fails now; identified by its weights
+    ref = reference_model(name, checkpoint)
+    sha, _ = weights_sha256(ref.modules(), getattr(ref, "fingerprint", None))
+    if sha is None:
+        raise InputError(f"--corruption-depth {spec}: {name} has no tensors to identify it by")
+    if sha == model_card.get("weights_sha256"):
+        raise InputError(f"--corruption-depth {spec}: those are the weights of the model under test "
+                         f"({model_card.get('name')}, weights {sha[:12]}); its own prediction would shape the "
+                         "corruption it is scored on. Name a fixed reference model (or gt)")
+    # checkpoint None: the model's demo checkpoint, resolved again where the job runs (no machine's path on the card)
     return {"depth": f"model:{name}@{sha[:12]}/median-gt", "depth_model": {"model": name, "checkpoint": checkpoint}}

@@ -51,13 +51,48 @@ def safe_torch_load(path: str | os.PathLike) -> Any:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
+    import warnings
+    import zipfile
+
+    with open(path, "rb") as f:
+        head = f.read(64)
+    if head.lstrip().startswith(b"<"):
+        raise CheckpointError(f"cannot read checkpoint {path}: it is a text / HTML page, not a PyTorch file "
+                              "(a failed download?)")
+    if head.startswith(b"PK") and not zipfile.is_zipfile(path):
+        raise CheckpointError(f"cannot read checkpoint {path}: it starts like a PyTorch zip file but is not a "
+                              "complete zip archive (truncated or corrupt download?)")
+    if not head.startswith((b"PK", b"\x80")):
+        raise CheckpointError(f"cannot read checkpoint {path}: not a PyTorch file (neither a torch.save zip "
+                              "archive nor a pickle)")
     try:
-        with torch.serialization.safe_globals(_config_stand_ins()):
+        with torch.serialization.safe_globals(_config_stand_ins()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's notes on pickle protocols: the error below says what matters
             return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - every failure becomes a named, readable error
-        head = path.read_bytes()[:64]
-        hint = " (it looks like an HTML page: a failed download?)" if head.lstrip().startswith(b"<") else ""
-        raise CheckpointError(f"cannot read checkpoint {path}{hint}: {exc}") from exc
+        raise CheckpointError(f"cannot read checkpoint {path}: {_load_failure(exc)}") from None
+
+
+def _load_failure(exc: Exception) -> str:
+    """What torch.load(weights_only=True) found wrong, without its advice to
+    load with weights_only=False: rbsfm never runs a checkpoint's pickled code."""
+    text = str(exc)
+    if "WeightsUnpickler error:" in text:
+        reason = text.split("WeightsUnpickler error:", 1)[1].strip().splitlines()
+        reason = next((r.strip() for r in reason if r.strip()), "unknown")
+        if "Unsupported global" in reason:
+            import re
+
+            found = re.search(r"GLOBAL (\S+)", reason)
+            what = f"class {found.group(1)}" if found else "a class"  # e.g. a whole nn.Module saved with torch.save
+            return (f"it holds pickled objects other than tensors and plain containers ({what}); rbsfm reads "
+                    "weights only and never runs a checkpoint's code: save the state dict "
+                    "(torch.save(model.state_dict(), path))")
+        return f"its pickle is damaged or not a checkpoint ({reason[:80]})"
+    first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+    if "weights_only" in first:
+        first = type(exc).__name__
+    return first[:200]
 
 
 # ----------------------------------------------------------------- strict loading

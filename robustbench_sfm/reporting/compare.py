@@ -1,7 +1,9 @@
 """`rbsfm compare --results DIR A B`: is A more robust than B, and by how much?
 
-For every perturbation both models were measured under on the same images
-(same dataset, split, perturbation, level, seed, and the same sample ids),
+For every card of A whose twin of B answers the same question (the card
+identity without the model: dataset key, split, images, perturbation,
+level, corruption depth, stored tree, protocol / suite / harness versions,
+seed) on the same sample ids,
 the difference A - B of a metric with its paired 95 % interval (BCa over the
 images, both cards resampled together), and whether the interval resolves it
 (excludes 0); then each model's robustness drop (perturbed - clean) with its
@@ -12,7 +14,7 @@ from __future__ import annotations
 
 import json
 
-from ..cards import identity
+from ..cards import IDENTITY, identity
 from ..errors import InputError
 from ..metrics.table import HIGHER, better, metric
 from ..results import load_cards_list
@@ -22,21 +24,32 @@ from .intervals import RESAMPLES
 
 def _pick(cards: list[dict], name: str) -> list[dict]:
     model, _, sha = name.partition("@")
-    mine = [c for c in cards if c["model"]["name"] == model and str(c["model"].get("checkpoint_sha256") or "")
+    mine = [c for c in cards if c["model"]["name"] == model and str(c["model"].get("weights_sha256") or "")
             .startswith(sha)]
     if not mine:
         known = sorted({c["model"]["name"] for c in cards})
         raise InputError(f"no cards of model {name!r} in the results folder (models there: {', '.join(known)})")
-    shas = sorted({str(c["model"].get("checkpoint_sha256"))[:8] for c in mine})
+    shas = sorted({str(c["model"].get("weights_sha256"))[:8] for c in mine})
     if len(shas) > 1:
-        raise InputError(f"model {name!r} has cards of {len(shas)} checkpoints ({', '.join(shas)}): name one as "
+        raise InputError(f"model {name!r} has cards of {len(shas)} sets of weights ({', '.join(shas)}): name one as "
                          f"{model}@SHA")
     return [c for c in mine if c["model"].get("weights") != "random"]
 
 
-def _where(c: dict) -> tuple:
+#: what a card of A and one of B must share to be compared: the whole identity but the model's
+WHERE = tuple(k for k in IDENTITY if k not in ("model", "weights_sha256"))
+#: what a perturbed card and the clean card it drops from share
+BASE = tuple(k for k in WHERE if k not in ("perturbation", "level", "corruption_depth", "corrupted_from"))
+
+
+def _where(c: dict, fields: tuple = WHERE) -> tuple:
     i = identity(c)
-    return i["dataset"], i["split"], i["images"], i["perturbation"], i["level"], i["seed"]
+    return tuple(i[k] for k in fields)
+
+
+def _suite(c: dict) -> str:
+    s = c.get("suite") or {}
+    return f"{s.get('name')} v{s.get('version')}" if s.get("name") else str(c["protocol"].get("version"))
 
 
 def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resamples: int = RESAMPLES) -> dict:
@@ -47,9 +60,12 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
     ev = Evidence(ca + cb, resamples)
     by_b = {_where(c): c for c in cb}
     rows = []
+
     def order(c):
-        d, s, images, name, level, seed = _where(c)
-        return d, s, images or "", c["perturbation"]["kind"] != "clean", name, level or 0.0, seed
+        i = identity(c)
+        return (i["dataset"], i["split"], i["images"] or "", c["perturbation"]["kind"] != "clean", i["perturbation"],
+                i["level"] or 0.0, str(i["corruption_depth"]), str(i["corrupted_from"]), i["protocol_version"],
+                i["seed"])
 
     for c in sorted(ca, key=order):
         other = by_b.get(_where(c))
@@ -58,13 +74,13 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
         d = ev.difference(c["key"], other["key"], metric_name)
         rows.append({"dataset": c["dataset"]["name"], "split": c["dataset"]["split"],
                      "perturbation": c["perturbation"]["name"], "level": c["perturbation"].get("level"),
-                     "n": c["n_images"], "a": c["metrics"][metric_name], "b": other["metrics"][metric_name],
-                     "difference": d})
+                     "suite": _suite(c), "n": c["n_images"], "a": c["metrics"][metric_name],
+                     "b": other["metrics"][metric_name], "difference": d})
     drops = []
     for name, mine in ((a, ca), (b, cb)):
-        clean = {(_where(c)[:3], _where(c)[5]): c for c in mine if c["perturbation"]["name"] == "clean"}
+        clean = {_where(c, BASE): c for c in mine if c["perturbation"]["name"] == "clean"}
         for c in mine:
-            base = clean.get((_where(c)[:3], _where(c)[5]))
+            base = clean.get(_where(c, BASE))
             if c["perturbation"]["kind"] == "clean" or base is None or c["metrics"].get(metric_name) is None:
                 continue
             drops.append({"model": name, "perturbation": c["perturbation"]["name"],
@@ -93,9 +109,14 @@ def render(result: dict, fmt: str = "text") -> str:
     label = metric(m).describe() if metric(m) else m
     head = ["data / split", "perturbation", "images", a, b, f"{a} - {b}", "95 % interval", "verdict"]
     body = []
+    seen: dict = {}
+    for r in result["rows"]:
+        seen.setdefault((r["dataset"], r["split"], r["perturbation"], r["level"]), set()).add(r.get("suite"))
     for r in result["rows"]:
         d = r["difference"]
         lvl = "" if r["level"] is None else f"@{r['level']:g}"
+        if len(seen[(r["dataset"], r["split"], r["perturbation"], r["level"])]) > 1:
+            lvl += f" ({r['suite']})"  # the same perturbation under several suite versions: say which
         body.append([f"{r['dataset']}/{r['split']}", r["perturbation"] + lvl, str(r["n"]), f"{r['a']:.4f}",
                      f"{r['b']:.4f}", f"{d.estimate:+.4f}",
                      f"[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-", _verdict(d, m, a, b)])

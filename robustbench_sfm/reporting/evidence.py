@@ -18,7 +18,7 @@ import numpy as np
 
 from ..cards import decode, per_image
 from ..errors import InputError
-from .intervals import RESAMPLES, Interval, Part, UnitSet, none
+from .intervals import RESAMPLES, Interval, Part, UnitSet, none, paired_interval
 
 POSE_SEGMENT = ("t_err", "r_err")
 POSE_SNIPPET = ("ate", "ate_std")
@@ -36,8 +36,10 @@ class Units:
     """What one card metric averages: the unit set's key and size, the part(s)
     and the function of their means that gives the metric."""
 
-    def __init__(self, key: str, n: int, parts: list[Part], f: Callable | None = None, what: str = "images"):
+    def __init__(self, key: str, n: int, parts: list[Part], f: Callable | None = None, what: str = "images",
+                 values: np.ndarray | None = None):
         self.key, self.n, self.parts, self.f, self.what = key, n, parts, f or (lambda m: m), what
+        self.values = values  # the per-unit values, for a metric that is their plain mean (pairing)
 
 
 def units_of(card: dict, metric: str) -> Units | str:
@@ -73,7 +75,7 @@ def units_of(card: dict, metric: str) -> Units | str:
     values = per_image(card, metric)
     if values is None:
         return "no per-image values" + (" (a schema-1 card)" if card.get("schema_version", 1) < 2 else "")
-    return Units(card["per_image"]["ids_sha256"], len(values), [Part.of(values)])
+    return Units(card["per_image"]["ids_sha256"], len(values), [Part.of(values)], values=values)
 
 
 class Evidence:
@@ -161,10 +163,25 @@ class Evidence:
         self._done.update((p, _identity) for p in pairs)
 
     def difference(self, key_a: str, key_b: str, metric: str) -> Interval:
-        """mean(a - b) over the images both cards scored (or none, when they scored others)."""
-        a, b = self.cards[key_a]["metrics"].get(metric), self.cards[key_b]["metrics"].get(metric)
-        est = None if a is None or b is None else a - b
-        return self.combine([(key_a, metric), (key_b, metric)], _minus, est)
+        """mean(a - b) over the images both cards scored (intervals.paired_differences),
+        or none, when they scored other images. Pose metrics (means over the
+        segments of 100 m stretches, one layout for a run's cards): the
+        difference of the two means, resampled by stretch."""
+        cache_key = ("difference", key_a, key_b, metric)
+        if cache_key in self._cache:
+            return self._cache[cache_key]
+        ua, ub = self._units(key_a, metric), self._units(key_b, metric)
+        if isinstance(ua, Units) and isinstance(ub, Units) and ua.values is not None and ub.values is not None:
+            if (ua.key, ua.n) != (ub.key, ub.n):
+                out = none(float("nan"), "its cards were measured on different images")
+            else:
+                out = paired_interval(ua.values, ub.values, ua.key, self.resamples)
+        else:
+            a, b = self.cards[key_a]["metrics"].get(metric), self.cards[key_b]["metrics"].get(metric)
+            out = self.combine([(key_a, metric), (key_b, metric)], _minus,
+                               None if a is None or b is None else a - b)
+        self._cache[cache_key] = out
+        return out
 
 
 def paired_difference(card_a: dict, card_b: dict, metric: str, resamples: int = RESAMPLES) -> Interval:

@@ -6,9 +6,9 @@ identity, its metric values, its number of images) and the aggregate scores
 `rbsfm check --results DIR --save-baseline FILE`. `rbsfm check --baseline
 FILE --results DIR` compares the current cards with it:
 
-- an entry matches the card with the same job key (model, checkpoint hash,
+- an entry matches the card with the same job key (model, weights digest,
   dataset key, split, perturbation, level, protocol / suite / harness
-  versions, seed); `--match model` drops the checkpoint hash, to judge a
+  versions, seed); `--match model` drops the weights digest, to judge a
   retrained checkpoint of the same model against the old numbers;
 - an entry whose card exists only under other protocol or suite versions is
   **stale** (its numbers answer another question): never compared;
@@ -19,7 +19,7 @@ FILE --results DIR` compares the current cards with it:
   gradients amplify float round-off, get a looser rule than the rest).
 
 Exit codes: 0 ok (improvements are listed, not failures), 1 a regression, a
-missing card or a changed checkpoint, 2 an input error (unreadable baseline
+missing card or changed weights, 2 an input error (unreadable baseline
 or card, unknown metric, nothing matches), 3 only stale entries (update the
 baseline with `--update`).
 """
@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from ..cards import IDENTITY as CARD_IDENTITY
-from ..cards import CardError, identity
+from ..cards import OPTIONAL_IDENTITY, CardError, identity
 from ..errors import EXIT_FAIL, EXIT_OK, EXIT_STALE, InputError
 from ..files import write_atomic
 from ..metrics.table import gated
@@ -236,7 +236,7 @@ def read_baseline(path: str | os.PathLike) -> dict:
         raise InputError(f"baseline {path} has schema version {data.get('schema_version')!r}; this rbsfm reads "
                          f"versions {', '.join(map(str, BASELINE_READS))} (re-save it with --save-baseline)")
     for i, e in enumerate(data.get("entries", [])):
-        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k not in ("images", "corruption_depth", "corrupted_from")]
+        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k not in OPTIONAL_IDENTITY]
         if missing or not isinstance(e.get("metrics"), dict):
             raise InputError(f"baseline {path}: entry {i} lacks {', '.join(missing) or 'a metrics object'}")
         unknown = [m for m in e["metrics"] if m not in METRICS]
@@ -281,8 +281,8 @@ class CardIndex:
     def __init__(self, current: list[dict], match: str = "full"):
         if match not in ("full", "model"):
             raise InputError(f"--match: expected 'full' or 'model', got {match!r}")
-        self.fields = tuple(IDENTITY) if match == "full" else tuple(k for k in IDENTITY if k != "checkpoint_sha256")
-        self.loose = tuple(k for k in IDENTITY if k != "checkpoint_sha256")
+        self.fields = tuple(IDENTITY) if match == "full" else tuple(k for k in IDENTITY if k != "weights_sha256")
+        self.loose = tuple(k for k in IDENTITY if k != "weights_sha256")
         self.by: dict = {}
         for e in current:
             for old in (False, True):
@@ -314,7 +314,7 @@ def noise_interval(e: dict, cur: dict, metric: str):
     """The paired interval of (current - baseline) of a metric over the same
     images, from the entries' per-image values; or why there is none."""
     from ..cards import decode
-    from .intervals import mean_interval
+    from .intervals import paired_interval
 
     pe, pc = e.get("per_image") or {}, cur.get("per_image") or {}
     if metric not in (pe.get("metrics") or {}) or metric not in (pc.get("metrics") or {}):
@@ -324,7 +324,7 @@ def noise_interval(e: dict, cur: dict, metric: str):
     a, b = decode(pc["metrics"][metric]), decode(pe["metrics"][metric])
     if METRICS[metric].better == "closer_to_zero":
         a, b = np.abs(a), np.abs(b)
-    iv = mean_interval(a - b, key=f"gate|{pe['ids_sha256']}|{metric}")
+    iv = paired_interval(a, b, key=f"gate|{pe['ids_sha256']}|{metric}")
     return iv if iv.available else f"{iv.why}: the fixed rule decides"
 
 
@@ -364,8 +364,8 @@ def match_entry(e: dict, index: CardIndex, rule_of: Rules, rule: str = "fixed") 
                         f"{', '.join(sorted({o['protocol_version'] for o in others}))}")], others
     others = index.other_checkpoints(e)
     if others:
-        return [Finding("checkpoint_changed", _what(e), note=f"baseline checkpoint {str(e['checkpoint_sha256'])[:12]}, "
-                        f"cards have {', '.join(sorted({str(o['checkpoint_sha256'])[:12] for o in others}))} "
+        return [Finding("checkpoint_changed", _what(e), note=f"baseline weights {str(e['weights_sha256'])[:12]}, "
+                        f"cards have {', '.join(sorted({str(o['weights_sha256'])[:12] for o in others}))} "
                         "(--match model compares a retrained checkpoint)")], []
     return [Finding("missing", _what(e), note="no result card")], []
 
@@ -373,7 +373,7 @@ def match_entry(e: dict, index: CardIndex, rule_of: Rules, rule: str = "fixed") 
 def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, match: str) -> list[Finding]:
     """The baseline's aggregate scores against the same aggregates of the
     matched cards (missing when some of their cards are)."""
-    fields = [g for g in GROUP if g != "checkpoint_sha256" or match == "full"]
+    fields = [g for g in GROUP if g != "weights_sha256" or match == "full"]
     rows = _aggregate_rows(matched)
     current = {tuple(a.get(k) for k in fields) + (a.get("images"), a["aggregate"]): a for a in rows}
     # a schema-1 baseline's aggregates do not say which images: the matched cards' (those its entries found)

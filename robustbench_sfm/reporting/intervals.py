@@ -200,6 +200,24 @@ def bca(estimate: float, boot: np.ndarray, jack: np.ndarray, level: float = LEVE
     return Interval(estimate, float(lo), float(hi), se, n)
 
 
+def paired_differences(a, b) -> np.ndarray:
+    """Per unit, a - b where both sides scored it, NaN where either did not
+    (no valid GT, a failed prediction). The one definition of a paired
+    difference: its mean is over the units both cards scored, which is not
+    mean(a) - mean(b) when their NaN patterns differ (compare, the versus
+    marks, robustness drops and the gate's noise rule all use it)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"paired values of different lengths: {a.shape} and {b.shape}")
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(a) & np.isfinite(b), a - b, np.nan)
+
+
+def paired_interval(a, b, key: str, resamples: int = RESAMPLES, level: float = LEVEL) -> Interval:
+    """mean(a - b) over the units both scored, with its BCa interval."""
+    return mean_interval(paired_differences(a, b), key, resamples, level)
+
+
 def mean_interval(values, key: str = "values", resamples: int = RESAMPLES, level: float = LEVEL) -> Interval:
     """The interval of a plain mean (NaN values left out)."""
     values = np.asarray(values, dtype=np.float64)

@@ -109,7 +109,7 @@ def _provenance(cards: pd.DataFrame) -> list[dict]:
     for row, g in cards.groupby("row"):
         created = sorted(g["created"].dropna().astype(str))
         facts = {
-            "checkpoint sha256": ", ".join(sorted(set(g["checkpoint_sha256"].dropna().astype(str)))) or "none",
+            "weights sha256": ", ".join(sorted(set(g["weights_sha256"].dropna().astype(str)))) or "none (unverified)",
             "weights": ", ".join(sorted(set(g["weights"].dropna().astype(str)))),
             "suites": ", ".join(sorted({f"{s} v{v}" for s, v in zip(g["suite"], g["suite_version"], strict=True)
                                         if pd.notna(s)})),

@@ -111,7 +111,7 @@ def _preview_figures(cards: list[dict], results: Path, out: Path, safe: str, tit
     by_model: dict = {}
     for c in cards:
         if c.get("preview") and c.get("_path"):
-            by_model.setdefault((c["model"]["name"], c["model"].get("checkpoint_sha256")), []).append(c)
+            by_model.setdefault((c["model"]["name"], c["model"].get("weights_sha256")), []).append(c)
     # fog beside fog_3d: the depth-aware corruption next to its 2D counterpart
     wanted = ("clean", "fog", "fog_3d", "gaussian_noise", "snow", "pgd", "pgd_gt", "flip_h")
     for (model, sha), group in sorted(by_model.items(), key=lambda kv: str(kv[0])):

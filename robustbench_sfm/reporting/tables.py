@@ -44,7 +44,7 @@ class Cell:
 
 
 def row_label(df: pd.DataFrame) -> pd.Series:
-    short = df["checkpoint_sha256"].fillna("").astype(str).str[:8]
+    short = df["weights_sha256"].fillna("").astype(str).str[:8]
     return df["model"].astype(str) + np.where(short != "", " (" + short + ")", "")
 
 

@@ -31,15 +31,15 @@ def test_mrr_and_mce_reproduce_robodepths_published_scores():
 
 
 def cards(model="m", rmse=5.0, severities=(5,), abs_rel=0.2, a1=0.7, pgd=True):
-    rows = [dict(model=model, checkpoint_sha256="c", dataset="d", split="s", seed=0, kind="clean",
+    rows = [dict(model=model, weights_sha256="c", dataset="d", split="s", seed=0, kind="clean",
                  perturbation="clean", level=np.nan, rmse=rmse, abs_rel=abs_rel - 0.1, a1=a1 + 0.1)]
     for i, n in enumerate(NAMES):
         for sev in severities:
-            rows.append(dict(model=model, checkpoint_sha256="c", dataset="d", split="s", seed=0, kind="corruption",
+            rows.append(dict(model=model, weights_sha256="c", dataset="d", split="s", seed=0, kind="corruption",
                              perturbation=n, level=float(sev), rmse=rmse + i, abs_rel=abs_rel + 0.01 * sev, a1=a1))
     if pgd:
         for e in (0.25, 0.5, 1, 2, 4, 8, 16):
-            rows.append(dict(model=model, checkpoint_sha256="c", dataset="d", split="s", seed=0, kind="attack",
+            rows.append(dict(model=model, weights_sha256="c", dataset="d", split="s", seed=0, kind="attack",
                              perturbation="pgd", level=float(e), rmse=rmse + e, abs_rel=abs_rel, a1=a1))
     return pd.DataFrame(rows)
 

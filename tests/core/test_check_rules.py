@@ -14,7 +14,7 @@ from robustbench_sfm.reporting import gate as C
 def card(model="m", level=None, metrics=None, sha="a" * 64, version="p:1;suite:1", weights="checkpoint",
          name=None, seed=0):
     kind = "clean" if level is None else "corruption"
-    return cards.make_card(model={"name": model, "checkpoint_sha256": sha, "weights": weights},
+    return cards.make_card(model={"name": model, "weights_sha256": sha, "weights": weights},
                        dataset={"name": "synthetic", "split": "test"},
                        perturbation={"kind": kind, "name": name or ("clean" if level is None else "fog"), "level": level},
                        protocol={"name": "p", "version": version}, seed=seed,
@@ -92,7 +92,7 @@ def test_tolerances_scoped_to_a_perturbation_kind():
 
 
 def test_a_scoped_tolerance_judges_only_its_kind_of_card():
-    attack = cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+    attack = cards.make_card(model={"name": "m", "weights_sha256": "a" * 64, "weights": "checkpoint"},
                          dataset={"name": "synthetic", "split": "test"},
                          perturbation={"kind": "attack", "name": "pgd", "level": 4.0},
                          protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
@@ -130,7 +130,7 @@ def test_a_baseline_with_an_unknown_scoped_tolerance_names_its_file(tmp_path):
 def test_entries_carry_their_kind_and_the_card_kind_decides_the_scope():
     """A corruption the name table does not know (a plugin's, or a newer suite's)
     is still judged as a corruption: by the kind its card says."""
-    custom = cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+    custom = cards.make_card(model={"name": "m", "weights_sha256": "a" * 64, "weights": "checkpoint"},
                              dataset={"name": "synthetic", "split": "test"},
                              perturbation={"kind": "corruption", "name": "my_blur", "level": 5.0},
                              protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
@@ -145,7 +145,7 @@ def test_entries_carry_their_kind_and_the_card_kind_decides_the_scope():
 def flip_cards(scale=1.0):
     out = []
     for eps in (1.0, 2.0, 4.0):
-        out.append(cards.make_card(model={"name": "m", "checkpoint_sha256": "a" * 64, "weights": "checkpoint"},
+        out.append(cards.make_card(model={"name": "m", "weights_sha256": "a" * 64, "weights": "checkpoint"},
                                    dataset={"name": "synthetic", "split": "test"},
                                    perturbation={"kind": "attack", "name": "flip_h", "level": eps},
                                    protocol={"name": "p", "version": "p:1;suite:1"}, seed=0,
@@ -166,7 +166,7 @@ def test_aggregates_are_matched_by_checkpoint_under_full_match():
     checkpoint's cards the baseline does not know are new."""
     retrained = [json.loads(json.dumps(c)) for c in flip_cards(1.5)]
     for c in retrained:
-        c["model"]["checkpoint_sha256"] = "b" * 64
+        c["model"]["weights_sha256"] = "b" * 64
         c["key"] = cards.job_key(**cards.identity(c))
     base = C.make_baseline(flip_cards() + retrained)
     agg = [f for f in C.compare(base, flip_cards() + retrained) if f.metric == "mu_rmse_flip_h"]
@@ -345,7 +345,7 @@ def test_every_finding_names_its_card_and_says_why(base_cards):
     changed = C.compare(b, [card(sha="b" * 64), card(sha="c" * 64), base_cards[1]])
     cc = next(x for x in changed if x.status == "checkpoint_changed")
     assert cc.what == "m synthetic/test clean"
-    assert cc.note == ("baseline checkpoint aaaaaaaaaaaa, cards have bbbbbbbbbbbb, cccccccccccc "
+    assert cc.note == ("baseline weights aaaaaaaaaaaa, cards have bbbbbbbbbbbb, cccccccccccc "
                        "(--match model compares a retrained checkpoint)")
 
 
@@ -399,7 +399,7 @@ def test_what_a_baseline_entry_records(tmp_path):
     e = C.make_baseline([c])["entries"][0]
     assert (e["weights"], e["suite"], e["suite_version"], e["protocol_version"]) == ("checkpoint", "s", "1", "p:1;suite:1")
     assert e["metrics"] == {"abs_rel": 0.5, "rmse": 4.0}  # only gated metrics, and no nulls
-    assert e["checkpoint_sha256"] == "a" * 64 and e["n_images"] == 4
+    assert e["weights_sha256"] == "a" * 64 and e["n_images"] == 4
     bare = dict(card())
     bare.pop("suite")
     assert C._entry(bare)["suite"] is None and C._entry(bare)["suite_version"] is None
@@ -409,7 +409,7 @@ def test_what_a_baseline_entry_records(tmp_path):
     # a plugin model has no checkpoint hash: its aggregates still make a valid (NaN-free) baseline file
     plugin = [card(sha=None)] + [card(level=5.0, name=n, sha=None) for n in NAMES]
     pb = C.make_baseline(plugin)
-    assert pb["aggregates"] and all(a["checkpoint_sha256"] is None for a in pb["aggregates"])
+    assert pb["aggregates"] and all(a["weights_sha256"] is None for a in pb["aggregates"])
     C.write_baseline(tmp_path / "plugin.json", pb)
     assert C.read_baseline(tmp_path / "plugin.json")["aggregates"] == pb["aggregates"]
 

@@ -57,7 +57,7 @@ def test_nan_units_are_left_out_of_the_mean_and_its_resamples():
 
 
 def card(values, ids, model="m", name="clean", level=None, key=None, metric="rmse"):
-    c = C.make_card(model={"name": model, "checkpoint_sha256": "a" * 8}, dataset={"name": "d", "split": "test"},
+    c = C.make_card(model={"name": model, "weights_sha256": "a" * 8}, dataset={"name": "d", "split": "test"},
                     perturbation={"kind": "clean" if name == "clean" else "corruption", "name": name, "level": level},
                     protocol={"name": "p", "version": "1"}, seed=0, metrics={metric: float(np.nanmean(values))},
                     n_images=len(values))

@@ -27,7 +27,7 @@ def card(model, name, level, offset, spread=0.05, images=None, seed=0):
     rmse = DIFFICULTY + offset + (level or 0) * 0.1 + noise.normal(0.0, spread, N)
     values = {"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 30}
     dataset = {"name": "synthetic@v1@96x320", "split": "test", **({"images": images} if images else {})}
-    c = C.make_card(model={"name": model, "checkpoint_sha256": "abcdef0123" + model},
+    c = C.make_card(model={"name": model, "weights_sha256": "abcdef0123" + model},
                     dataset=dataset, perturbation={"kind": kind, "name": name, "level": level},
                     protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
                     metrics={m: float(v.mean()) for m, v in values.items()}, n_images=N,

@@ -99,7 +99,7 @@ floats = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
        level=st.one_of(st.none(), st.floats(0.25, 255)), seed=st.integers(0, 10**6),
        name=st.text("abcdefghij_-@ ", min_size=1, max_size=12))
 def test_a_card_reads_back_as_written(tmp_path, metrics, level, seed, name):
-    card = cards.make_card(model={"name": name, "checkpoint_sha256": None, "weights": "plugin"},
+    card = cards.make_card(model={"name": name, "weights_sha256": None, "weights": "plugin"},
                        dataset={"name": "synthetic", "split": "test"},
                        perturbation={"kind": "attack" if level else "clean", "name": "pgd" if level else "clean",
                                      "level": level},

@@ -14,7 +14,7 @@ from robustbench_sfm.reporting.tables import tables
 
 
 def write(results, model, name, level, rmse, kind="corruption"):
-    card = C.make_card(model={"name": model, "checkpoint_sha256": "abcdef0123"},
+    card = C.make_card(model={"name": model, "weights_sha256": "abcdef0123"},
                        dataset={"name": "synthetic@v1", "split": "test"},
                        perturbation={"kind": kind, "name": name, "level": level},
                        protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
@@ -83,7 +83,7 @@ def test_baseline_is_versioned_data_with_one_entry_per_card(cards, tmp_path):
     assert b["format"] == "rbsfm-baseline" and b["schema_version"] == 2
     assert len(b["entries"]) == len(R.iter_card_files(cards)) == 2 * (1 + 15 + 4 + 6)
     e = next(e for e in b["entries"] if e["model"] == "good" and e["perturbation"] == "fog")
-    assert e["checkpoint_sha256"] == "abcdef0123" and e["protocol_version"] == "1" and e["n_images"] == 10
+    assert e["weights_sha256"] == "abcdef0123" and e["protocol_version"] == "1" and e["n_images"] == 10
     assert e["metrics"]["rmse"] == pytest.approx(4.0 + 1 + 0.1 * NAMES.index("fog"))
     aggs = {(a["model"], a["aggregate"]): a["value"] for a in b["aggregates"]}
     assert aggs[("good", "mu_rmse_natural")] == pytest.approx(5.7)  # 4 + 1 + 0.1 * mean(0..14)
@@ -171,7 +171,7 @@ def test_a_retrained_checkpoint_is_reported_and_comparable_by_model(cards, tmp_p
         card = R.read_card(p)
         if card["model"]["name"] == "good":
             p.unlink()
-            card["model"]["checkpoint_sha256"] = "feedbeef00"
+            card["model"]["weights_sha256"] = "feedbeef00"
             card["key"] = card["key"][::-1]
             R.write_card(card, cards)
     code, findings = run_check(str(tmp_path / "b.json"), str(cards))
