@@ -92,14 +92,14 @@ class FileHashCache:
                    "sha256 TEXT)")
         return db
 
-    def sha256_many(self, paths: list[Path]) -> list[str]:
-        """The sha256 of each file (stat'ed, looked up, hashed only when unknown)."""
+    def sha256_many(self, paths: list[str]) -> list[tuple[str, int]]:
+        """(sha256, size) of each file (absolute paths; stat'ed, looked up, hashed only when unknown)."""
         from .files import file_sha256
 
         stats = []
         for p in paths:
             st = os.stat(p)
-            stats.append((str(Path(p).resolve()), st.st_size, st.st_mtime_ns))
+            stats.append((p, st.st_size, st.st_mtime_ns))
         with self._lock:
             try:
                 db = self._connect()
@@ -107,15 +107,15 @@ class FileHashCache:
             except sqlite3.Error:
                 db, known = None, {}
             out, fresh = [], []
-            for (path, size, mtime), p in zip(stats, paths, strict=True):
+            for path, size, mtime in stats:
                 row = known.get(path)
                 if row is not None and row[0] == size and row[1] == mtime:
-                    out.append(row[2])
+                    out.append((row[2], size))
                     continue
-                digest = file_sha256(p)
+                digest = file_sha256(path)
                 self.hashed += 1
                 fresh.append((path, size, mtime, digest))
-                out.append(digest)
+                out.append((digest, size))
             if db is not None:
                 try:
                     with db:
@@ -155,14 +155,13 @@ def files_sha256(root: str | os.PathLike, paths: Iterable[str | os.PathLike],
     """One digest of a set of files under ``root``: sha256 over their relative
     paths (sorted, '/'-separated), sizes and sha256s. A path outside ``root``
     keeps its absolute form."""
-    root = Path(root).resolve()
-    unique = sorted({Path(p).resolve() for p in paths})
+    # plain absolute paths (os.path, not Path.resolve: a realpath per file is most of a re-plan's cost)
+    root = os.path.abspath(root)
+    unique = sorted({os.path.abspath(p) for p in paths})
     digests = (cache or default_cache()).sha256_many(unique)
     h = hashlib.sha256(f"rbsfm-files-v{DIGEST_VERSION}".encode())
-    for p, d in zip(unique, digests, strict=True):
-        try:
-            rel = p.relative_to(root).as_posix()
-        except ValueError:
-            rel = p.as_posix()
-        h.update(f"\0{rel}\0{p.stat().st_size}\0{d}".encode())
+    prefix = root.rstrip(os.sep) + os.sep
+    for p, (digest, size) in zip(unique, digests, strict=True):
+        rel = p[len(prefix):] if p.startswith(prefix) else p
+        h.update(f"\0{rel.replace(os.sep, '/')}\0{size}\0{digest}".encode())
     return h.hexdigest()

@@ -100,10 +100,13 @@ def _is_tensor_map(obj: Any) -> bool:
     return isinstance(obj, Mapping) and all(torch.is_tensor(v) for v in obj.values())
 
 
-def load_strict(module: nn.Module, state: Mapping[str, Any], source: str, *, ignore: Iterable[str] = ()) -> None:
+def load_strict(module: nn.Module, state: Mapping[str, Any], source: str, *, ignore: Iterable[str] = (),
+                dry_run: bool = False) -> None:
     """Load ``state`` into ``module`` and fail with a readable list of missing,
     unexpected and mis-shaped keys. Missing `num_batches_tracked` counters are
-    filled with 0 (released files may or may not contain them)."""
+    filled with 0 (released files may or may not contain them). ``dry_run``:
+    only the checks (for a module built on the meta device: a paper-size
+    network's mismatch is named before seconds go into building it)."""
     ignore = set(ignore)
     own = module.state_dict()
     state = {k: v for k, v in state.items() if k not in ignore}
@@ -129,7 +132,8 @@ def load_strict(module: nn.Module, state: Mapping[str, Any], source: str, *, ign
             + part("mis-shaped keys", shapes)
             + (f"\n  (non-tensor entries ignored: {', '.join(non_tensor[:SHOW])})" if non_tensor and unexpected else "")
         )
-    module.load_state_dict(state, strict=True)
+    if not dry_run:
+        module.load_state_dict(state, strict=True)
 
 
 # ----------------------------------------------------------------- Monodepth2 folders
@@ -338,6 +342,19 @@ def detect_format(path: str | os.PathLike) -> str:
         return "mt-ckpt"  # unreadable content: the loader names what it found (e.g. an HTML page)
     raise CheckpointError(f"checkpoint {p}: unknown format (expected a Monodepth2 folder, a torch .ckpt "
                           "or an rbsfm safetensors file)")
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """A checkpoint's contents, read once (`format` and the reader's fields:
+    rbsfm: tensors, config, sha256; monodepth2: read_monodepth2_folder's;
+    mt-ckpt: read_mt_ckpt's); an unreadable file fails here, before any network is built."""
+    fmt = detect_format(path)
+    if fmt == "rbsfm":
+        tensors, config = read_rbsfm(path)
+        return {"format": fmt, "tensors": tensors, "config": config, "sha256": file_sha256(path)}
+    if fmt == "monodepth2":
+        return {"format": fmt, **read_monodepth2_folder(path)}
+    return {"format": fmt, **read_mt_ckpt(path)}
 
 
 def sub_state(state: Mapping[str, torch.Tensor], prefix: str) -> dict:

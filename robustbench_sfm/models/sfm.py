@@ -23,7 +23,6 @@ from torch import nn
 from .. import geometry
 from ..adapter import ModelAdapter
 from ..errors import InputError
-from ..files import file_sha256
 from . import checkpoints as ck
 from .monodepth2 import Monodepth2DepthNet, Monodepth2PoseNet
 from .mtsfmlearner import MTDepthNet, MTPoseNet
@@ -149,9 +148,9 @@ class SfMModel(ModelAdapter):
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {**ck.prefixed(self.depth_net, "depth_net."), **ck.prefixed(self.pose_net, "pose_net.")}
 
-    def load_state_dict(self, state: dict, source: str = "<state>") -> None:
-        ck.load_strict(self.depth_net, ck.sub_state(state, "depth_net."), source)
-        ck.load_strict(self.pose_net, ck.sub_state(state, "pose_net."), source)
+    def load_state_dict(self, state: dict, source: str = "<state>", dry_run: bool = False) -> None:
+        ck.load_strict(self.depth_net, ck.sub_state(state, "depth_net."), source, dry_run=dry_run)
+        ck.load_strict(self.pose_net, ck.sub_state(state, "pose_net."), source, dry_run=dry_run)
 
     def save(self, path, extra_config: dict | None = None) -> str:
         cfg = self.config()
@@ -160,47 +159,48 @@ class SfMModel(ModelAdapter):
         ck.save_rbsfm(path, self.state_dict(), cfg)
         return str(path)
 
-    def load_checkpoint(self, path) -> SfMModel:
+    def load_checkpoint(self, path, loaded: dict | None = None, dry_run: bool = False) -> SfMModel:
         """Load a project checkpoint, a Monodepth2 release folder or an
-        MT-SfMLearner .ckpt, strictly; records the checkpoint hash."""
-        fmt = ck.detect_format(path)
+        MT-SfMLearner .ckpt, strictly; records the checkpoint hash.
+        ``loaded``: its contents already read (checkpoints.read_checkpoint);
+        ``dry_run``: only check that it fits (on a network built on the meta device)."""
+        data = loaded if loaded is not None else ck.read_checkpoint(path)
+        fmt = data["format"]
         if fmt == "rbsfm":
-            tensors, cfg = ck.read_rbsfm(path)
+            cfg = data["config"]
             for key in ("depth", "pose", "learn_intrinsics", "input_size"):
                 if cfg.get(key) != self._config.get(key):
                     raise ck.CheckpointError(
                         f"checkpoint {path} was made for a different architecture ({cfg.get('name')}, "
                         f"size {cfg.get('size')}): its {key!r} differs from {self.name}'s"
                     )
-            self.load_state_dict(tensors, str(path))
-            sha = file_sha256(path)
+            self.load_state_dict(data["tensors"], str(path), dry_run)
         elif fmt == "monodepth2":
-            self._load_monodepth2(path)
-            sha = ck.read_monodepth2_folder(path)["sha256"]
+            self._load_monodepth2(path, data, dry_run)
         else:
-            sha = self._load_mt_ckpt(path)
-        self.checkpoint_sha256, self.checkpoint_path = sha, str(path)
+            self._load_mt_ckpt(path, data, dry_run)
+        if not dry_run:
+            self.checkpoint_sha256, self.checkpoint_path = data["sha256"], str(path)
         return self
 
-    def _load_monodepth2(self, folder) -> None:
+    def _load_monodepth2(self, folder, data: dict, dry_run: bool = False) -> None:
         if self._config["depth"]["type"] != "monodepth2":
             raise ck.CheckpointError(f"{folder} is a Monodepth2 folder, but {self.name}'s depth network is not Monodepth2")
-        data = ck.read_monodepth2_folder(folder)
         enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
-        ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth")
-        ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth")
+        ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
+        ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)
         if "pose_encoder.pth" in data and "pose.pth" in data:
             if self._config["pose"]["type"] != "monodepth2":
                 raise ck.CheckpointError(f"{folder} holds a Monodepth2 pose network, but {self.name}'s is not one")
-            ck.load_strict(self.pose_net.encoder, data["pose_encoder.pth"], f"{folder}/pose_encoder.pth")
-            ck.load_strict(self.pose_net.decoder, data["pose.pth"], f"{folder}/pose.pth")
-        else:
+            ck.load_strict(self.pose_net.encoder, data["pose_encoder.pth"], f"{folder}/pose_encoder.pth",
+                           dry_run=dry_run)
+            ck.load_strict(self.pose_net.decoder, data["pose.pth"], f"{folder}/pose.pth", dry_run=dry_run)
+        elif not dry_run:
             import warnings
 
             warnings.warn(f"{folder} has no pose network (a stereo model?): pose stays untrained", stacklevel=3)
 
-    def _load_mt_ckpt(self, path) -> str:
-        data = ck.read_mt_ckpt(path)
+    def _load_mt_ckpt(self, path, data: dict, dry_run: bool = False) -> None:
         if self._config["depth"]["type"] != "mt" or self._config["pose"]["type"] != "mt":
             raise ck.CheckpointError(f"{path} is an MT-SfMLearner .ckpt; {self.name} is not a transformer pair")
         if not data["pose"]:
@@ -213,9 +213,8 @@ class SfMModel(ModelAdapter):
                 f"load it with --model {other}"
             )
         # MIMDepth checkpoints add a masked-image-modelling token, unused at inference
-        ck.load_strict(self.depth_net, data["depth"], f"{path} (model.depth_net)", ignore=MIM_KEYS)
-        ck.load_strict(self.pose_net, data["pose"], f"{path} (model.pose_net)")
-        return data["sha256"]
+        ck.load_strict(self.depth_net, data["depth"], f"{path} (model.depth_net)", ignore=MIM_KEYS, dry_run=dry_run)
+        ck.load_strict(self.pose_net, data["pose"], f"{path} (model.pose_net)", dry_run=dry_run)
 
     def load_imagenet(self, paths: Iterable[str]) -> dict[str, list[str]]:
         """Initialise every matching encoder backbone from local ImageNet files."""

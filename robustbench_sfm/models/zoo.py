@@ -14,7 +14,10 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 
+import torch
+
 from ..registry import register_model
+from .checkpoints import read_checkpoint
 from .sfm import SfMModel, count_parameters
 
 PAPER_SIZE, DEMO_SIZE = (192, 640), (96, 320)
@@ -83,25 +86,23 @@ def zoo_config(name: str, size: str = "demo") -> dict:
     }
 
 
-def _default_size(checkpoint: str | None) -> str:
+def _default_size(loaded: dict | None) -> str:
     """Release checkpoints (Monodepth2 folders, .ckpt) are paper-size; a project
     checkpoint says its own size; no checkpoint means the CPU-friendly demo size."""
-    if checkpoint is None:
+    if loaded is None:
         return "demo"
-    from .checkpoints import detect_format, read_rbsfm
-
-    if detect_format(checkpoint) == "rbsfm":
-        return read_rbsfm(checkpoint)[1].get("size", "demo")
+    if loaded["format"] == "rbsfm":
+        return loaded["config"].get("size", "demo")
     return "paper"
 
 
-def _monodepth2_config(checkpoint: str, size: str) -> dict:
+def _monodepth2_config(loaded: dict, size: str) -> dict:
     """`monodepth2` follows the release folder's ResNet (18 or 50) and input size."""
-    from .checkpoints import detect_format, infer_resnet, read_monodepth2_folder
+    from .checkpoints import infer_resnet
 
     cfg = zoo_config("monodepth2", size)
-    if detect_format(checkpoint) == "monodepth2":
-        data = read_monodepth2_folder(checkpoint)
+    if loaded["format"] == "monodepth2":
+        data = loaded
         depth, width = infer_resnet(data["encoder.pth"])
         cfg["depth"].update(resnet_depth=depth, width=width)
         if "pose_encoder.pth" in data:
@@ -114,16 +115,19 @@ def _monodepth2_config(checkpoint: str, size: str) -> dict:
 def make_factory(name: str):
     def factory(checkpoint: str | None = None, *, size: str | None = None,
                 pretrained: Sequence[str] = (), device: str | None = None, **_ignored) -> SfMModel:
-        size = size or _default_size(checkpoint)
-        if name == "monodepth2" and checkpoint is not None:
-            cfg = _monodepth2_config(checkpoint, size)
-        else:
-            cfg = zoo_config(name, size)
+        # the file is read (and checked against the architecture on the meta device) before the network
+        # is built: a wrong or damaged checkpoint is named at once, not after a paper-size build
+        loaded = None if checkpoint is None else read_checkpoint(checkpoint)
+        size = size or _default_size(loaded)
+        cfg = _monodepth2_config(loaded, size) if name == "monodepth2" and loaded is not None else zoo_config(name, size)
+        if loaded is not None:
+            with torch.device("meta"):
+                SfMModel(cfg).load_checkpoint(checkpoint, loaded, dry_run=True)
         model = SfMModel(cfg)
         if pretrained:
             model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
-        if checkpoint is not None:
-            model.load_checkpoint(checkpoint)
+        if loaded is not None:
+            model.load_checkpoint(checkpoint, loaded)
         if device is not None:
             model.to(device)
         return model.eval()
