@@ -2,7 +2,7 @@
 gradient-free square-style search, over any per-sample loss; flip targets,
 and attack sanity checks. Knows nothing of depth or datasets:
 the harness hands it loss closures."""
-from .apgd import APGDRecord, APGDResult, apgd
+from .apgd import APGDRecord, APGDResult, apgd, still_improving
 from .flip import flip_horizontal, flip_target_loss, flip_vertical, rmse_per_sample
 from .pgd import PGDRecord, PGDResult, eval_mode, kurakin_iterations, pgd, project
 from .sanity import check_beats_random_noise, check_deterministic, check_nonzero_gradients
@@ -10,7 +10,7 @@ from .square import SquareRecord, SquareResult, square_search
 
 __all__ = [
     "kurakin_iterations", "pgd", "PGDResult", "PGDRecord", "project", "eval_mode",
-    "apgd", "APGDResult", "APGDRecord", "square_search", "SquareResult", "SquareRecord",
+    "apgd", "APGDResult", "APGDRecord", "still_improving", "square_search", "SquareResult", "SquareRecord",
     "flip_horizontal", "flip_vertical", "flip_target_loss", "rmse_per_sample",
     "check_nonzero_gradients", "check_deterministic", "check_beats_random_noise",
 ]

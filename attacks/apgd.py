@@ -1,25 +1,29 @@
-"""APGD (Croce & Hein, ICML 2020) for any per-sample loss, L-infinity.
-
-Auto-PGD replaces PGD's fixed step with a budget-aware schedule:
+"""APGD (Croce & Hein, ICML 2020) for any per-sample loss, L-infinity, as
+AutoAttack's code runs it (fra31/auto-attack, `autopgd_base.py`; the facts
+are in docs/PROTOCOLS.md §8.7):
 
 - a step of sign(grad) of size eta (per sample, starting at 2 eps), then a
   momentum step x_{k+1} = P(x_k + a (z_{k+1} - x_k) + (1 - a)(x_k - x_{k-1})),
   a = 0.75 (the first step has no momentum);
-- checkpoints w_j = ceil(p_j N), p_0 = 0, p_1 = 0.22,
-  p_{j+1} = p_j + max(p_j - p_{j-1} - 0.03, 0.06);
-- at a checkpoint a sample's eta is halved, and it restarts from its best
-  point, when (1) the loss rose in fewer than rho = 0.75 of the iterations
-  since the last checkpoint, or (2) eta was not halved at the last checkpoint
-  and the best loss has not improved since it;
-- the best iterate of each sample is kept and returned.
+- integer checkpoints: the first after max(floor(0.22 N), 1) iterations, each
+  next interval max(floor(0.03 N), 1) shorter, never below max(floor(0.06 N), 1);
+- at a checkpoint a sample's eta is halved, and it continues from its best
+  point (with that point's gradient; the momentum term still points from the
+  previous iterate, as in AutoAttack), when (1) the loss rose in at most
+  rho = 0.75 of the k iterations of the interval (each iterate against the
+  one before it; the first against the start), or (2) eta was not halved at
+  the last checkpoint and the best loss has not improved since it;
+- every restart starts at a random point of the ball (`autoattack_start`);
+  ``clean_start`` adds a run from the clean input, named `clean`;
+- each sample's best iterate over all runs is returned, with the best loss
+  at each checkpoint and whether it was still improving at the end
+  (`APGDRecord.still_improving`: the evidence that a worst case is a bound).
 
-Units as `pgd`: eps in 0-255 pixel units on [0, 1] images. Random restarts
-(seeded by ``generator``) keep each sample's best over restarts; the first
-restart starts from the clean input unless ``random_start``.
+Units as `pgd`: eps in 0-255 pixel units on [0, 1] images. N iterations are
+N + 1 gradient evaluations per run (the start's included).
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -28,18 +32,34 @@ import torch
 from torch import nn
 
 from .pgd import _check_input, eval_mode, per_sample_loss, project
+from .starts import BestOfRuns, autoattack_start
 
 MOMENTUM = 0.75
 RHO = 0.75
+#: still improving: the best loss rose by more than this (relative) over the last TAIL of the iterations
+IMPROVING_RISE, TAIL = 0.005, 0.2
 
 
 def checkpoints(iterations: int) -> list[int]:
-    """The iterations w_1 < w_2 < ... < N at which step sizes are reconsidered."""
-    p = [0.0, 0.22]
-    while p[-1] < 1.0:
-        p.append(p[-1] + max(p[-1] - p[-2] - 0.03, 0.06))
-    ws = (math.ceil(round(v * iterations, 9)) for v in p[1:])  # round: 0.57 * 100 is 57.000000000000007
-    return sorted({w for w in ws if 0 < w <= iterations})
+    """AutoAttack's checkpoints: the iteration counts w_1 < w_2 < ... <= N after which eta is reconsidered."""
+    n = int(iterations)
+    k, shrink, floor = max(int(0.22 * n), 1), max(int(0.03 * n), 1), max(int(0.06 * n), 1)
+    out, w = [], 0
+    while w + k <= n:
+        w += k
+        out.append(w)
+        k = max(k - shrink, floor)
+    return out
+
+
+def still_improving(curve: list[float], rise: float = IMPROVING_RISE, tail: float = TAIL) -> bool:
+    """Whether a best-so-far curve (iteration 0 .. N) rose by more than ``rise`` of its
+    magnitude over its last ``tail`` of the iterations."""
+    n = len(curve) - 1
+    if n < 1:
+        return False
+    start = curve[int((1.0 - tail) * n)]
+    return curve[-1] - start > rise * max(abs(start), 1e-12)
 
 
 @dataclass
@@ -48,18 +68,33 @@ class APGDRecord:
     iterations: int
     restarts: int
     targeted: bool
-    #: per restart, per iteration: the per-sample loss at that iteration's point (iteration 0: the start)
+    starts: list[str] = field(default_factory=list)  # per run: 'clean' or 'random<i>'
+    #: per run, per iteration: the per-sample loss at that iteration's point (iteration 0: the start)
     loss: list[list[list[float]]] = field(default_factory=list)
-    #: per restart, per checkpoint: (iteration, per-sample step size after it, per-sample halved?)
-    schedule: list[list[tuple[int, list[float], list[bool]]]] = field(default_factory=list)
+    #: per run, per checkpoint: (iteration, per-sample step size after it, per-sample halved?, best loss so far)
+    schedule: list[list[tuple[int, list[float], list[bool], list[float]]]] = field(default_factory=list)
     best_loss: list[float] = field(default_factory=list)
-    best_restart: list[int] = field(default_factory=list)
+    best_restart: list[int] = field(default_factory=list)  # index into `starts`
     gradient_evaluations: int = 0
+
+    def best_curve(self, run: int, sample: int) -> list[float]:
+        """The best (ascent-sign) loss so far of one sample in one run, iteration 0 .. N."""
+        sign = -1.0 if self.targeted else 1.0
+        out, best = [], float("-inf")
+        for step in self.loss[run]:
+            best = max(best, sign * step[sample])
+            out.append(best)
+        return out
+
+    def still_improving(self) -> list[bool]:
+        """Per sample: did the run that gave its best still improve it over the last 20 % of the iterations?"""
+        return [still_improving(self.best_curve(r, s)) for s, r in enumerate(self.best_restart)]
 
     def as_dict(self) -> dict:
         return {"eps": self.eps, "iterations": self.iterations, "restarts": self.restarts,
-                "targeted": self.targeted, "best_loss": self.best_loss, "best_restart": self.best_restart,
-                "gradient_evaluations": self.gradient_evaluations}
+                "targeted": self.targeted, "starts": self.starts, "best_loss": self.best_loss,
+                "best_restart": self.best_restart, "gradient_evaluations": self.gradient_evaluations,
+                "still_improving": self.still_improving()}
 
 
 class APGDResult(NamedTuple):
@@ -79,17 +114,17 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
     """One APGD run from ``start``; returns (best x, best loss) per sample (losses in ascent sign)."""
     b = x.shape[0]
     view = (b,) + (1,) * (x.ndim - 1)
-    w = checkpoints(n_iter)
+    w = set(checkpoints(n_iter))
     eta = torch.full((b,), 2.0 * radius, dtype=x.dtype, device=x.device)
     x_k = start.clone()
     f_k, g = _grad(loss_fn, x_k, sign)
     record.gradient_evaluations += 1
     best_x, best_f, best_g = x_k.clone(), f_k.clone(), g.clone()  # the best point's gradient: no re-evaluation
-    losses = [f_k.tolist()]
+    losses = [(sign * f_k).tolist()]
     schedule = []
     x_prev = x_k.clone()
     rises = torch.zeros(b, dtype=torch.long, device=x.device)
-    last_w, halved_last = 0, torch.zeros(b, dtype=torch.bool, device=x.device)
+    last_w, halved_last = 0, torch.ones(b, dtype=torch.bool, device=x.device)  # AutoAttack: no condition 2 at w_1
     best_at_last_w = best_f.clone()
     for k in range(n_iter):
         with torch.no_grad():
@@ -98,8 +133,8 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
             x_next = project(x_k + a * (z - x_k) + (1 - a) * (x_k - x_prev), x, radius)
         f_next, g_next = _grad(loss_fn, x_next, sign)
         record.gradient_evaluations += 1
-        losses.append(f_next.tolist())
-        rises += (f_next > f_k).long()
+        losses.append((sign * f_next).tolist())
+        rises += (f_next > f_k).long()  # against the previous iterate's loss (not a restart point's)
         improved = f_next > best_f
         best_f = torch.where(improved, f_next, best_f)
         best_x = torch.where(improved.view(view), x_next, best_x)
@@ -108,17 +143,15 @@ def _one_run(x, loss_fn, radius, n_iter, sign, start, record: APGDRecord):
         it = k + 1
         if it in w:
             span = it - last_w
-            cond1 = rises.double() < RHO * span
-            cond2 = ~halved_last & (best_f <= best_at_last_w)
+            cond1 = rises.double() <= RHO * span
+            cond2 = ~halved_last & (best_at_last_w >= best_f)
             halve = cond1 | cond2
             eta = torch.where(halve, eta / 2, eta)
-            if halve.any():  # restart the halved samples from their best point (its loss and gradient are known)
+            if halve.any():  # continue from the best point (its gradient is known); x_prev stays: momentum kept
                 with torch.no_grad():
                     x_k = torch.where(halve.view(view), best_x, x_k)
-                    x_prev = torch.where(halve.view(view), best_x, x_prev)
-                    f_k = torch.where(halve, best_f, f_k)
                     g = torch.where(halve.view(view), best_g, g)
-            schedule.append((it, eta.tolist(), halve.tolist()))
+            schedule.append((it, eta.tolist(), halve.tolist(), (sign * best_f).tolist()))
             rises.zero_()
             last_w, halved_last, best_at_last_w = it, halve, best_f.clone()
     record.loss.append(losses)
@@ -133,40 +166,31 @@ def apgd(
     *,
     iterations: int = 100,
     restarts: int = 1,
+    clean_start: bool = False,
     targeted: bool = False,
-    random_start: bool = False,
     generator: torch.Generator | None = None,
     models: Iterable[nn.Module] = (),
 ) -> APGDResult:
     """Attack the batch ``x`` (BxCxHxW in [0, 1]) on ``loss_fn(x_adv) -> (B,)``
-    with APGD; each sample's best iterate over ``restarts`` runs (restart 0
-    from x unless ``random_start``; the others from x + U(-eps, eps) drawn
-    from ``generator``). targeted: minimise the loss."""
+    with APGD; each sample's best iterate over ``restarts`` runs from random
+    points of the ball (drawn from ``generator``), after one from the clean
+    input when ``clean_start``. targeted: minimise the loss."""
     _check_input(x)
-    if eps < 0 or iterations < 1 or restarts < 1:
-        raise ValueError(f"eps must be >= 0, iterations and restarts >= 1; got {eps}, {iterations}, {restarts}")
+    if eps < 0 or iterations < 1 or restarts < 0 or restarts + int(clean_start) < 1:
+        raise ValueError(f"eps must be >= 0, iterations >= 1 and at least one run; got {eps}, {iterations}, "
+                         f"{restarts} restarts, clean_start={clean_start}")
     radius = eps / 255.0
     sign = -1.0 if targeted else 1.0
     x = x.detach()
     record = APGDRecord(float(eps), int(iterations), int(restarts), bool(targeted))
-    best_x, best_f = x.clone(), None
-    best_r = torch.zeros(x.shape[0], dtype=torch.long)
-    view = (x.shape[0],) + (1,) * (x.ndim - 1)
+    best = BestOfRuns()
+    starts = (["clean"] if clean_start else []) + [f"random{r}" for r in range(restarts)]
     with eval_mode(models):
-        for r in range(restarts):
-            if r == 0 and not random_start or radius == 0:
-                start = x.clone()
-            else:
-                noise = torch.rand(x.shape, generator=generator, dtype=x.dtype, device="cpu").to(x.device)
-                start = project(x + (2 * noise - 1) * radius, x, radius)
+        for run, name in enumerate(starts):
+            start = x.clone() if name == "clean" or radius == 0 else autoattack_start(x, radius, generator)
             bx, bf = _one_run(x, loss_fn, radius, int(iterations), sign, start, record)
-            if best_f is None:
-                best_x, best_f = bx, bf
-            else:
-                better = bf > best_f
-                best_x = torch.where(better.view(view), bx, best_x)
-                best_f = torch.where(better, bf, best_f)
-                best_r = torch.where(better.cpu(), torch.full_like(best_r, r), best_r)
-    record.best_loss = (sign * best_f).tolist()
-    record.best_restart = best_r.tolist()
-    return APGDResult(best_x.detach(), record)
+            best.offer(bx, bf, run)
+    record.starts = starts
+    record.best_loss = (sign * best.loss).tolist()
+    record.best_restart = best.run.tolist()
+    return APGDResult(best.x.detach(), record)

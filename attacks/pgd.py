@@ -17,6 +17,8 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from .starts import BestOfRuns, uniform_start
+
 
 def kurakin_iterations(eps: float) -> int:
     """min(eps + 4, ceil(1.25 eps)) iterations, at least 1 (eps in 0-255 units):
@@ -134,11 +136,7 @@ def pgd(
     x = x.detach()
     record = PGDRecord(float(eps), float(step), n_iter, bool(targeted), bool(random_start))
     with eval_mode(models):
-        if random_start and radius > 0:
-            noise = torch.rand(x.shape, generator=generator, dtype=x.dtype, device="cpu").to(x.device)
-            x_adv = project(x + (2 * noise - 1) * radius, x, radius)
-        else:
-            x_adv = x.clone()
+        x_adv = uniform_start(x, radius, generator) if random_start and radius > 0 else x.clone()
         for _ in range(n_iter):
             x_adv.requires_grad_(True)
             with torch.enable_grad():
@@ -151,21 +149,15 @@ def pgd(
 
 
 def _restarted(x, loss_fn, eps, *, step, iterations, targeted, random_start, generator, models, restarts):
-    best, best_f, record, best_r = None, None, None, None
+    best, record = BestOfRuns(), None
     sign = -1.0 if targeted else 1.0
     for r in range(int(restarts)):
         res = pgd(x, loss_fn, eps, step=step, iterations=iterations, targeted=targeted,
                   random_start=random_start or r > 0, generator=generator, models=models)
         with torch.no_grad(), eval_mode(models):
             f = sign * per_sample_loss(loss_fn, res.x_adv).detach()
-        if best is None:
-            best, best_f, record = res.x_adv, f, res.record
-            best_r = torch.zeros(x.shape[0], dtype=torch.long)
-        else:
-            better = f > best_f
-            best = torch.where(better.view((-1,) + (1,) * (x.ndim - 1)), res.x_adv, best)
-            best_f = torch.where(better, f, best_f)
-            best_r = torch.where(better.cpu(), torch.full_like(best_r, r), best_r)
+        best.offer(res.x_adv, f, r)
+        record = record or res.record
     record.restarts = int(restarts)
-    record.best_restart = best_r.tolist()
-    return PGDResult(best, record)
+    record.best_restart = best.run.tolist()
+    return PGDResult(best.x, record)

@@ -3,10 +3,13 @@ Attack, L-infinity): gradient-free, so it still finds perturbations when a
 model's gradients are zero, masked or non-finite (a quantised output).
 
 Start from vertical stripes of +-eps (one random sign per channel and
-column), or the clean input where that is worse for the model; each query redraws a random square of side sqrt(p H W) with one
-random +-eps per channel, kept for a sample only if its loss rose. p starts
-at 0.05 and halves at Square Attack's iteration marks, scaled to the query
-budget. Every draw comes from ``generator``. Units as `pgd`.
+column), or the clean input where that is worse for the model; each query
+redraws a random square of side sqrt(p H W) with one random +-eps per
+channel (redrawn while the window would equal the current best one: a query
+that changes nothing is never spent, as in AutoAttack's code), kept for a
+sample only if its loss rose. p starts at AutoAttack's 0.8 and halves at its
+iteration marks (10, 50, 200, ... of 10,000), scaled to the query budget.
+Every draw comes from ``generator``. Units as `pgd`.
 """
 from __future__ import annotations
 
@@ -20,8 +23,9 @@ from torch import nn
 
 from .pgd import _check_input, eval_mode, per_sample_loss, project
 
-P_INIT = 0.05
+P_INIT = 0.8  # AutoAttack's p_init for L-inf
 MARKS = (10, 50, 200, 500, 1000, 2000, 4000, 6000, 8000)  # of 10,000 queries
+REDRAWS = 64  # a window equal to the current best is redrawn at most this often (8 sign patterns for RGB)
 
 
 @dataclass
@@ -43,8 +47,10 @@ class SquareResult(NamedTuple):
 
 
 def fraction(query: int, queries: int) -> float:
-    """The share of pixels a square covers at this query."""
-    halvings = sum(query >= m * queries / 10_000 for m in MARKS)
+    """The share of pixels a square covers at this query (AutoAttack's p_selection:
+    p_init while it <= 10, halved for each mark it has passed, it = query / queries * 10,000)."""
+    it = int(query / max(queries, 1) * 10_000)
+    halvings = sum(it > m for m in MARKS)
     return P_INIT / 2**halvings
 
 
@@ -75,13 +81,17 @@ def square_search(x: torch.Tensor, loss_fn: Callable[[torch.Tensor], torch.Tenso
         f_best = torch.where(keep, f_clean, f_best)
         accepted = torch.zeros(b, dtype=torch.long)
         for q in range(queries):
-            side = max(1, min(h, w, round(math.sqrt(fraction(q, queries) * h * w))))
+            side = max(1, min(h - 1 if h > 1 else 1, w, round(math.sqrt(fraction(q, queries) * h * w))))
             cand = x_best.clone()
             for i in range(b):
                 r0 = int(torch.randint(0, h - side + 1, (1,), generator=gen))
                 c0 = int(torch.randint(0, w - side + 1, (1,), generator=gen))
-                cand[i, :, r0 : r0 + side, c0 : c0 + side] = (
-                    x[i, :, r0 : r0 + side, c0 : c0 + side] + radius * sign(c, 1, 1)).clamp(0.0, 1.0)
+                window = (slice(None), slice(r0, r0 + side), slice(c0, c0 + side))
+                for _ in range(REDRAWS):
+                    new = (x[i][window] + radius * sign(c, 1, 1)).clamp(0.0, 1.0)
+                    if (new - x_best[i][window]).abs().max() >= 1e-7:
+                        break
+                cand[i][window] = new
             f = per_sample_loss(loss_fn, cand)
             record.forward_evaluations += 1
             better = f > f_best

@@ -321,6 +321,8 @@ def flatten_card(card: dict) -> dict:
     row["device"] = (card.get("timings") or {}).get("device")
     row["rbsfm_version"] = (card.get("versions") or {}).get("robustbench_sfm")
     row["flags"] = ",".join(card.get("flags", []))
+    # worst-case cards: images whose winning attack was still improving at the end (the number is a lower bound)
+    row["images_still_improving"] = ((card.get("attack") or {}).get("worst_case") or {}).get("images_still_improving")
     row["preview"] = card.get("preview")
     row["created"] = card.get("created")
     energy = card.get("energy") or {}

@@ -65,7 +65,8 @@ def worst_case_perturbation(eps: float, budget: str = "standard") -> Perturbatio
     """`worst_case` (standard budget) or `worst_case_fast`: the name says which budget ran."""
     return Perturbation("attack", "worst_case" if budget == "standard" else f"worst_case_{budget}", float(eps), {
         "budget": budget, **BUDGETS[budget], "step": 1.0,
-        "components": ["pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse"],
+        "components": ["pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse"],
+        "apgd": "AutoAttack's schedule; restarts from random points of the ball + one from the clean image",
         "selection": "per image, the component whose perturbation gives the largest RMSE to GT",
         "uses_labels": True})
 
@@ -123,8 +124,10 @@ SUITES: dict[str, Suite] = {
         Suite("corruptions-3d", "1", "clean + depth-aware fog_3d, near/far focus, layered xy/z motion blur (from the "
               "scene's depth, --corruption-depth), each beside its 2D counterpart, severity 5",
               (CLEAN, *_corruptions_3d())),
-        Suite("worst-case", "1", "clean + the worst-case ensemble per image (PGD-GT, APGD on SILog, RMSE and the "
-              "appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard)",
+        # v2: APGD as AutoAttack runs it (+ a clean start), the paper's PGD as a component, square p_init 0.8,
+        # convergence evidence (still_improving) per image
+        Suite("worst-case", "2", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
+              "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard)",
               (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),

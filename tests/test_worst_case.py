@@ -43,6 +43,69 @@ def test_the_ensemble_is_never_below_pgd_gt_on_the_same_images(model, tmp_path):
     assert rec["component_rmse"]["pgd_gt"] == pytest.approx(gt["metrics"]["rmse"], rel=1e-6)
     assert max(rec["component_rmse"].values()) <= wc["metrics"]["rmse"] + 1e-9  # per-image max >= each mean
     assert rec["passes_per_image"]["backward"] > 0 and rec["budget"]["budget"] == "fast"
+    # the paper's PGD is a component (synthetic test frames have neighbours): never below it either
+    assert "pgd" in rec["component_rmse"] and not rec["skipped"]
+    # convergence evidence per image, and the record on the card once (not also in the perturbation's params)
+    assert len(rec["still_improving"]) == 2 and all(isinstance(v, bool) for v in rec["still_improving"])
+    assert rec["images_still_improving"] == sum(rec["still_improving"])
+    assert "worst_case" not in wc["perturbation"]["params"] and wc["perturbation"]["params"]["iterations"] >= 1
+
+
+class Recorder(torch.nn.Module):
+    """Depth from a dropout layer that notes whether it ran in train mode."""
+
+    def __init__(self):
+        super().__init__()
+        self.conv, self.drop, self.modes = torch.nn.Conv2d(3, 1, 3, padding=1), torch.nn.Dropout(0.5), []
+
+    def forward(self, x):
+        self.modes.append(self.training)
+        return torch.nn.functional.softplus(self.drop(self.conv(x))) * 10 + 1
+
+
+class GeneratorModules(rb.ModelAdapter):
+    """An adapter whose modules() is a generator: consumed by the first attack that reads it."""
+
+    name, input_size = "gen_modules", (96, 320)
+
+    def __init__(self):
+        self.net = Recorder()
+
+    def depth(self, images):
+        return self.net(images)
+
+    def modules(self):
+        yield self.net
+
+
+def test_every_component_runs_the_model_in_eval_mode_even_when_modules_is_a_generator(tmp_path):
+    adapter = GeneratorModules()
+    adapter.net.train()
+    suite = Suite("wc-gen", "1", "test", (CLEAN, worst_case_perturbation(4.0, "fast")))
+    benchmark(adapter, suite, limit=2, batch_size=2, results=str(tmp_path), progress=False, threads=1)
+    assert adapter.net.modes and not any(adapter.net.modes)  # no forward pass in train mode (dropout off)
+
+
+def test_the_report_says_which_worst_cases_are_lower_bounds(tmp_path):
+    import json
+
+    from robustbench_sfm.cli import main
+
+    suite = Suite("wc-rep", "1", "test", (CLEAN, Perturbation("attack", "pgd_gt", 4.0, PGD_GT_PARAMS),
+                                           worst_case_perturbation(4.0, "fast")))
+    results = tmp_path / "r"
+    benchmark("monodepth2", suite, limit=2, batch_size=2, results=str(results), progress=False, threads=1)
+    path = next(p for p in results.rglob("worst_case_fast*.json"))
+    card = json.loads(path.read_text())
+    card["attack"]["worst_case"]["still_improving"] = [True, False]
+    card["attack"]["worst_case"]["images_still_improving"] = 1
+    path.write_text(json.dumps(card))
+    assert main(["report", "--results", str(results), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "leaderboard.md").read_text()
+    assert "worst case (label-based, fast: a lower bound)@4" in md
+    section = md.split("### worst_case")[1].split("###")[0]
+    assert "↑" in section and "a lower bound, its attack had not converged" in md
+    assert "†" in section  # 2 images: no interval at all (approximate ones: tests/core/test_intervals.py)
 
 
 class Quantised(rb.ModelAdapter):

@@ -53,8 +53,8 @@ def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
     extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency", "per_image", "per_segment")
              if k in out}
     pert = p.as_card()
-    if "attack" in out:
-        pert["params"] = {**pert["params"], **out["attack"]}
+    if "attack" in out:  # what the attack ran; the worst-case record stays in card["attack"] alone (once)
+        pert["params"] = {**pert["params"], **{k: v for k, v in out["attack"].items() if k != "worst_case"}}
     n = len(ctx.indices)
     timings = {"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(n, 1),
                "device": str(setup.device), "threads": torch.get_num_threads()}

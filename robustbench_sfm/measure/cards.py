@@ -105,7 +105,8 @@ class CardTally:
         self.k_positions: list[tuple[int, ...]] = []
         self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
-        self.worst: dict = {"winners": {}, "component_rmse": {}, "forward": 0, "backward": 0, "skipped": {}}
+        self.worst: dict = {"winners": {}, "component_rmse": {}, "still_improving": {}, "forward": 0, "backward": 0,
+                            "skipped": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
         self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
@@ -123,6 +124,7 @@ class CardTally:
             self.iterations.append(rec["iterations"])
             if "winners" in rec:  # the worst-case ensemble: who won each image, and at what cost
                 self.worst["winners"].update(zip(batch.positions, rec["winners"], strict=True))
+                self.worst["still_improving"].update(zip(batch.positions, rec["still_improving"], strict=True))
                 for n, v in rec["component_rmse"].items():
                     self.worst["component_rmse"].setdefault(n, {}).update(zip(batch.positions, v, strict=True))
                 # a pass over the batch is a pass for each of its images
@@ -188,14 +190,17 @@ class CardTally:
                 "metrics": {m: encode(v) for m, v in values.items()}}
 
     def worst_case_record(self) -> dict:
-        """Per image (run order) the winning component; each component's mean
-        RMSE and wins; forward / backward passes per image."""
+        """Per image (run order) the winning component and whether its best loss
+        was still rising at the end (still_improving: a lower bound, not
+        converged); each component's mean RMSE and wins; passes per image."""
         w = self.worst
         order = sorted(w["winners"])
         winners = [w["winners"][i] for i in order]
+        improving = [w["still_improving"].get(i) for i in order]
         n = max(len(order), 1)
         comps = {c: float(np.nanmean([v[i] for i in order if i in v])) for c, v in w["component_rmse"].items()}
         return {"winners": winners, "wins": {c: winners.count(c) for c in w["component_rmse"]},
+                "still_improving": improving, "images_still_improving": sum(bool(v) for v in improving),
                 "component_rmse": comps, "skipped": w["skipped"],
                 "passes_per_image": {"forward": w["forward"] / n, "backward": w["backward"] / n},
                 "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",

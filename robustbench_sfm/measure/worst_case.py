@@ -3,19 +3,24 @@ each image, the perturbation among several attacks that gives the largest
 depth error, as RobustBench's AutoAttack keeps the worst case per example.
 
 Components, each within the same L-inf ball:
-- `pgd_gt`: the label-based PGD (Kurakin schedule, no random start), so the
-  ensemble contains it and is never below it;
+- `pgd`: the paper's PGD on the appearance loss (Kurakin schedule; needs
+  neighbours), and `pgd_gt`: the label-based PGD, so the ensemble contains
+  both attacks the other suites run and is never below either;
 - `apgd_silog`: APGD on the scale-invariant log error to GT;
 - `apgd_rmse`: APGD on the protocol's RMSE to GT (the reported number);
 - `apgd_appearance`: APGD on the paper's appearance loss (needs neighbours);
 - `square_rmse`: a gradient-free square search on the RMSE to GT, for models
   whose gradients are zero, masked or non-finite.
-Every component's perturbation is scored with the card's protocol; each
-image keeps the one with the largest RMSE to GT (ties: the first in the
-order above). Budgets (iterations, restarts, queries) are fixed per suite
-version and recorded on the card (APGD never runs fewer iterations than
-Kurakin's schedule gives the paper's PGD at that eps); every random draw is seeded by the card's
-seed and the batch's sample ids.
+APGD runs as AutoAttack runs it (attacks/apgd.py): its restarts from random
+points of the ball, plus one from the clean image. Every component's
+perturbation is scored with the card's protocol; each image keeps the one
+with the largest RMSE to GT (ties: the first in the order above), and says
+whether that component's best loss was still rising over its last 20 % of
+iterations (`still_improving`: then the number is a lower bound, not a
+converged worst case). Budgets (iterations, restarts, queries) are fixed per
+suite version and recorded on the card (APGD never runs fewer iterations
+than Kurakin's schedule gives the paper's PGD at that eps); every random
+draw is seeded by the card's seed and the batch's sample ids.
 """
 from __future__ import annotations
 
@@ -29,7 +34,7 @@ from .attack_losses import appearance_closure, gt_error_closure, gt_rmse_closure
 from .depth import predict_depth, score_depth
 from .inputs import batch_generator
 
-COMPONENTS = ("pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")
+COMPONENTS = ("pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")
 RMSE = METRIC_NAMES.index("rmse")
 
 
@@ -50,16 +55,22 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     # never fewer APGD iterations than the paper's PGD takes at this eps (Kurakin: 20 at eps 16)
     its = max(int(params["apgd_iterations"]), attacks.kurakin_iterations(eps))
     restarts, queries = int(params["restarts"]), int(params["square_queries"])
-    mods = model.modules()
+    mods = list(model.modules())  # a list: a generator would leave every component after the first in train mode
     out: dict[str, torch.Tensor] = {}
+    improving: dict[str, list] = {}  # component -> per image: was its best loss still rising at the end?
     passes = {"forward": 0, "backward": 0}
     skipped = {}
     for name in params.get("components", COMPONENTS):
         gen = batch_generator(seed, batch, name, eps)
-        if name == "pgd_gt":
-            res = attacks.pgd(x, silog, eps, step=params.get("step", 1.0), models=mods)
+        if name in ("pgd", "pgd_gt"):
+            if name == "pgd" and not batch.offsets:
+                skipped[name] = "no neighbouring frames"
+                continue
+            loss = silog if name == "pgd_gt" else appearance_closure(model, batch, device, loss_config)
+            res = attacks.pgd(x, loss, eps, step=params.get("step", 1.0), models=mods)
             passes["forward"] += res.record.iterations
             passes["backward"] += res.record.iterations
+            improving[name] = [attacks.still_improving(c) for c in _best_curves(res.record.loss)]
         elif name.startswith("apgd_"):
             if name == "apgd_appearance":
                 if not batch.offsets:
@@ -68,9 +79,11 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
                 loss = appearance_closure(model, batch, device, loss_config)
             else:
                 loss = silog if name == "apgd_silog" else rmse
-            res = attacks.apgd(x, loss, eps, iterations=its, restarts=restarts, generator=gen, models=mods)
+            res = attacks.apgd(x, loss, eps, iterations=its, restarts=restarts, clean_start=True, generator=gen,
+                               models=mods)
             passes["forward"] += res.record.gradient_evaluations
             passes["backward"] += res.record.gradient_evaluations
+            improving[name] = res.record.still_improving()
         elif name == "square_rmse":
             res = attacks.square_search(x, rmse, eps, queries=queries, generator=gen, models=mods)
             passes["forward"] += res.record.forward_evaluations
@@ -86,6 +99,18 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     adv = torch.stack([out[names[w]][i] for i, w in enumerate(win)])
     pred = torch.stack([preds[names[w]][i] for i, w in enumerate(win)])
     record = {"winners": [names[w] for w in win], "component_rmse": {n: scores[n].tolist() for n in names},
-              "passes": passes, "skipped": skipped,
-              "iterations": its}
+              "still_improving": [improving.get(names[w], [None] * len(win))[i] for i, w in enumerate(win)],
+              "passes": passes, "skipped": skipped, "iterations": its}
     return adv.cpu(), pred, record, silog
+
+
+def _best_curves(losses: list[list[float]]) -> list[list[float]]:
+    """Per sample, the best-so-far curve of a PGD record's per-iteration losses."""
+    curves = []
+    for s in range(len(losses[0]) if losses else 0):
+        best, curve = float("-inf"), []
+        for step in losses:
+            best = max(best, step[s])
+            curve.append(best)
+        curves.append(curve)
+    return curves

@@ -19,7 +19,7 @@ from ..errors import InputError
 from ..metrics.table import HIGHER, better, metric
 from ..results import load_cards_list
 from .evidence import Evidence
-from .intervals import RESAMPLES
+from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 
 
 def _pick(cards: list[dict], name: str) -> list[dict]:
@@ -94,6 +94,8 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
 def _verdict(d, metric_name: str, a: str, b: str) -> str:
     if not d.available:
         return f"no interval ({d.why})"
+    if d.approximate:  # fewer than 30 images: the interval's coverage is below 95 %, so nothing is resolved
+        return f"not resolved (n = {d.n} < {SMALL_SAMPLE})"
     if not d.excludes(0.0):
         return "within noise"
     lower_better = better(metric_name) != HIGHER
@@ -119,10 +121,14 @@ def render(result: dict, fmt: str = "text") -> str:
             lvl += f" ({r['suite']})"  # the same perturbation under several suite versions: say which
         body.append([f"{r['dataset']}/{r['split']}", r["perturbation"] + lvl, str(r["n"]), f"{r['a']:.4f}",
                      f"{r['b']:.4f}", f"{d.estimate:+.4f}",
-                     f"[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-", _verdict(d, m, a, b)])
-    resolved = sum(r["difference"].excludes(0.0) for r in result["rows"])
+                     f"{APPROXIMATE if d.approximate else ''}[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-",
+                     _verdict(d, m, a, b)])
+    resolved = sum(r["difference"].resolved(0.0) for r in result["rows"])
+    small = sum(r["difference"].approximate for r in result["rows"])
     summary = (f"{label}: {a} vs {b} on {len(body)} perturbation(s); {resolved} resolved (the paired 95 % interval "
-               f"of the difference excludes 0), {len(body) - resolved} within noise or without an interval")
+               f"of the difference excludes 0, on at least {SMALL_SAMPLE} images), {len(body) - resolved} within "
+               f"noise or without an interval" + (f" ({small} on fewer than {SMALL_SAMPLE} images: "
+                                                  f"{APPROXIMATE} approximate intervals, never resolved)" if small else ""))
     drop_head = ["model", "perturbation", "drop (perturbed - clean)", "95 % interval"]
     drop_body = [[r["model"], r["perturbation"] + ("" if r["level"] is None else f"@{r['level']:g}"),
                   f"{r['drop'].estimate:+.4f}",

@@ -27,6 +27,11 @@ difference is the mean of per-image differences. So one engine serves all:
   (leave-one-unit-out means), so it costs nothing extra.
 - **n < 5 units: no interval** (said so), and a number without per-unit
   values (a schema-1 card, a published figure) has none either.
+- **n < 30 units: approximate.** Measured on lognormal per-image errors and on
+  the demo's own values, nominal 95 % intervals covered 79-87 % at n = 8,
+  90-94 % at n = 50 and 93-96 % at n = 200; so an interval on fewer than
+  SMALL_SAMPLE units is marked approximate wherever it is shown, and a
+  difference on so few is never called resolved (`Interval.resolved`).
 """
 from __future__ import annotations
 
@@ -41,6 +46,8 @@ import numpy as np
 RESAMPLES = 10_000
 LEVEL = 0.95
 MIN_UNITS = 5
+SMALL_SAMPLE = 30  # fewer units: the interval is approximate and nothing is called resolved
+APPROXIMATE = "≈"  # the mark of an approximate interval in every table
 _ND = NormalDist()
 
 
@@ -63,9 +70,18 @@ class Interval:
     def excludes(self, value: float = 0.0) -> bool:
         return self.available and not (self.lo <= value <= self.hi)
 
+    @property
+    def approximate(self) -> bool:
+        """An interval on fewer than SMALL_SAMPLE units: its coverage is below its nominal level."""
+        return self.available and self.n < SMALL_SAMPLE
+
+    def resolved(self, value: float = 0.0) -> bool:
+        """The interval excludes ``value`` and rests on at least SMALL_SAMPLE units."""
+        return self.excludes(value) and not self.approximate
+
     def as_dict(self) -> dict:
         return {"estimate": self.estimate, "lo": self.lo, "hi": self.hi, "se": self.se, "n": self.n,
-                **({"why": self.why} if self.why else {})}
+                **({"approximate": True} if self.approximate else {}), **({"why": self.why} if self.why else {})}
 
 
 def none(estimate: float, why: str, n: int = 0) -> Interval:

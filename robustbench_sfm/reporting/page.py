@@ -19,7 +19,8 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.table import metric
-from .tables import best_marks, col_label, column_metric, row_label
+from .intervals import APPROXIMATE, SMALL_SAMPLE
+from .tables import NOT_CONVERGED, best_marks, col_label, column_metric, row_label
 
 TEMPLATES = Path(__file__).with_name("templates")
 
@@ -48,8 +49,10 @@ def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "") -> dict:
         return {**cell, "v": str(v), "text": str(v)}
     cell.update(v=f"{float(v):.6g}", text=f"{float(v):.3f}", flag=flag, mark=mark)
     if iv is not None and iv.available:
-        cell["ci"] = f"[{iv.lo:.3f}, {iv.hi:.3f}]"
+        cell["ci"] = f"{APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]"
         cell["title"] = f"95 % interval {iv.lo:.4f}–{iv.hi:.4f}, standard error {iv.se:.4f} (BCa, {iv.n} units)"
+        if iv.approximate:
+            cell["title"] += f"; approximate: fewer than {SMALL_SAMPLE} units, its coverage is below 95 %"
     elif iv is not None:
         cell["ci"] = "no interval"
         cell["title"] = f"no interval: {iv.why}"
@@ -61,7 +64,8 @@ def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "") -> dict:
 def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortable", marks: bool = True) -> dict:
     """A table as rows of cells; flags[(row, column)] puts a flag with its
     tooltip beside the number; the best / second value of a column is marked."""
-    flags = flags or {}
+    flags = {**(flags or {}), **{(r, col_label(c)): f"{NOT_CONVERGED} {why}"
+                                 for (r, c), why in t.attrs.get("lower_bounds", {}).items()}}
     best = best_marks(t) if marks else {}
     intervals, vs = t.attrs.get("intervals", {}), t.attrs.get("versus", {})
     vs_model = str(t.attrs.get("versus_model", "")).split(" (")[0]

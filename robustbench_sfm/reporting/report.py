@@ -18,9 +18,10 @@ from ..cards import flatten_card
 from ..results import load_cards_list
 from . import figures
 from .evidence import Evidence
-from .intervals import RESAMPLES
+from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 from .tables import (
     NO_INTERVAL,
+    NOT_CONVERGED,
     attach_intervals,
     latex,
     markdown,
@@ -175,7 +176,9 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
     md = ["# robustbench-sfm report", "",
           f"Rendered from {len(df)} result cards in `{md_escape(results)}/`; cells are RMSE in metres unless named, "
           f"each with its 95 % interval in brackets ({INTERVALS_NOTE.format(resamples=resamples)}); "
-          f"{NO_INTERVAL} marks a number without one.", ""]
+          f"{NO_INTERVAL} marks a number without one, {APPROXIMATE} an approximate interval (fewer than "
+          f"{SMALL_SAMPLE} images: its coverage is below 95 %, and no difference on it is called resolved); "
+          f"{NOT_CONVERGED} after a worst case: a lower bound, its attack had not converged.", ""]
     sections = []
     for (dataset, split), part in ranked.groupby(["dataset", "split"]):
         keys = set(part["key"])

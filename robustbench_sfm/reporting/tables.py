@@ -22,6 +22,7 @@ from corruptions import NAMES as CORRUPTIONS
 from ..metrics.table import CLOSER_TO_ZERO, HIGHER, LOWER, NEITHER, better
 from ..suites import FLIP_EPSILONS
 from .aggregates import dee2_of_means, robustness_table
+from .intervals import APPROXIMATE
 
 METRIC = "rmse"
 
@@ -241,7 +242,7 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     if not names or metric not in df:
         return pd.DataFrame()
     wc = df[df["perturbation"] == names[0]]
-    label = "worst case" if names[0] == "worst_case" else "worst case (fast)"
+    label = WORST_CASE_LABEL[names[0]]
     images = wc["images"].dropna().iloc[0] if "images" in wc and wc["images"].notna().any() else ""
     t = pd.DataFrame(index=sorted(set(wc["row"])))
     t.attrs["cells"] = {}
@@ -252,15 +253,29 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
             if len(values):
                 _set_column(t, f"{head}@{eps:g}", values, cells)
                 cols[head] = cells
+        for r, cell in cols.get("worst case", {}).items():  # the evidence that the number is not yet a bound
+            rows = wc[wc["key"] == cell.sources[0][0]]
+            still = rows["images_still_improving"].iloc[0] if "images_still_improving" in rows and len(rows) else None
+            if pd.notna(still) and still > 0:
+                t.attrs.setdefault("lower_bounds", {})[(r, f"worst case@{eps:g}")] = (
+                    f"lower bound, not converged: on {int(still)} of {int(rows['n_images'].iloc[0])} images the "
+                    "winning attack's loss was still rising over its last 20 % of iterations")
         if "worst case" in cols and "pgd_gt" in cols:
             gap = t[f"worst case@{eps:g}"] - t[f"pgd_gt@{eps:g}"]
             cells = {r: Cell((cols["worst case"][r].sources[0], cols["pgd_gt"][r].sources[0]), _minus)
                      for r in t.index if r in cols["worst case"] and r in cols["pgd_gt"]}
             _set_column(t, f"gap@{eps:g}", gap, cells)
-    cells = t.attrs["cells"]
+    cells, lower = t.attrs["cells"], t.attrs.get("lower_bounds", {})
     t = t.dropna(axis=1, how="all")
-    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, "label": label}
+    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, "label": label,
+               "lower_bounds": lower}
     return t
+
+
+#: the worst-case columns say what they use (GT labels) and which budget ran; a fast one is a lower bound
+WORST_CASE_LABEL = {"worst_case": "worst case (label-based, standard)",
+                    "worst_case_fast": "worst case (label-based, fast: a lower bound)"}
+NOT_CONVERGED = "↑"  # a worst case whose winning attack was still improving: a lower bound
 
 
 def corruptions_3d_table(df: pd.DataFrame, metric: str, clean: pd.Series, clean_cells: dict) -> pd.DataFrame:
@@ -323,13 +338,16 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     aggregate_column("mCE-15", "mce_15")
     aggregate_column("mRR-15", "mrr_15")
     if "worst_case" in t:  # the adversarial column: the best known attack (RobustBench's rule), labelled
-        label = t["worst_case"].attrs.get("label", "worst case")  # 'worst case (fast)' for --budget fast cards
+        label = t["worst_case"].attrs.get("label", WORST_CASE_LABEL["worst_case"])  # names the budget
         for eps in (4.0, 16.0):
             col = f"worst case@{eps:g}"
             if col in t["worst_case"].columns:
                 cells = {(r, f"{label}@{eps:g}"): c for (r, e), c in t["worst_case"].attrs["cells"].items() if e == col}
                 board[f"{label}@{eps:g}"] = t["worst_case"][col].reindex(board.index)
                 board.attrs["cells"].update({k: v for k, v in cells.items() if k[0] in board.index})
+                board.attrs.setdefault("lower_bounds", {}).update({
+                    (r, f"{label}@{eps:g}"): why for (r, c), why in t["worst_case"].attrs["lower_bounds"].items()
+                    if c == col and r in board.index})
     for name in ("pgd", "pgd_gt"):
         if name in t:
             for eps in (4.0, 16.0):
@@ -382,6 +400,12 @@ def attach_intervals(t: pd.DataFrame, evidence) -> pd.DataFrame:
             continue
         if cell.f is _one and len(cell.sources) == 1:
             out[(r, col)] = evidence.metric(*cell.sources[0])  # its estimate: the card's own value
+        elif cell.f is _minus and len(cell.sources) == 2 and cell.sources[0][1] == cell.sources[1][1]:
+            # a paired difference (a drop, a gap): the mean over the images both cards scored
+            (ka, m), (kb, _) = cell.sources
+            out[(r, col)] = d = evidence.difference(ka, kb, m)
+            if np.isfinite(d.estimate):
+                t.at[r, col] = d.estimate
         else:
             out[(r, col)] = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
     t.attrs["intervals"] = out
@@ -407,7 +431,7 @@ def versus(t: pd.DataFrame, baseline_model: str, evidence) -> dict:
             continue
         (ka, m), (kb, _) = cell.sources[0], cells[(base, c)].sources[0]
         d = evidence.difference(ka, kb, m)
-        if d.excludes(0.0) and direction in (LOWER, HIGHER):
+        if d.resolved(0.0) and direction in (LOWER, HIGHER):  # never on fewer than 30 images
             worse = d.estimate > 0 if direction == LOWER else d.estimate < 0
             out[(r, c)] = "+" if worse else "-"
     t.attrs["versus"] = out
@@ -473,10 +497,14 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
         lo, hi = t.attrs["rank_bands"][row]
         return f"{lo}" if lo == hi else f"{lo}–{hi}"
     text = _fmt(v)
+    if (row, col) in t.attrs.get("lower_bounds", {}):
+        text += NOT_CONVERGED
     iv = interval_of(t, row, col)
     if iv is None or text == "–":
         return text
-    return f"{text} [{iv.lo:.3f}, {iv.hi:.3f}]" if iv.available else text + NO_INTERVAL
+    if not iv.available:
+        return text + NO_INTERVAL
+    return f"{text} {APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]"
 
 
 def markdown(t: pd.DataFrame) -> str:
@@ -502,6 +530,8 @@ def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
         if any(iv is not None for iv in ivs):
             flat[f"{name}_lo"] = [iv.lo if iv is not None else None for iv in ivs]
             flat[f"{name}_hi"] = [iv.hi if iv is not None else None for iv in ivs]
+            if any(iv is not None and iv.approximate for iv in ivs):  # fewer than 30 images
+                flat[f"{name}_approximate"] = [bool(iv is not None and iv.approximate) for iv in ivs]
     return flat
 
 
@@ -551,6 +581,7 @@ def latex(t: pd.DataFrame) -> str:
             iv = interval_of(t, idx, c)
             if iv is not None and _fmt(v) != "–":  # +- half the 95 % interval, or the no-interval mark
                 s += f"$\\pm${(iv.hi - iv.lo) / 2:.3f}" if iv.available else r"$^{\dagger}$"
+                s += r"$^{\approx}$" if iv.approximate else ""
             cells.append(s)
         lines.append(latex_escape(col_label(idx)) + " & " + " & ".join(cells) + r" \\")
     return "\n".join(lines + [r"\bottomrule", r"\end{tabular}"]) + "\n"
@@ -558,8 +589,8 @@ def latex(t: pd.DataFrame) -> str:
 #: the metric each leaderboard column shows (for its best value and its title)
 LEADERBOARD_METRICS = {
     "clean RMSE": "rmse", "clean abs rel": "abs_rel", "clean a1": "a1", "µRMSE natural": "mu_rmse_natural",
-    "mCE-15": "mce_15", "mRR-15": "mrr_15", "worst case@4": "rmse", "worst case@16": "rmse",
-    "worst case (fast)@4": "rmse", "worst case (fast)@16": "rmse", "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse",
+    "mCE-15": "mce_15", "mRR-15": "mrr_15",
+    **{f"{label}@{eps}": "rmse" for label in WORST_CASE_LABEL.values() for eps in (4, 16)}, "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse",
     "pgd_gt@16": "rmse", "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
     "t_err natural": "t_err_natural", "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1",
     "J/frame depth": "j_per_frame_depth", "params (M)": "params_depth",

@@ -10,10 +10,13 @@ from attacks.apgd import MOMENTUM, RHO, checkpoints
 X = torch.full((3, 3, 8, 8), 0.5)
 
 
-def test_checkpoints_follow_croce_and_hein():
-    # p = 0, 0.22, 0.41, 0.57, 0.7, 0.8, 0.87, 0.93, 0.99, 1.05 -> w = ceil(p N)
+def test_checkpoints_are_autoattacks_integer_schedule():
+    # first interval floor(0.22 N), each next one floor(0.03 N) shorter, never below floor(0.06 N) (each >= 1)
     assert checkpoints(100) == [22, 41, 57, 70, 80, 87, 93, 99]
-    assert checkpoints(10) == [3, 5, 6, 7, 8, 9, 10]
+    assert checkpoints(10) == [2, 3, 4, 5, 6, 7, 8, 9, 10]  # the paper's ceil(p N) gives 3, 5, 6, ...
+    assert checkpoints(20) == [4, 7, 9, *range(10, 21)]  # 4, 3, 2, then 1 (floor(0.06 N) = 1)
+    assert checkpoints(50) == [11, 21, 30, 38, 45]  # 11, 10, 9, 8, 7; the next (6) would pass 50
+    assert checkpoints(1) == [1]
 
 
 def test_apgd_reaches_the_corner_of_the_ball_on_a_linear_loss():
@@ -23,11 +26,11 @@ def test_apgd_reaches_the_corner_of_the_ball_on_a_linear_loss():
     def loss(x):
         return (x * c).flatten(1).sum(1)
 
-    res = attacks.apgd(X, loss, eps, iterations=10)
+    res = attacks.apgd(X, loss, eps, iterations=10, restarts=0, clean_start=True)
     corner = X + eps / 255.0 * c.sign()
     assert torch.equal(res.x_adv, corner)
     assert (res.x_adv - X).abs().max() <= eps / 255.0 + 1e-7
-    targeted = attacks.apgd(X, loss, eps, iterations=10, targeted=True)
+    targeted = attacks.apgd(X, loss, eps, iterations=10, targeted=True, restarts=0, clean_start=True)
     assert torch.equal(targeted.x_adv, X - eps / 255.0 * c.sign())
 
 
@@ -41,47 +44,127 @@ def bumpy(x):
 
 def test_apgd_escapes_a_local_maximum_that_pgd_stays_in_at_equal_gradient_budget():
     pgd = attacks.pgd(X, bumpy, 16.0)  # Kurakin: 20 iterations, 20 gradients
-    res = attacks.apgd(X, bumpy, 16.0, iterations=19)  # 1 + 19 gradients: the same budget
+    res = attacks.apgd(X, bumpy, 16.0, iterations=19, restarts=0, clean_start=True)  # 1 + 19 gradients: the same
     assert res.record.gradient_evaluations == 20
     f_pgd, f_apgd = bumpy(pgd.x_adv), bumpy(res.x_adv)
     assert (f_pgd < 1.1).all() and (f_apgd > 2.4).all()
 
 
-def reference_halvings(losses, n_iter):
-    """The checkpoint rule, written out from the paper for one sample."""
-    w = [0, *checkpoints(n_iter)]
-    out, halved_last = [], False
-    best = [max(losses[: i + 1]) for i in range(len(losses))]
-    for j in range(1, len(w)):
-        a, b = w[j - 1], w[j]
-        rises = sum(losses[i + 1] > losses[i] for i in range(a, b))
-        cond1 = rises < RHO * (b - a)
-        cond2 = not halved_last and best[b] <= best[a]
-        out.append(cond1 or cond2)
-        halved_last = out[-1]
-    return out
+def reference_apgd(x, loss_fn, eps, n_iter, x_start):
+    """APGD written out the way AutoAttack's attack_single_run loop reads (counters, k, the
+    oscillation count over loss_steps), independently of attacks/apgd.py; one run, L-inf."""
+    r = eps / 255.0
+    n_iter_2, n_iter_min, size_decr = max(int(0.22 * n_iter), 1), max(int(0.06 * n_iter), 1), max(int(0.03 * n_iter), 1)
+
+    def clip(z):
+        return torch.clamp(torch.min(torch.max(z, x - r), x + r), 0.0, 1.0)
+
+    def grad_of(z):
+        z = z.clone().requires_grad_(True)
+        loss = loss_fn(z)
+        (g,) = torch.autograd.grad(loss.sum(), z)
+        return loss.detach(), g
+
+    x_adv = x_start.clone()
+    loss, grad = grad_of(x_adv)
+    start_loss = loss.clone()
+    x_best, grad_best, loss_best = x_adv.clone(), grad.clone(), loss.clone()
+    loss_steps = torch.zeros(n_iter, x.shape[0])
+    step = 2 * r * torch.ones(x.shape[0], 1, 1, 1)
+    x_adv_old = x_adv.clone()
+    k, counter3 = n_iter_2, 0
+    loss_best_last_check, reduced_last_check = loss_best.clone(), torch.ones(x.shape[0])
+    halvings = []
+    for i in range(n_iter):
+        grad2 = x_adv - x_adv_old
+        x_adv_old = x_adv.clone()
+        a = 0.75 if i > 0 else 1.0
+        x1 = clip(x_adv + step * torch.sign(grad))
+        x_adv = clip(x_adv + (x1 - x_adv) * a + grad2 * (1 - a))
+        loss, grad = grad_of(x_adv)
+        loss_steps[i] = loss
+        better = loss > loss_best
+        x_best[better], grad_best[better], loss_best[better] = x_adv[better], grad[better], loss[better]
+        counter3 += 1
+        if counter3 == k:
+            t = torch.zeros(x.shape[0])
+            for c in range(k):  # the first iterate is compared with the start (AutoAttack: an unset row)
+                before = loss_steps[i - c - 1] if i - c - 1 >= 0 else start_loss
+                t += (loss_steps[i - c] > before).float()
+            osc = t <= k * 0.75
+            no_impr = (reduced_last_check == 0) & (loss_best_last_check >= loss_best)
+            h = osc | no_impr
+            reduced_last_check, loss_best_last_check = h.float(), loss_best.clone()
+            step[h] /= 2.0
+            x_adv[h], grad[h] = x_best[h].clone(), grad_best[h].clone()
+            halvings.append((i + 1, h.tolist()))
+            k = max(k - size_decr, n_iter_min)
+            counter3 = 0
+    return x_best, loss_best, halvings
 
 
-@pytest.mark.parametrize("loss_name", ["bumpy", "linear", "flat"])
-def test_step_size_halves_exactly_when_the_checkpoint_condition_says(loss_name):
-    c = torch.randn(X.shape, generator=torch.Generator().manual_seed(1))
-    loss = {"bumpy": bumpy, "linear": lambda x: (x * c).flatten(1).sum(1),
-            "flat": lambda x: 0.0 * x.flatten(1).sum(1)}[loss_name]
-    n = 30
-    res = attacks.apgd(X, loss, 8.0, iterations=n)
-    losses = res.record.loss[0]  # iteration 0 (start) .. n, per sample
-    sched = res.record.schedule[0]
-    for s in range(X.shape[0]):
-        per_sample = [step[s] for step in losses]
-        expect = reference_halvings(per_sample, n)
-        got = [h[s] for _, _, h in sched]
-        assert got == expect
-        eta = 2 * 8.0 / 255.0
-        for (_, etas, halved) in sched:
-            eta = eta / 2 if halved[s] else eta
-            assert etas[s] == pytest.approx(eta)
-    if loss_name == "flat":
-        assert all(all(h) for _, _, h in sched)  # no progress: halve at every checkpoint
+def landscape(seed):
+    """A random smooth landscape per sample: sums of sinusoids of the pixels, with rises after restarts."""
+    g = torch.Generator().manual_seed(seed)
+    freq, phase, tilt = (torch.rand(X.shape, generator=g) * 40 + 5, torch.rand(X.shape, generator=g) * 6.28,
+                         torch.randn(X.shape, generator=g))
+
+    def loss(x):
+        return (torch.sin(freq * x + phase) + 0.3 * tilt * x).flatten(1).mean(1)
+    return loss
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("n", [10, 20, 50])
+def test_apgd_is_autoattacks_loop_step_for_step(seed, n):
+    """Same iterates, same halvings, same best point as AutoAttack's loop written out
+    independently, on landscapes whose losses rise and fall after restarts."""
+    loss = landscape(seed)
+    x = torch.rand(X.shape, generator=torch.Generator().manual_seed(100 + seed)) * 0.8 + 0.1
+    res = attacks.apgd(x, loss, 8.0, iterations=n, restarts=0, clean_start=True)
+    ref_x, ref_loss, ref_halvings = reference_apgd(x, loss, 8.0, n, x.clone())
+    got = [(it, halved) for it, _, halved, _ in res.record.schedule[0]]
+    assert got == ref_halvings
+    assert torch.allclose(res.x_adv, ref_x, atol=1e-6)
+    assert res.record.best_loss == pytest.approx(ref_loss.tolist(), abs=1e-6)
+    assert res.record.gradient_evaluations == n + 1
+
+
+def test_every_restart_starts_at_a_random_point_of_the_ball_as_autoattack_draws_it():
+    from attacks.starts import autoattack_start
+
+    g = torch.Generator().manual_seed(5)
+    start = autoattack_start(X, 8 / 255.0, g)
+    d = (start - X).flatten(1).abs().max(1).values
+    assert torch.allclose(d, torch.full_like(d, 8 / 255.0))  # one coordinate on the surface, per sample
+    loss = landscape(3)
+    res = attacks.apgd(X, loss, 8.0, iterations=10, restarts=2, generator=torch.Generator().manual_seed(5))
+    assert res.record.starts == ["random0", "random1"]
+    ref_x, _, _ = reference_apgd(X, loss, 8.0, 10, autoattack_start(X, 8 / 255.0, torch.Generator().manual_seed(5)))
+    first = res.record.loss[0][0]  # restart 0 began where AutoAttack's draw puts it
+    assert first == pytest.approx(loss(autoattack_start(X, 8 / 255.0, torch.Generator().manual_seed(5))).tolist())
+    with_clean = attacks.apgd(X, loss, 8.0, iterations=10, restarts=1, clean_start=True,
+                              generator=torch.Generator().manual_seed(5))
+    assert with_clean.record.starts == ["clean", "random0"]
+    assert with_clean.record.loss[0][0] == pytest.approx(loss(X).tolist())
+
+
+def test_still_improving_reads_the_last_fifth_of_the_best_curve():
+    assert attacks.still_improving([1.0] * 8 + [1.0, 1.02]) is True
+    assert attacks.still_improving([0.5, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.004]) is False
+    assert attacks.still_improving([-2.0] * 9 + [-1.9]) is True  # magnitudes, also for negative losses
+    flat = attacks.apgd(X, lambda x: 0.0 * x.flatten(1).sum(1), 8.0, iterations=10)
+    assert flat.record.still_improving() == [False] * 3
+    c = torch.randn(X.shape, generator=torch.Generator().manual_seed(0))
+    linear = attacks.apgd(X, lambda x: (x * c).flatten(1).sum(1), 8.0, iterations=10, clean_start=True,
+                          restarts=0)
+    assert not any(linear.record.still_improving())  # the first step reaches the corner: converged
+    rec = attacks.APGDRecord(8.0, 10, 1, False, starts=["clean", "random0"], best_restart=[1, 0])
+    rec.loss = [[[1.0, 5.0]] * 11, [[1.0, 1.0]] * 9 + [[2.0, 1.0], [3.0, 1.0]]]  # sample 0's best run still climbs
+    assert rec.still_improving() == [True, False]
+    targeted = attacks.APGDRecord(8.0, 10, 1, True, starts=["random0"], best_restart=[0])
+    targeted.loss = [[[5.0]] * 9 + [[4.0], [3.0]]]  # a targeted loss falling at the end: still improving
+    assert targeted.still_improving() == [True]
 
 
 def test_restarts_keep_each_samples_best():
@@ -95,8 +178,9 @@ def test_restarts_keep_each_samples_best():
     many = attacks.pgd(X, loss, 16.0, random_start=True, generator=g, restarts=4)
     assert (loss(many.x_adv) >= loss(one.x_adv) - 1e-9).all()
     assert len(many.record.best_restart) == 3
-    ap1 = attacks.apgd(X, loss, 16.0, iterations=5)
-    ap4 = attacks.apgd(X, loss, 16.0, iterations=5, restarts=4, generator=torch.Generator().manual_seed(0))
+    ap1 = attacks.apgd(X, loss, 16.0, iterations=5, restarts=0, clean_start=True)
+    ap4 = attacks.apgd(X, loss, 16.0, iterations=5, restarts=3, clean_start=True,
+                       generator=torch.Generator().manual_seed(0))
     assert (loss(ap4.x_adv) >= loss(ap1.x_adv) - 1e-9).all()
     assert ap4.record.best_loss == pytest.approx(loss(ap4.x_adv).tolist())
 

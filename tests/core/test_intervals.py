@@ -128,3 +128,23 @@ def test_the_same_cards_give_byte_identical_intervals_in_another_process():
             "print(json.dumps(Evidence([c]).metric(c['key'], 'rmse').as_dict()))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert json.loads(out) == json.loads(json.dumps(mine))
+
+
+def test_intervals_on_fewer_than_30_units_are_approximate_and_never_resolved():
+    from robustbench_sfm.reporting.intervals import SMALL_SAMPLE, mean_interval
+
+    small = mean_interval(np.full(8, 5.0) + np.linspace(0, 0.1, 8), key="small")
+    assert small.available and small.excludes(0.0) and small.approximate and not small.resolved(0.0)
+    large = mean_interval(np.full(SMALL_SAMPLE, 5.0) + np.linspace(0, 0.1, SMALL_SAMPLE), key="large")
+    assert not large.approximate and large.resolved(0.0)
+    assert small.as_dict()["approximate"] is True and "approximate" not in large.as_dict()
+
+    import pandas as pd
+
+    from robustbench_sfm.reporting.tables import cell_text
+
+    t = pd.DataFrame({"x": [5.05]}, index=["m"])
+    t.attrs["intervals"] = {("m", "x"): small}
+    assert cell_text(t, "m", "x", 5.05).startswith("5.050 ≈[")
+    t.attrs["intervals"] = {("m", "x"): large}
+    assert "≈" not in cell_text(t, "m", "x", 5.05)

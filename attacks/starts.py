@@ -1,0 +1,48 @@
+"""Where an attack starts and which of its runs it keeps: shared by `pgd` and `apgd`.
+
+- `uniform_start`: x + U(-eps, eps) per pixel (the random start of Madry
+  et al.'s PGD), projected onto [0, 1];
+- `autoattack_start`: AutoAttack's L-inf start: t ~ U(-1, 1) scaled so that
+  each sample's largest |t| is 1, then x + eps t, clipped to [0, 1] (one
+  coordinate on the ball's surface);
+- `BestOfRuns`: per sample, the run with the largest (ascent-sign) loss.
+"""
+from __future__ import annotations
+
+import torch
+
+
+def _noise(x: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    # drawn on the CPU: the same draws whatever the device
+    return torch.rand(x.shape, generator=generator, dtype=x.dtype, device="cpu").to(x.device)
+
+
+def uniform_start(x: torch.Tensor, radius: float, generator: torch.Generator | None) -> torch.Tensor:
+    from .pgd import project
+
+    return project(x + (2 * _noise(x, generator) - 1) * radius, x, radius)
+
+
+def autoattack_start(x: torch.Tensor, radius: float, generator: torch.Generator | None) -> torch.Tensor:
+    t = 2 * _noise(x, generator) - 1
+    scale = t.abs().flatten(1).max(dim=1).values.clamp_min(1e-12).view((-1,) + (1,) * (x.ndim - 1))
+    return (x + radius * t / scale).clamp(0.0, 1.0)
+
+
+class BestOfRuns:
+    """Each sample's best run so far: its point, its loss (ascent sign) and which run it was."""
+
+    def __init__(self) -> None:
+        self.x: torch.Tensor | None = None
+        self.loss: torch.Tensor | None = None
+        self.run: torch.Tensor | None = None
+
+    def offer(self, x: torch.Tensor, loss: torch.Tensor, run: int) -> None:
+        if self.x is None:
+            self.x, self.loss = x, loss
+            self.run = torch.full((x.shape[0],), run, dtype=torch.long)
+            return
+        better = loss > self.loss
+        self.x = torch.where(better.view((-1,) + (1,) * (x.ndim - 1)), x, self.x)
+        self.loss = torch.where(better, loss, self.loss)
+        self.run = torch.where(better.cpu(), torch.full_like(self.run, run), self.run)
