@@ -7,6 +7,12 @@ abs rel, with forward + backward passes per image and seconds per image.
 
     python benchmarks/bench_worst_case.py [--models monodepth2,tc,tt_deit,tt_pvt] [--limit 16] [--budget fast]
                                           [--threads N]
+
+With ``--convergence 10,20,50,100,200,500`` it instead runs APGD on the
+protocol's RMSE (the component that wins most images) from the clean image
+at each iteration count and prints the RMSE per image and how many images
+were still improving at the end (attacks.still_improving): where the
+worst case stops climbing, if it does.
 """
 from __future__ import annotations
 
@@ -39,10 +45,13 @@ def main() -> None:
     ap.add_argument("--budget", default="fast", choices=list(BUDGETS))
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument("--convergence", default=None, help="iteration counts, e.g. 10,20,50,100,200,500")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(0)
+    if a.convergence:
+        return convergence(a)
     rows = []
     for name in a.models.split(","):
         model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
@@ -105,6 +114,31 @@ def main() -> None:
             g, ap_, en = by[(name, eps, "pgd_gt")], by[(name, eps, "apgd_silog")], by[(name, eps, "ensemble")]
             print(f"  {name} eps {eps:g}: APGD {'>=' if ap_[3] >= g[3] else '<'} PGD ({ap_[3]:.3f} vs {g[3]:.3f}); "
                   f"ensemble - pgd_gt = {en[3] - g[3]:+.3f} m ({100 * (en[3] / g[3] - 1):+.1f} %)")
+
+
+def convergence(a) -> None:
+    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
+
+    print("| model | eps | APGD iterations | RMSE (mean) | RMSE per image | still improving | s / image |")
+    print("|---|---|---|---|---|---|---|")
+    for name in a.models.split(","):
+        model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
+        data = open_dataset("synthetic", "test", size=tuple(model.input_size))
+        proto = protocol_of(data)
+        batches = [b for s in range(0, a.limit, a.batch_size)
+                   for b in load_batch(data, list(range(s, min(s + a.batch_size, a.limit))), model.input_size)]
+        for eps in (float(e) for e in a.eps.split(",")):
+            for n in (int(v) for v in a.convergence.split(",")):
+                rmse, still, t = [], 0, time.perf_counter()
+                for b in batches:
+                    res = attacks.apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, iterations=n,
+                                       restarts=0, clean_start=True, models=list(model.modules()))
+                    with torch.no_grad():
+                        rmse += score_depth(predict_depth(model, res.x_adv), b.samples, proto)[:, RMSE].tolist()
+                    still += sum(res.record.still_improving())
+                s = (time.perf_counter() - t) / len(rmse)
+                print(f"| {name} | {eps:g} | {n} | {np.mean(rmse):.3f} | {', '.join(f'{v:.2f}' for v in rmse)} | "
+                      f"{still} of {len(rmse)} | {s:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

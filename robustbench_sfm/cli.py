@@ -53,7 +53,7 @@ def _add_report(sub) -> None:
 def _add_compare(sub) -> None:
     p = sub.add_parser("compare", help="model A against model B per perturbation, with paired intervals",
                        description="For every perturbation both models were measured under on the same images: the "
-                                   "difference A - B with its paired 95 %% interval, and each model's robustness "
+                                   "difference A - B with its paired 95 % interval, and each model's robustness "
                                    "drop (perturbed - clean).")
     p.add_argument("a", help="model name (name@SHA when the folder holds several checkpoints of it)")
     p.add_argument("b", help="the model to compare with")

@@ -124,13 +124,26 @@ def get_spec(name: str) -> ModelSpec:
 
 
 def _import_factory(path: str) -> Callable:
-    module_name, _, attr = path.partition(":")
+    """The factory named by 'package.module:factory' or 'path/to/file.py:factory'.
+    Both resolve from the current folder, as pytest and uvicorn do: a module
+    is looked for there first (no PYTHONPATH needed), a file path is relative to it."""
+    import os
+    import sys
+
+    module_name, _, attr = path.rpartition(":")
     if not module_name or not attr:
-        raise InputError(f"--model {path!r}: expected 'package.module:factory'")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise InputError(f"--model {path!r}: cannot import module {module_name!r}: {exc}") from exc
+        raise InputError(f"--model {path!r}: expected 'package.module:factory' or 'path/to/file.py:factory'")
+    if module_name.endswith(".py"):
+        module = _import_file(path, module_name)
+    else:
+        cwd = os.getcwd()
+        if cwd not in sys.path and "" not in sys.path:
+            sys.path.insert(0, cwd)
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise InputError(f"--model {path!r}: cannot import module {module_name!r} (looked in {cwd} and on "
+                             f"sys.path): {exc}") from exc
     target = module
     for part in attr.split("."):
         if not hasattr(target, part):
@@ -139,6 +152,30 @@ def _import_factory(path: str) -> Callable:
     if not callable(target):
         raise InputError(f"--model {path!r}: {attr!r} is not callable")
     return target
+
+
+def _import_file(path: str, file: str):
+    """A module from a .py file (relative to the current folder), imported under its stem."""
+    import importlib.util
+    import os
+    import sys
+    from pathlib import Path
+
+    p = Path(file).expanduser()
+    full = p if p.is_absolute() else Path(os.getcwd()) / p
+    if not full.is_file():
+        raise InputError(f"--model {path!r}: no file {full}")
+    name = f"rbsfm_plugin_{full.stem}"
+    spec = importlib.util.spec_from_file_location(name, full)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses and pickling look modules up by name
+    sys.path.insert(0, str(full.parent))  # its own imports of files beside it
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # noqa: BLE001 - a plugin's import failure, named
+        sys.modules.pop(name, None)
+        raise InputError(f"--model {path!r}: importing {full} failed: {type(exc).__name__}: {exc}") from exc
+    return module
 
 
 def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAdapter:

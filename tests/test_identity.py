@@ -460,3 +460,28 @@ def test_a_pickled_module_is_refused_naming_its_class(tmp_path):
     with pytest.raises(InputError) as exc:
         rb.create_model("monodepth2", checkpoint=str(path))
     assert "class torch.nn.modules.linear.Linear" in str(exc.value) and "weights_only" not in str(exc.value)
+
+
+# ------------------------------------------------------------------ your own model, from its own folder
+def test_the_guides_own_model_runs_as_written_from_its_folder_without_pythonpath(tmp_path, rbsfm_env):
+    from conftest import ROOT, run_cli
+
+    guide = (ROOT / "docs" / "GUIDE.md").read_text()
+    code = guide.split("<!-- own-model -->\n```python\n", 1)[1].split("```", 1)[0]
+    assert len([line for line in code.splitlines() if line.strip() and not line.lstrip().startswith("#")]) <= 10
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "mymodel.py").write_text(code)
+    env = {k: v for k, v in rbsfm_env.items() if k != "PYTHONPATH"}
+    import subprocess
+    from pathlib import Path
+
+    script = Path(sys.executable).with_name("rbsfm")  # the console script: unlike `python -m`, no cwd on sys.path
+    for spec in ("mymodel.py:factory", "mymodel:factory"):
+        r = subprocess.run([str(script), "run", "--model", spec, "--suite", "clean", "--limit", "2", "--results", "r",
+                            "--quiet"], env=env, cwd=folder, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+    cs = R.load_cards_list(folder / "r")
+    assert len(cs) == 1 and cs[0]["model"]["name"] == "mymodel" and cs[0]["model"]["identity"] == "weights"
+    r = run_cli(["run", "--model", "nothere.py:factory", "--results", "r"], env=env, cwd=folder)
+    assert r.returncode == 2 and "no file" in r.stderr and str(folder) in r.stderr
