@@ -41,8 +41,11 @@ TABLE_NOTES = {
     "corruptions_3d": "Depth-aware corruptions (from the scene's depth, its source on each card) beside their 2D "
                       "counterparts, RMSE at severity 5.",
     "worst_case": "The paper's PGD (appearance loss), pgd_gt and the worst-case ensemble (per image the strongest of "
-                  "PGD-GT, APGD on SILog / RMSE / the appearance loss and a square search), RMSE by eps; gap = worst "
-                  "case - pgd_gt, paired over the same images. The leaderboard's adversarial column is the worst case.",
+                  "PGD, PGD-GT, APGD on SILog / RMSE / the appearance loss and a square search; label-based: it uses "
+                  "GT, and its column names the budget), RMSE by eps; gap = worst case - pgd_gt, paired over the same "
+                  "images, at unequal gradient counts (the ensemble spends the passes its cards record; pgd_gt two "
+                  "per Kurakin iteration). ↑: the winning attack was still improving on some images, so the number "
+                  "is a lower bound. The leaderboard's adversarial column is the worst case.",
     "kitti_c": "RoboDepth's KITTI-C scores, computed as RoboDepth does: DEE2 = (abs rel - a1 + 1) / 2 averaged over "
                "severities 1-5; mCE / mRR / RmCE in % against RoboDepth's published MonoDepth2-R18 mono values (no "
                "baseline run). Distinct from mCE-15 / mRR-15 above.",

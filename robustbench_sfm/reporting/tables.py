@@ -251,17 +251,17 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
         for name, head in (("pgd", "pgd"), ("pgd_gt", "pgd_gt"), (names[0], "worst case")):
             values, cells = _column_of(df, name, metric, level=eps, images=images)
             if len(values):
-                _set_column(t, f"{head}@{eps:g}", values, cells)
+                _set_column(t, f"{label if head == 'worst case' else head}@{eps:g}", values, cells)
                 cols[head] = cells
         for r, cell in cols.get("worst case", {}).items():  # the evidence that the number is not yet a bound
             rows = wc[wc["key"] == cell.sources[0][0]]
             still = rows["images_still_improving"].iloc[0] if "images_still_improving" in rows and len(rows) else None
             if pd.notna(still) and still > 0:
-                t.attrs.setdefault("lower_bounds", {})[(r, f"worst case@{eps:g}")] = (
+                t.attrs.setdefault("lower_bounds", {})[(r, f"{label}@{eps:g}")] = (
                     f"lower bound, not converged: on {int(still)} of {int(rows['n_images'].iloc[0])} images the "
                     "winning attack's loss was still rising over its last 20 % of iterations")
         if "worst case" in cols and "pgd_gt" in cols:
-            gap = t[f"worst case@{eps:g}"] - t[f"pgd_gt@{eps:g}"]
+            gap = t[f"{label}@{eps:g}"] - t[f"pgd_gt@{eps:g}"]
             cells = {r: Cell((cols["worst case"][r].sources[0], cols["pgd_gt"][r].sources[0]), _minus)
                      for r in t.index if r in cols["worst case"] and r in cols["pgd_gt"]}
             _set_column(t, f"gap@{eps:g}", gap, cells)
@@ -340,7 +340,7 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     if "worst_case" in t:  # the adversarial column: the best known attack (RobustBench's rule), labelled
         label = t["worst_case"].attrs.get("label", WORST_CASE_LABEL["worst_case"])  # names the budget
         for eps in (4.0, 16.0):
-            col = f"worst case@{eps:g}"
+            col = f"{label}@{eps:g}"
             if col in t["worst_case"].columns:
                 cells = {(r, f"{label}@{eps:g}"): c for (r, e), c in t["worst_case"].attrs["cells"].items() if e == col}
                 board[f"{label}@{eps:g}"] = t["worst_case"][col].reindex(board.index)
