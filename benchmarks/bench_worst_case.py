@@ -54,11 +54,7 @@ def main() -> None:
         return convergence(a)
     rows = []
     for name in a.models.split(","):
-        model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
-        data = open_dataset("synthetic", "test", size=tuple(model.input_size))
-        proto = protocol_of(data)
-        batches = [b for s in range(0, a.limit, a.batch_size)
-                   for b in load_batch(data, list(range(s, min(s + a.batch_size, a.limit))), model.input_size)]
+        model, proto, batches = demo_batches(name, a.limit, a.batch_size)
         for eps in (float(e) for e in a.eps.split(",")):
             acc: dict = {}
 
@@ -116,17 +112,22 @@ def main() -> None:
                   f"ensemble - pgd_gt = {en[3] - g[3]:+.3f} m ({100 * (en[3] / g[3] - 1):+.1f} %)")
 
 
+def demo_batches(name: str, limit: int, batch_size: int):
+    """A demo model on its shipped weights, the synthetic protocol and the first ``limit`` test images in batches."""
+    model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
+    data = open_dataset("synthetic", "test", size=tuple(model.input_size))
+    batches = [b for s in range(0, limit, batch_size)
+               for b in load_batch(data, list(range(s, min(s + batch_size, limit))), model.input_size)]
+    return model, protocol_of(data), batches
+
+
 def convergence(a) -> None:
     from robustbench_sfm.measure.attack_losses import gt_rmse_closure
 
     print("| model | eps | APGD iterations | RMSE (mean) | RMSE per image | still improving | s / image |")
     print("|---|---|---|---|---|---|---|")
     for name in a.models.split(","):
-        model = create_model(name, checkpoint=str(demo_checkpoint(name, progress=False))).eval()
-        data = open_dataset("synthetic", "test", size=tuple(model.input_size))
-        proto = protocol_of(data)
-        batches = [b for s in range(0, a.limit, a.batch_size)
-                   for b in load_batch(data, list(range(s, min(s + a.batch_size, a.limit))), model.input_size)]
+        model, proto, batches = demo_batches(name, a.limit, a.batch_size)
         for eps in (float(e) for e in a.eps.split(",")):
             for n in (int(v) for v in a.convergence.split(",")):
                 rmse, still, t = [], 0, time.perf_counter()
