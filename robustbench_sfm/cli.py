@@ -330,7 +330,7 @@ def _cmd_check(args) -> int:
         print(f"updated baseline {args.baseline}: {len(b['entries'])} cards (was {len(old['entries'])})")
         return EXIT_OK
     code, findings = gate.run_check(args.baseline, args.results, args.tolerance, args.match, args.rule)
-    print(gate.render(findings, args.format))
+    print(gate.render(findings, args.format, baseline=args.baseline))
     return code
 
 

@@ -485,3 +485,23 @@ def test_the_guides_own_model_runs_as_written_from_its_folder_without_pythonpath
     assert len(cs) == 1 and cs[0]["model"]["name"] == "mymodel" and cs[0]["model"]["identity"] == "weights"
     r = run_cli(["run", "--model", "nothere.py:factory", "--results", "r"], env=env, cwd=folder)
     assert r.returncode == 2 and "no file" in r.stderr and str(folder) in r.stderr
+
+
+def test_compare_says_how_many_each_way_in_suite_order_and_names_an_unknown_metric(tmp_path):
+    from robustbench_sfm.reporting.compare import compare_models, render
+
+    rng = np.random.default_rng(0)
+    for model, shift in (("aa", 0.0), ("bb", 1.0)):
+        base = rng.lognormal(1.5, 0.2, 40)
+        for name, level, extra in (("clean", None, 0.0), ("fog", 5.0, 0.5), ("brightness", 5.0, 0.0)):
+            c = _card(model, base + (shift if name != "brightness" else 0.0) + extra, level)
+            c["perturbation"]["name"] = name
+            c["suite"] = {"name": "corruptions", "version": "1"}
+            c["key"] = cards.job_key(**cards.identity(c))
+            R.write_card(c, tmp_path)
+    result = compare_models(str(tmp_path), "aa", "bb", resamples=500)
+    assert [r["perturbation"] for r in result["rows"]] == ["clean", "fog", "brightness"]  # the suite's order
+    text = render(result)
+    assert "aa better on 2, worse on 0, 1 within noise" in text
+    with pytest.raises(InputError, match="unknown metric 'rmsee'.*Did you mean 'rmse'"):
+        compare_models(str(tmp_path), "aa", "bb", "rmsee")

@@ -47,6 +47,16 @@ def _where(c: dict, fields: tuple = WHERE) -> tuple:
     return tuple(i[k] for k in fields)
 
 
+def _suite_position(c: dict) -> tuple:
+    """Where a card's perturbation stands in its suite (clean first; unknown suites: by name)."""
+    from ..suites import SUITES
+
+    name = c["perturbation"]["name"]
+    suite = SUITES.get((c.get("suite") or {}).get("name"))
+    order = list(dict.fromkeys(p.name for p in suite.perturbations)) if suite else []
+    return (c["perturbation"]["kind"] != "clean", order.index(name) if name in order else len(order), name)
+
+
 def _suite(c: dict) -> str:
     s = c.get("suite") or {}
     return f"{s.get('name')} v{s.get('version')}" if s.get("name") else str(c["protocol"].get("version"))
@@ -57,15 +67,19 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
     model the perturbed - clean differences}, every number with its interval."""
     cards = load_cards_list(results)
     ca, cb = _pick(cards, a), _pick(cards, b)
+    known = sorted({m for c in ca + cb for m in c["metrics"]})
+    if metric_name not in known:
+        from ..errors import unknown_name
+
+        raise unknown_name("metric", metric_name, known)
     ev = Evidence(ca + cb, resamples)
     by_b = {_where(c): c for c in cb}
     rows = []
 
-    def order(c):
+    def order(c):  # data, then the suite's own order of its perturbations (clean first), then the rest
         i = identity(c)
-        return (i["dataset"], i["split"], i["images"] or "", c["perturbation"]["kind"] != "clean", i["perturbation"],
-                i["level"] or 0.0, str(i["corruption_depth"]), str(i["corrupted_from"]), i["protocol_version"],
-                i["seed"])
+        return (i["dataset"], i["split"], i["images"] or "", _suite_position(c), i["level"] or 0.0,
+                str(i["corruption_depth"]), str(i["corrupted_from"]), i["protocol_version"], i["seed"])
 
     for c in sorted(ca, key=order):
         other = by_b.get(_where(c))
@@ -123,12 +137,15 @@ def render(result: dict, fmt: str = "text") -> str:
                      f"{r['b']:.4f}", f"{d.estimate:+.4f}",
                      f"{APPROXIMATE if d.approximate else ''}[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-",
                      _verdict(d, m, a, b)])
-    resolved = sum(r["difference"].resolved(0.0) for r in result["rows"])
+    verdicts = [_verdict(r["difference"], m, a, b) for r in result["rows"]]
+    a_better, b_better = verdicts.count(f"{a} better"), verdicts.count(f"{b} better")
     small = sum(r["difference"].approximate for r in result["rows"])
-    summary = (f"{label}: {a} vs {b} on {len(body)} perturbation(s); {resolved} resolved (the paired 95 % interval "
-               f"of the difference excludes 0, on at least {SMALL_SAMPLE} images), {len(body) - resolved} within "
-               f"noise or without an interval" + (f" ({small} on fewer than {SMALL_SAMPLE} images: "
-                                                  f"{APPROXIMATE} approximate intervals, never resolved)" if small else ""))
+    rest = len(verdicts) - a_better - b_better
+    summary = (f"{label}: {a} vs {b} on {len(body)} perturbation(s): {a} better on {a_better}, worse on {b_better}, "
+               f"{rest} within noise or without an interval (resolved: the paired 95 % interval of the difference "
+               f"excludes 0, on at least {SMALL_SAMPLE} images)"
+               + (f"; {small} on fewer than {SMALL_SAMPLE} images ({APPROXIMATE}: approximate, never resolved)"
+                  if small else ""))
     drop_head = ["model", "perturbation", "drop (perturbed - clean)", "95 % interval"]
     drop_body = [[r["model"], r["perturbation"] + ("" if r["level"] is None else f"@{r['level']:g}"),
                   f"{r['drop'].estimate:+.4f}",

@@ -443,11 +443,15 @@ def _change(f: Finding) -> str:
     return f"{f.current - f.baseline:+.4g}"
 
 
-def render(findings: list[Finding], fmt: str = "text") -> str:
-    """The verdict: a table of everything that is not plain ok, and a summary line."""
+def render(findings: list[Finding], fmt: str = "text", baseline: str | None = None) -> str:
+    """The verdict: a table of everything that is not plain ok, and a summary line
+    that says of what: N of M baseline values within tolerance (baseline FILE)."""
     shown = sorted((f for f in findings if f.status in SHOWN), key=lambda f: (SHOWN.index(f.status), f.what, f.metric))
     counts = {s: sum(f.status == s for f in findings) for s in ("ok", *SHOWN)}
-    summary = ", ".join(f"{n} {s.replace('_', ' ')}" for s, n in counts.items() if n)
+    judged = sum(n for s, n in counts.items() if s != "new")
+    summary = (f"{counts['ok']} of {judged} baseline values within tolerance"
+               + (f" (baseline {baseline})" if baseline else "")
+               + "".join(f", {n} {s.replace('_', ' ')}" for s, n in counts.items() if n and s != "ok"))
     if fmt == "json":
         return json.dumps({"exit_code": exit_code(findings), "counts": counts,
                            "findings": [asdict(f) for f in shown]}, indent=1)

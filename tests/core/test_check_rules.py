@@ -326,7 +326,8 @@ def test_rendered_verdicts(base_cards):
     js = json.loads(C.render(f, "json"))
     assert js["exit_code"] == 1 and js["counts"]["regression"] == 2 and js["counts"]["new"] == 1
     assert [x["status"] for x in js["findings"]][:3] == ["regression", "regression", "missing"]
-    assert C.render([C.Finding("ok", "a")], "text") == "rbsfm check: 1 ok"
+    assert C.render([C.Finding("ok", "a")], "text") == "rbsfm check: 1 of 1 baseline values within tolerance"
+    assert C.render([C.Finding("ok", "a")], "text", baseline="b.json").endswith("tolerance (baseline b.json)")
     with pytest.raises(InputError, match="--format"):
         C.render(f, "html")
 
@@ -389,7 +390,8 @@ def test_the_verdict_table_shows_every_number(base_cards):
     assert row == ["regression", "m", "synthetic/test", "clean", "rmse", "4", "5", "+25.0%", "0.02"]
     absent = next(line for line in text.splitlines() if "metric absent" in line).split()
     assert absent[:6] == ["missing", "m", "synthetic/test", "clean", "a1", "0.5"] and "XXXX" not in text
-    assert text.splitlines()[-1] == "rbsfm check: 1 ok, 1 regression, 1 missing, 1 checkpoint changed, 1 new"
+    assert text.splitlines()[-1] == ("rbsfm check: 1 of 4 baseline values within tolerance, 1 regression, 1 missing, "
+                                     "1 checkpoint changed, 1 new")
 
 
 def test_what_a_baseline_entry_records(tmp_path):
@@ -439,7 +441,7 @@ def test_the_verdict_tables_to_the_character(base_cards):
     assert md[2] == "| regression | m synthetic/test clean | rmse | 4 | 5 | +25.0% | 0.02 |  |"
     assert md[3] == "| new | &lt;b&gt; synthetic/test clean |  |  |  |  |  | no baseline entry |"
     assert md[4] == "" and md[5].startswith("**rbsfm check**: ")
-    assert C.render([C.Finding("ok", "a")], "md") == "**rbsfm check**: 1 ok"
+    assert C.render([C.Finding("ok", "a")], "md") == "**rbsfm check**: 1 of 1 baseline values within tolerance"
     text = C.render(f, "text").splitlines()
     assert text[0] == "status      card                      metric  baseline  current  change  tolerance  note"
     assert text[1] == "regression  m synthetic/test clean    rmse    4         5        +25.0%  0.02"
