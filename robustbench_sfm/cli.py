@@ -8,13 +8,56 @@ from collections.abc import Callable, Sequence
 
 from .errors import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, JobFailedError
 
+#: real command lines per subcommand (the README's tour), shown under `rbsfm CMD --help`; a test parses each
+EXAMPLES = {
+    "run": ["rbsfm run --model tt_deit --suite corruptions",
+            "rbsfm run --model tt_deit --suite pgd --limit 16",
+            "rbsfm run --model monodepth2 --checkpoint mono_640x192/ --data kitti:/data/kitti "
+            "--split-file splits/eigen/test_files.txt --suite corruptions --device cuda",
+            "rbsfm run --model mymodel.py:factory --suite corruptions --limit 8"],
+    "sweep": ["rbsfm sweep sweep.toml --plan", "rbsfm sweep sweep.toml --executor ray --address auto"],
+    "report": ["rbsfm report --results results --out reports", "rbsfm report --results reports/demo/results "
+               "--out reports/demo"],
+    "compare": ["rbsfm compare --results results tt_deit monodepth2",
+                "rbsfm compare --results results tt_deit monodepth2 --metric abs_rel --format md"],
+    "check": ["rbsfm check --results results --save-baseline b.json", "rbsfm check --baseline b.json --results results",
+              "rbsfm check --baseline b.json --results results --rule noise --match model"],
+    "export-corrupted": ["rbsfm export-corrupted --data synthetic --out kitti_c --severities 1-5 --limit 8",
+                         "rbsfm export-corrupted --data kitti:/data/kitti --suite kitti-c --out kitti_c"],
+    "train": ["rbsfm train --model monodepth2 --steps 200 --out runs/md2.safetensors",
+              "rbsfm train --model tt_deit --preset demo"],
+    "models": ["rbsfm models"], "suites": ["rbsfm suites"], "datasets": ["rbsfm datasets"],
+}
+
+
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """Descriptions and examples as written; every option's default shown
+    unless its help already says it (or there is none to show)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        nothing = default is None or default is False or default is argparse.SUPPRESS  # (0 is a default to show)
+        if "default" in text or nothing or not action.option_strings:
+            return text
+        return f"{text} (default: {default})"
+
+
+def _parser(sub, name: str, help: str, description: str):  # noqa: A002 - argparse's own word
+    """A subcommand with its description, defaults shown and an examples: epilog."""
+    import textwrap
+
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in EXAMPLES[name])
+    return sub.add_parser(name, help=help, description=textwrap.fill(description, 100), epilog=epilog,
+                          formatter_class=_Help)
+
 
 def _add_run(sub) -> None:
     from .options import RunOptions, add_arguments
 
-    p = sub.add_parser("run", help="benchmark a model on a suite, writing one card per perturbation",
-                       description="Benchmark a model on a suite of perturbations; writes result cards "
-                                   "and skips cards that already exist.")
+    p = _parser(sub, "run", "benchmark a model on a suite, writing one card per perturbation",
+                "Benchmark a model on a suite of perturbations; writes result cards and skips cards that already "
+                "exist (a card is found by the digest of the model's weights and of the data's files).")
     p.add_argument("--model", required=True, help=RunOptions.__dataclass_fields__["model"].metadata["help"])
     add_arguments(p, RunOptions, skip=("model",))
     p.add_argument("--quiet", action="store_true", help="no progress output (warnings and the result table stay)")
@@ -31,9 +74,9 @@ def _add_executor_args(p, defaults: bool = True) -> None:
 
 
 def _add_sweep(sub) -> None:
-    p = sub.add_parser("sweep", help="run a sweep file: models x datasets x suites x seeds",
-                       description="Run every card of a sweep file (TOML; see `robustbench_sfm.harness.sweep`), skipping "
-                                   "the cards that exist. --plan lists the jobs without running them.")
+    p = _parser(sub, "sweep", "run a sweep file: models x datasets x suites x seeds",
+                "Run every card of a sweep file (TOML; see `robustbench_sfm.harness.sweep`), skipping the cards "
+                "that exist. --plan lists the jobs without running them.")
     p.add_argument("file", help="the sweep file (.toml)")
     p.add_argument("--plan", action="store_true", help="list the jobs and how many are done; run nothing")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -42,7 +85,9 @@ def _add_sweep(sub) -> None:
 
 
 def _add_report(sub) -> None:
-    p = sub.add_parser("report", help="render tables, heatmaps and a leaderboard page from cards")
+    p = _parser(sub, "report", "render tables, heatmaps and a leaderboard page from cards",
+                "Render the leaderboard page (index.html), Markdown, CSV / LaTeX tables and figures from the "
+                "result cards, every number with its 95 % interval.")
     p.add_argument("--results", default="results", help="folder with result cards")
     p.add_argument("--out", default="reports", help="output folder (default: ./reports)")
     p.add_argument("--baseline-model", default="monodepth2", help="the model mCE is relative to (default monodepth2)")
@@ -51,15 +96,14 @@ def _add_report(sub) -> None:
 
 
 def _add_compare(sub) -> None:
-    p = sub.add_parser("compare", help="model A against model B per perturbation, with paired intervals",
-                       description="For every perturbation both models were measured under on the same images: the "
-                                   "difference A - B with its paired 95 % interval, and each model's robustness "
-                                   "drop (perturbed - clean).")
+    p = _parser(sub, "compare", "model A against model B per perturbation, with paired intervals",
+                "For every perturbation both models were measured under on the same images: the difference A - B "
+                "with its paired 95 % interval, and each model's robustness drop (perturbed - clean).")
     p.add_argument("a", help="model name (name@SHA when the folder holds several checkpoints of it)")
     p.add_argument("b", help="the model to compare with")
     p.add_argument("--results", default="results", help="folder with result cards")
     p.add_argument("--metric", default="rmse", help="a card metric (default rmse)")
-    p.add_argument("--format", default="text", choices=["text", "md", "json"])
+    p.add_argument("--format", default="text", choices=["text", "md", "json"], help="output format")
     p.add_argument("--resamples", type=int, default=None, help="bootstrap resamples (default 10,000)")
     p.set_defaults(func=_cmd_compare)
 
@@ -74,9 +118,9 @@ def _cmd_compare(args) -> int:
 
 
 def _add_check(sub) -> None:
-    p = sub.add_parser("check", help="compare cards with a baseline; exit 1 on regression",
-                       description="CI gate: compare result cards with a baseline. Exit 0 ok, 1 regression / "
-                                   "missing card / changed checkpoint, 2 input error, 3 baseline stale.")
+    p = _parser(sub, "check", "compare cards with a baseline; exit 1 on regression",
+                "CI gate: compare result cards with a baseline. Exit 0 ok, 1 regression / missing card / changed "
+                "weights, 2 input error, 3 baseline stale.")
     p.add_argument("--baseline", default=None, help="baseline JSON to compare with (or to rewrite with --update)")
     p.add_argument("--save-baseline", default=None, metavar="FILE", help="write a new baseline from the cards")
     p.add_argument("--update", action="store_true", help="rewrite --baseline from the cards (keeps its tolerances)")
@@ -84,7 +128,7 @@ def _add_check(sub) -> None:
     p.add_argument("--tolerance", default=None,
                    help="per-metric tolerances, e.g. rmse=0.02,a1=0.005 (a bare number sets all; 0 = exact)")
     p.add_argument("--match", default="full", choices=["full", "model"],
-                   help="full: same checkpoint hash (default); model: compare a retrained checkpoint of the same model")
+                   help="full: the same weights digest (default); model: compare a retrained checkpoint of the same model")
     p.add_argument("--format", default="text", choices=["text", "md", "json"], help="verdict table format")
     p.add_argument("--rule", default="fixed", choices=["fixed", "noise"],
                    help="fixed: beyond tolerance is a regression (default); noise: and the paired 95 %% interval of "
@@ -93,9 +137,11 @@ def _add_check(sub) -> None:
 
 
 def _add_export(sub) -> None:
-    p = sub.add_parser("export-corrupted", help="write the corrupted images the benchmark scores (KITTI-C layout)")
+    p = _parser(sub, "export-corrupted", "write the corrupted images the benchmark scores (KITTI-C layout)",
+                "Write the corrupted images exactly as `rbsfm run` scores them (same resize, same draws), as a "
+                "<corruption>/<severity>/ tree other tools can evaluate on; an interrupted export resumes.")
     p.add_argument("--data", default="synthetic", help="dataset spec")
-    p.add_argument("--split", default=None)
+    p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
     p.add_argument("--limit", type=int, default=None, help="only the first N samples")
     p.add_argument("--out", required=True, help="export folder (<corruption>/<severity>/<sample>.png + manifest.json)")
     p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (default 1-5)")
@@ -106,9 +152,9 @@ def _add_export(sub) -> None:
                         "(kitti_data/<date>/<drive>/image_02/data/<frame>.png for KITTI samples)")
     p.add_argument("--size", default=None, help="HxW the images are resized to before corrupting "
                                                 "(default 192x640; synthetic: 96x320, the demo models' size)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seeds every draw, with the sample id (as rbsfm run)")
     p.add_argument("--workers", type=int, default=0, help="processes for corrupting")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_export)
 
 
@@ -128,32 +174,36 @@ def _cmd_export(args) -> int:
 
 
 def _add_train(sub) -> None:
-    p = sub.add_parser("train", help="self-supervised training of a zoo model")
-    p.add_argument("--model", required=True)
-    p.add_argument("--data", default="synthetic")
-    p.add_argument("--split-file", default=None)
-    p.add_argument("--preset", default="demo", choices=["demo", "paper"])
+    p = _parser(sub, "train", "self-supervised training of a zoo model",
+                "Train a bundled model self-supervised (photometric reprojection loss) with a preset recipe; the "
+                "checkpoint records the recipe and the architecture.")
+    p.add_argument("--model", required=True, help="a bundled model name (see `rbsfm models`)")
+    p.add_argument("--data", default="synthetic", help="dataset spec to train on")
+    p.add_argument("--split-file", default=None, help="Monodepth2-format split file (kitti)")
+    p.add_argument("--preset", default="demo", choices=["demo", "paper"],
+                   help="demo: the CPU-friendly recipe at 96x320; paper: the published one")
     p.add_argument("--out", default=None, help="checkpoint path (default: the demo zoo cache)")
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--steps", type=int, default=None, help="stop after this many optimiser steps")
-    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")
     p.add_argument("--resume", action="store_true", help="continue from --out if it exists")
     p.add_argument("--init", default=None, help="initialise from a checkpoint of the same architecture")
     p.add_argument("--pretrained", action="append", default=None,
                    help="local ImageNet weights (torchvision ResNet, DeiT or PVT-v2 file); repeatable")
     p.add_argument("--intrinsics", choices=["given", "learned"], default=None,
                    help="learned needs a model with the intrinsics head (the _k models)")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
+    p.add_argument("--seed", type=int, default=0, help="seeds initialisation and data order")
     p.set_defaults(func=_cmd_train)
 
 
 def _add_listing(sub) -> None:
-    sub.add_parser("models", help="list registered models").set_defaults(func=_cmd_models)
-    sub.add_parser("suites", help="list suites and their versions").set_defaults(func=_cmd_suites)
-    sub.add_parser("datasets", help="list dataset specs and what each needs on disk").set_defaults(
-        func=_cmd_datasets
-    )
+    _parser(sub, "models", "list registered models", "The registered models: bundled, entry points and "
+            "registered plugins, with capabilities, sizes and parameter counts.").set_defaults(func=_cmd_models)
+    _parser(sub, "suites", "list suites and their versions", "Every suite with its version (part of each card's "
+            "identity) and what it measures.").set_defaults(func=_cmd_suites)
+    _parser(sub, "datasets", "list dataset specs and what each needs on disk", "The data specs --data takes "
+            "and the files each needs on disk.").set_defaults(func=_cmd_datasets)
 
 
 def build_parser() -> argparse.ArgumentParser:

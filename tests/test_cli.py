@@ -79,3 +79,52 @@ def test_run_rejects_a_bad_severity_before_any_compute(tmp_path, capsys):
               "--results", str(tmp_path / "r")])
     assert exc.value.code == 2
     assert "argument --severities: 6 is not a severity" in capsys.readouterr().err and not (tmp_path / "r").exists()
+
+
+def _subparsers():
+    import argparse
+
+    from robustbench_sfm.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parser, sub.choices
+
+
+def test_every_subcommand_has_a_description_examples_that_parse_and_help_on_every_option():
+    import shlex
+
+    from robustbench_sfm.cli import EXAMPLES
+
+    parser, commands = _subparsers()
+    assert set(EXAMPLES) == set(commands)
+    for name, p in commands.items():
+        assert p.description and len(EXAMPLES[name]) >= 1, name
+        assert "examples:" in p.format_help()
+        for action in p._actions:
+            if action.option_strings and action.dest not in ("help",):
+                assert action.help, f"rbsfm {name} {action.option_strings[0]} has no help text"
+        for line in EXAMPLES[name]:
+            args = parser.parse_args(shlex.split(line)[1:])
+            assert args.command == name, line
+
+
+def test_run_help_shows_its_defaults_and_the_readme_tour_parses():
+    import re
+    import shlex
+
+    from conftest import ROOT
+
+    parser, commands = _subparsers()
+    text = commands["run"].format_help()
+    for flag, default in (("--suite", "clean"), ("--batch-size", "4"), ("--seed", "0"), ("--device", "cpu"),
+                          ("--results", "./results")):
+        block = text.split("options:", 1)[1].split(f"\n  {flag}", 1)[1].split("\n  --", 1)[0]
+        assert f"default: {default}" in " ".join(block.split()), flag
+    tour = (ROOT / "README.md").read_text().split("## A short tour", 1)[1].split("```bash\n", 1)[1].split("```")[0]
+    lines = re.sub(r"\\\n\s*", " ", tour).splitlines()
+    for line in lines:
+        cmd = line.split("#")[0].strip()
+        for part in cmd.split(" | "):
+            if part.startswith("rbsfm "):
+                parser.parse_args(shlex.split(part)[1:])
