@@ -10,10 +10,22 @@ in `corruptions.depth_aware`, corruptions that read the image's depth.
 This package knows nothing of datasets or models (it never imports robustbench_sfm): the
 depth-aware ones take a depth map from the caller.
 """
-from .batch import corrupt_batch, image_rng
-from .core import EXTRA_NAMES, GROUPS, KITTI_C_NAMES, NAMES, RANDOM, SEVERITIES, corrupt
-from .depth_aware import DEPTH_NAMES, corrupt_depth_aware
-from .params import PARAMS, params_hash
+from .names import COUNTERPART, DEPTH_NAMES, EXTRA_NAMES, GROUPS, KITTI_C_NAMES, NAMES, RANDOM, SEVERITIES
 
-__all__ = ["NAMES", "EXTRA_NAMES", "KITTI_C_NAMES", "DEPTH_NAMES", "GROUPS", "RANDOM", "SEVERITIES", "PARAMS",
+# the functions (numpy, OpenCV, numba) load on first use: listing the names imports nothing heavy
+_LAZY = {"corrupt_batch": "batch", "image_rng": "batch", "corrupt": "core", "corrupt_depth_aware": "depth_aware",
+         "PARAMS": "params", "params_hash": "params"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'corruptions' has no attribute {name!r}")
+
+__all__ = ["NAMES", "EXTRA_NAMES", "KITTI_C_NAMES", "DEPTH_NAMES", "COUNTERPART", "GROUPS", "RANDOM", "SEVERITIES",
+           "PARAMS",
            "corrupt", "corrupt_depth_aware", "corrupt_batch", "image_rng", "params_hash"]

@@ -8,31 +8,8 @@ import numpy as np
 
 from . import blur, digital, noise, robodepth, weather
 from ._rng import RngLike, as_rng
+from .names import EXTRA_NAMES, GROUPS, KITTI_C_NAMES, NAMES, RANDOM, SEVERITIES  # noqa: F401 - also read from here
 
-#: imagecorruptions' canonical order
-NAMES: tuple[str, ...] = (
-    "gaussian_noise", "shot_noise", "impulse_noise",
-    "defocus_blur", "glass_blur", "motion_blur", "zoom_blur",
-    "snow", "frost", "fog", "brightness",
-    "contrast", "elastic_transform", "pixelate", "jpeg_compression",
-)
-GROUPS: dict[str, tuple[str, ...]] = {
-    "noise": NAMES[0:3], "blur": NAMES[3:7], "weather": NAMES[7:11], "digital": NAMES[11:15],
-}
-#: RoboDepth's three beyond the 15 (robodepth.py)
-EXTRA_NAMES: tuple[str, ...] = ("dark", "color_quant", "iso_noise")
-#: KITTI-C's 18, in RoboDepth's leaderboard order (weather & lighting, sensor & movement, data & processing)
-KITTI_C_NAMES: tuple[str, ...] = (
-    "brightness", "dark", "fog", "frost", "snow", "contrast",
-    "defocus_blur", "glass_blur", "motion_blur", "zoom_blur", "elastic_transform", "color_quant",
-    "gaussian_noise", "impulse_noise", "shot_noise", "iso_noise", "pixelate", "jpeg_compression",
-)
-SEVERITIES = (1, 2, 3, 4, 5)
-#: corruptions whose output depends on `rng`
-RANDOM = frozenset({
-    "gaussian_noise", "shot_noise", "impulse_noise", "glass_blur", "motion_blur",
-    "snow", "frost", "fog", "elastic_transform", "dark", "iso_noise",
-})
 MIN_SIZE = 32  # imagecorruptions' minimum height and width
 
 _FUNCS: dict[str, Callable] = {

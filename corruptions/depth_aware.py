@@ -45,11 +45,8 @@ import cv2
 import numpy as np
 
 from ._rng import RngLike, as_rng, integers
+from .names import COUNTERPART, DEPTH_NAMES  # noqa: F401 - also read from here
 
-DEPTH_NAMES: tuple[str, ...] = ("fog_3d", "near_focus", "far_focus", "xy_motion_blur_layered", "z_motion_blur_layered")
-#: the 2D corruption each one is the depth-aware counterpart of (for side-by-side reports)
-COUNTERPART = {"fog_3d": "fog", "near_focus": "defocus_blur", "far_focus": "defocus_blur",
-               "xy_motion_blur_layered": "motion_blur", "z_motion_blur_layered": "zoom_blur"}
 RANDOM_3D = frozenset({"xy_motion_blur_layered"})
 FOG_METRES_PER_UNIT = 80.0
 FOG_NORMALISER = "range80-v1"  # d_hat = min(d, 80 m) / 80 m; a new choice gets a new name

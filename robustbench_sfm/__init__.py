@@ -5,8 +5,19 @@ CallableAdapter, and the submodules metrics, data, results (load_cards), options
 """
 __version__ = "0.1.0"
 
-from .adapter import CallableAdapter, ModelAdapter, as_adapter  # noqa: E402
-from .registry import create_model, list_models, register_model  # noqa: E402
+# the adapter (torch) loads on first use: `rbsfm --help` and the listings never import torch
+_LAZY = {"CallableAdapter": "adapter", "ModelAdapter": "adapter", "as_adapter": "adapter",
+         "create_model": "registry", "list_models": "registry", "register_model": "registry"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'robustbench_sfm' has no attribute {name!r}")
 
 
 def benchmark(model, suite="clean", data="synthetic", **kwargs):

@@ -15,10 +15,12 @@ import importlib
 import importlib.metadata
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .adapter import ModelAdapter, as_adapter
 from .errors import InputError, unknown_name
+
+if TYPE_CHECKING:
+    from .adapter import ModelAdapter
 
 ENTRY_POINT_GROUP = "robustbench_sfm.models"
 
@@ -180,6 +182,8 @@ def _import_file(path: str, file: str):
 
 def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAdapter:
     """Build a registered model (or ``package.module:factory``) as an adapter."""
+    from .adapter import as_adapter  # torch: only when a model is built, never for listing
+
     spec = get_spec(name)
     try:
         obj = spec.factory(checkpoint=checkpoint, **kwargs)

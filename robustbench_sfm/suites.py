@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from corruptions import DEPTH_NAMES, KITTI_C_NAMES
+from corruptions import COUNTERPART, DEPTH_NAMES, KITTI_C_NAMES
 from corruptions import NAMES as CORRUPTION_NAMES
-from corruptions.depth_aware import COUNTERPART
 
 from .errors import unknown_name
 

@@ -148,3 +148,27 @@ def test_the_public_names_keep_their_import_paths():
 
     assert rb.CallableAdapter is rb.adapter.CallableAdapter and callable(rb.list_models)
     assert {"model", "suite", "data", "checkpoint", "limit", "seed", "protocol"} <= set(rb.options.names(RunOptions))
+
+
+def test_the_zoo_lists_its_parameter_counts_without_building_a_network():
+    from robustbench_sfm.models.sfm import count_parameters
+    from robustbench_sfm.models.zoo import PARAMS, SIZES, zoo_config
+
+    for name, sizes in PARAMS.items():
+        for size in SIZES:
+            assert sizes[size] == count_parameters(zoo_config(name, size))["total"], (name, size)
+
+
+def test_help_and_the_listings_never_import_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom robustbench_sfm.cli import main\n"
+            "for c in (['models'], ['suites'], ['datasets']):\n    main(c)\n"
+            "for c in (['--help'], ['run', '--help'], ['report', '--help'], ['check', '--help']):\n"
+            "    try:\n        main(c)\n    except SystemExit:\n        pass\n"
+            "heavy = [m for m in ('torch', 'numpy', 'cv2', 'numba', 'pandas') if m in sys.modules]\n"
+            "print('HEAVY', heavy)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "HEAVY []" in r.stdout

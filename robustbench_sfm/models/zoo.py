@@ -14,11 +14,9 @@ from __future__ import annotations
 import copy
 from collections.abc import Sequence
 
-import torch
-
 from ..registry import register_model
-from .checkpoints import read_checkpoint
-from .sfm import SfMModel, count_parameters
+
+# imported without torch (`rbsfm models` lists the zoo from PARAMS); the factories import it when they build
 
 PAPER_SIZE, DEMO_SIZE = (192, 640), (96, 320)
 
@@ -114,7 +112,12 @@ def _monodepth2_config(loaded: dict, size: str) -> dict:
 
 def make_factory(name: str):
     def factory(checkpoint: str | None = None, *, size: str | None = None,
-                pretrained: Sequence[str] = (), device: str | None = None, **_ignored) -> SfMModel:
+                pretrained: Sequence[str] = (), device: str | None = None, **_ignored):
+        import torch
+
+        from .checkpoints import read_checkpoint
+        from .sfm import SfMModel
+
         # the file is read (and checked against the architecture on the meta device) before the network
         # is built: a wrong or damaged checkpoint is named at once, not after a paper-size build
         loaded = None if checkpoint is None else read_checkpoint(checkpoint)
@@ -137,42 +140,27 @@ def make_factory(name: str):
     return factory
 
 
+#: parameters of each zoo model at each size, as `models.sfm.count_parameters` counts them on a meta-device
+#: build (tests/test_registry.py checks every entry): listing reads this, so it never imports torch
+PARAMS = {
+    "monodepth2": {"paper": 27855728, "demo": 3091488}, "monodepth2_k": {"paper": 27856756, "demo": 3092516},
+    "cc": {"paper": 99829616, "demo": 3091488}, "cc_k": {"paper": 99830644, "demo": 3092516},
+    "ct": {"paper": 148289544, "demo": 3011512}, "ct_k": {"paper": 148290572, "demo": 3012540},
+    "tc": {"paper": 230142520, "demo": 3243144}, "tc_k": {"paper": 230143548, "demo": 3244172},
+    "tt_deit": {"paper": 278602448, "demo": 3163168}, "tt_deit_k": {"paper": 278603476, "demo": 3164196},
+    "tt_pvt": {"paper": 128799136, "demo": 2690672}, "tt_pvt_k": {"paper": 128800164, "demo": 2691700},
+}
+
+
 def _info(name: str) -> dict:
-    """Static facts for `rbsfm models`; counts come from meta-device builds."""
-    sizes = {}
-    for size in SIZES:
-        cfg = zoo_config(name, size)
-        sizes[size] = {"input_size": cfg["input_size"], "params": count_parameters(cfg)["total"]}
+    """Static facts for `rbsfm models`."""
+    sizes = {size: {"input_size": zoo_config(name, size)["input_size"], "params": PARAMS[name][size]}
+             for size in SIZES}
     caps = ("depth", "pose", "intrinsics") if name.endswith("_k") else ("depth", "pose")
     return {"capabilities": caps, "sizes": sizes}
-
-
-class _LazyInfo(dict):
-    """Computed on first read, so importing the zoo stays cheap."""
-
-    def __init__(self, name: str):
-        super().__init__()
-        self._name, self._filled = name, False
-
-    def _fill(self):
-        if not self._filled:
-            self._filled = True
-            self.update(_info(self._name))
-
-    def __getitem__(self, k):
-        self._fill()
-        return super().__getitem__(k)
-
-    def get(self, k, default=None):
-        self._fill()
-        return super().get(k, default)
-
-    def items(self):
-        self._fill()
-        return super().items()
 
 
 for _family in FAMILIES:
     for _name in (_family, f"{_family}_k"):
         register_model(make_factory(_name), name=_name, aliases=ALIASES.get(_name, ()),
-                       info=_LazyInfo(_name), source="bundled")
+                       info=_info(_name), source="bundled")

@@ -126,7 +126,8 @@ def test_a_schema_1_baseline_gates_new_cards_of_a_limited_run(results, tmp_path,
     capsys.readouterr()
     assert main(["check", "--results", str(new), "--baseline", str(base)]) == 0
     out = capsys.readouterr().out
-    assert f"{len(b['entries']) * 3 + len(b['aggregates'])} ok" in out and "new" not in out and "missing" not in out
+    n = len(b['entries']) * 3 + len(b['aggregates'])
+    assert f"{n} of {n} baseline values within tolerance" in out and "new" not in out and "missing" not in out
 
 
 def shift(results, out, model, by, spread=0.0):
