@@ -1,6 +1,6 @@
 """robustbench-sfm: how robust is a self-supervised depth / SfM model?
 
-Public API (docs/ARCHITECTURE.md): register_model, create_model, list_models, benchmark,
+Public API (docs/ARCHITECTURE.md): register_model, create_model, list_models, benchmark, report, compare,
 CallableAdapter, and the submodules metrics, data, results (load_cards), options.
 """
 __version__ = "0.1.0"
@@ -20,6 +20,21 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'robustbench_sfm' has no attribute {name!r}")
 
 
+def report(results: str = "results", out: str = "reports", **kwargs) -> list:
+    """Render the report of the cards under ``results`` into ``out`` (as `rbsfm report`); the files written."""
+    from .reporting.report import render_report
+
+    return render_report(results, out, **kwargs)
+
+
+def compare(a: str, b: str, results: str = "results", metric: str = "rmse", **kwargs) -> dict:
+    """Model ``a`` against ``b`` per shared perturbation, paired (as `rbsfm compare`):
+    {'rows': differences with their intervals, 'drops': robustness drops}."""
+    from .reporting.compare import compare_models
+
+    return compare_models(results, a, b, metric, **kwargs)
+
+
 def benchmark(model, suite="clean", data="synthetic", **kwargs):
     """Run a suite on a model over a dataset; one result card per perturbation.
     Returns a pandas DataFrame of the cards (see robustbench_sfm.harness.runner;
@@ -31,5 +46,5 @@ def benchmark(model, suite="clean", data="synthetic", **kwargs):
 
 __all__ = [
     "__version__", "ModelAdapter", "CallableAdapter", "as_adapter",
-    "register_model", "create_model", "list_models", "benchmark",
+    "register_model", "create_model", "list_models", "benchmark", "report", "compare",
 ]

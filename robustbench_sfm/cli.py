@@ -406,10 +406,19 @@ def _cmd_train(args) -> int:
     return EXIT_OK
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> str:
+    """A warning for a person: one line, no source location (`--debug` keeps Python's format)."""
+    return f"rbsfm: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)  # argparse exits 2 on usage errors
     func: Callable | None = getattr(args, "func", None)
+    if not getattr(args, "debug", False):
+        import warnings
+
+        warnings.formatwarning = _one_line_warning
     if func is None:
         parser.print_help()
         return EXIT_INPUT

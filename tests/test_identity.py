@@ -406,8 +406,9 @@ def test_a_wrong_shape_plugin_exits_2_with_one_line(tmp_path, capsys):
     try:
         results = str(tmp_path / "r")
         assert main(["run", "--model", "badplugin:flat", "--limit", "8", "--results", results, "--quiet"]) == 2
-        err = capsys.readouterr().err.strip()
-        assert err.count("\n") == 0 and "Traceback" not in err
+        full = capsys.readouterr().err
+        err = full.strip().splitlines()[-1]  # (a fresh cache says it renders the split first)
+        assert "Traceback" not in full and err.startswith("rbsfm run: error: model badplugin:flat")
         assert "badplugin:flat" in err and "returned (96, 320)" in err and "expected a tensor (2, 1, 96, 320)" in err
         assert main(["run", "--model", "badplugin:nan", "--limit", "8", "--results", results, "--quiet"]) == 2
         assert "non-finite" in capsys.readouterr().err
@@ -505,3 +506,27 @@ def test_compare_says_how_many_each_way_in_suite_order_and_names_an_unknown_metr
     assert "aa better on 2, worse on 0, 1 within noise" in text
     with pytest.raises(InputError, match="unknown metric 'rmsee'.*Did you mean 'rmse'"):
         compare_models(str(tmp_path), "aa", "bb", "rmsee")
+
+
+def test_benchmark_returns_intervals_and_the_api_reports_and_compares(tmp_path):
+    df = benchmark("monodepth2", "clean", results=str(tmp_path / "r"), limit=8, progress=False)
+    row = df.iloc[0]
+    assert row["rmse_lo"] < row["rmse"] < row["rmse_hi"] and row["a1_lo"] <= row["a1"] <= row["a1_hi"]
+    written = rb.report(str(tmp_path / "r"), str(tmp_path / "rep"))
+    assert any(str(p).endswith("leaderboard.md") for p in written)
+    same = rb.compare("monodepth2", "monodepth2", results=str(tmp_path / "r"))
+    assert same["rows"][0]["difference"].estimate == 0.0
+
+
+def test_warnings_are_one_line_for_a_person(capsys):
+    import warnings
+
+    from robustbench_sfm.cli import _one_line_warning
+
+    assert _one_line_warning("damaged card x.json", UserWarning, "/a/b.py", 12) == "rbsfm: warning: damaged card x.json\n"
+    old = warnings.formatwarning
+    try:
+        main(["suites"])  # main installs it for the run
+        assert warnings.formatwarning is _one_line_warning
+    finally:
+        warnings.formatwarning = old

@@ -98,8 +98,26 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
             store.drop_replaced_damaged()  # a damaged copy under another name, now measured again
         cards = add_monotone_checks(store, planned.stubs) if store is not None else []
         warn_flags(cards)
-        frames.append(pd.DataFrame([flatten_card(c) for c in cards]))
+        frames.append(with_intervals(pd.DataFrame([flatten_card(c) for c in cards]), cards))
     return frames
+
+
+def with_intervals(df: pd.DataFrame, cards: list[dict]) -> pd.DataFrame:
+    """The cards' rows with `<metric>_lo` / `<metric>_hi`: each per-image metric's 95 % interval
+    (BCa over the card's images, as the report computes it; NaN where there is none, e.g. n < 5)."""
+    from ..reporting.evidence import Evidence
+
+    if df.empty:
+        return df
+    metrics = sorted({m for c in cards for m in (c.get("per_image") or {}).get("metrics", {})})
+    ev = Evidence(cards)
+    ev.precompute([(c["key"], m) for c in cards for m in metrics if c["metrics"].get(m) is not None])
+    by_key = {c["key"]: c for c in cards}
+    for m in metrics:
+        ivs = [ev.metric(k, m) if by_key[k]["metrics"].get(m) is not None else None for k in df["key"]]
+        df[f"{m}_lo"] = [iv.lo if iv is not None and iv.available else float("nan") for iv in ivs]
+        df[f"{m}_hi"] = [iv.hi if iv is not None and iv.available else float("nan") for iv in ivs]
+    return df
 
 
 def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, progress: bool = True, **options):
