@@ -66,6 +66,8 @@ class ModelAdapter:
     #: identity is the digest of the tensors plus this (digests.weights_sha256); with neither, its
     #: cards are 'unverified' and measured again on every run.
     fingerprint: str | None = None
+    #: what a leaderboard shows of the model: paper, venue, architecture, training_data (register_model's)
+    meta: dict | None = None
 
     def to(self, device: torch.device | str) -> ModelAdapter:
         for m in self.modules():

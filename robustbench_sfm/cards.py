@@ -38,6 +38,7 @@ class ModelInfo(TypedDict, total=False):
     weights: str  # checkpoint | demo | random | plugin: where the weights came from
     config: dict  # the architecture, as models/sfm.py builds it
     capabilities: list[str]  # depth, and pose / intrinsics where the model answers them
+    meta: dict  # paper, venue, architecture, training_data: what register_model says of it (not identity)
 
 
 class DatasetInfo(TypedDict, total=False):
@@ -316,6 +317,8 @@ def flatten_card(card: dict) -> dict:
     for k, v in card.get("timings", {}).items():
         if isinstance(v, (int, float)):
             row[f"time_{k}"] = float(v)
+    for k, v in (card["model"].get("meta") or {}).items():
+        row[f"model_{k}"] = v
     row["dataset_kind"] = card["dataset"].get("kind")
     row["dataset_size"] = "x".join(map(str, card["dataset"].get("size", []))) or None
     row["device"] = (card.get("timings") or {}).get("device")

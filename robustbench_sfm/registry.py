@@ -35,6 +35,8 @@ class ModelSpec:
     #: static facts for `rbsfm models` (capabilities, sizes, parameter counts),
     #: so listing never has to build a model
     info: dict[str, Any] = field(default_factory=dict)
+    #: what a leaderboard shows of the model (paper, venue, architecture, training_data): on every card
+    meta: dict[str, str] = field(default_factory=dict)
 
 
 _REGISTRY: dict[str, ModelSpec] = {}
@@ -51,15 +53,23 @@ def register_model(
     info: dict[str, Any] | None = None,
     overwrite: bool = False,
     source: str = "registered",
+    paper: str | None = None,
+    venue: str | None = None,
+    architecture: str | None = None,
+    training_data: str | None = None,
 ):
-    """Register a model factory; usable bare (``@register_model``) or with options."""
+    """Register a model factory; usable bare (``@register_model``) or with options.
+    ``paper``, ``venue``, ``architecture``, ``training_data``: what the leaderboard
+    says of the model (recorded on its cards, `model.meta`)."""
+    meta = {k: str(v) for k, v in (("paper", paper), ("venue", venue), ("architecture", architecture),
+                                   ("training_data", training_data)) if v}
 
     def deco(factory: Callable) -> Callable:
         key = name or factory.__name__
         if not overwrite and (key in _REGISTRY or key in _ALIASES):
             raise ValueError(f"model {key!r} is already registered")
         doc = description or (factory.__doc__ or "").strip().split("\n")[0]
-        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {})
+        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {}, meta)
         for alias in aliases:
             _ALIASES[alias] = key
         return factory
@@ -196,4 +206,6 @@ def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAda
     adapter = as_adapter(obj, name=spec.name)
     if adapter.name in ("model", None):
         adapter.name = spec.name
+    if spec.meta and not getattr(adapter, "meta", None):
+        adapter.meta = dict(spec.meta)
     return adapter

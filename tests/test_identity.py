@@ -530,3 +530,27 @@ def test_warnings_are_one_line_for_a_person(capsys):
         assert warnings.formatwarning is _one_line_warning
     finally:
         warnings.formatwarning = old
+
+
+def test_models_carry_their_metadata_onto_cards_and_the_page(tmp_path):
+    from robustbench_sfm.registry import register_model, unregister_model
+
+    df = run("monodepth2", tmp_path)
+    card = R.read_card(df["path"])
+    assert card["model"]["meta"]["venue"] == "ICCV 2019" and "ResNet-18" in card["model"]["meta"]["architecture"]
+
+    @register_model(name="meta_plugin", paper="My Depth (Doe et al.)", venue="arXiv 2026", architecture="a conv",
+                    training_data="my garage")
+    def meta_plugin(checkpoint=None):
+        net = Net()
+        return rb.CallableAdapter(depth=net, modules=[net], input_size=(96, 320))
+
+    try:
+        other = run("meta_plugin", tmp_path)
+        assert R.read_card(other["path"])["model"]["meta"] == {"paper": "My Depth (Doe et al.)", "venue": "arXiv 2026",
+                                                               "architecture": "a conv", "training_data": "my garage"}
+        assert main(["report", "--results", str(tmp_path / "r"), "--out", str(tmp_path / "rep")]) == 0
+        page = (tmp_path / "rep" / "index.html").read_text()
+        assert "My Depth (Doe et al.)" in page and "my garage" in page and "ICCV 2019" in page
+    finally:
+        unregister_model("meta_plugin")

@@ -104,7 +104,8 @@ def model_identity(adapter: ModelAdapter, weights: str) -> dict:
     return {"name": adapter.name, "weights_sha256": digest, "identity": how,
             "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
             "checkpoint": None if path is None else portable_path(path), "weights": weights,
-            "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
+            "config": adapter.config(), "capabilities": sorted(adapter.capabilities),
+            **({"meta": dict(adapter.meta)} if getattr(adapter, "meta", None) else {})}
 
 
 def portable_path(path: str) -> str:

@@ -160,7 +160,24 @@ def _info(name: str) -> dict:
     return {"capabilities": caps, "sizes": sizes}
 
 
+MONODEPTH2 = ("Digging Into Self-Supervised Monocular Depth Estimation (Godard et al.)", "ICCV 2019")
+MT_SFM = ("Transformers in Unsupervised Structure-from-Motion (Chawla, Varma, Arani, Zonooz)", "Springer CCIS 2023")
+#: what the leaderboard says of each family (the paper's Table 1 names; the demo size keeps the structure)
+META = {
+    "monodepth2": (*MONODEPTH2, "ResNet-18 depth (U-Net decoder) + ResNet-18 pose"),
+    "cc": (*MT_SFM, "C,C: ResNet-101 depth + ResNet-101 pose"),
+    "ct": (*MT_SFM, "C,T: ResNet-101 depth + DeiT-base pose"),
+    "tc": (*MT_SFM, "T,C: DeiT-base depth (DPT decoder) + ResNet-101 pose"),
+    "tt_deit": (*MT_SFM, "T,T: DeiT-base depth (DPT decoder) + DeiT-base pose"),
+    "tt_pvt": (*MT_SFM, "T,T: PVT-v2-b4 depth + PVT-v2-b4 pose"),
+}
+TRAINING_DATA = ("released checkpoints: KITTI raw (Eigen-Zhou split), self-supervised monocular video; "
+                 "demo weights: the embedded synthetic world (rbsfm's demo recipe)")
+
 for _family in FAMILIES:
     for _name in (_family, f"{_family}_k"):
+        _paper, _venue, _arch = META[_family]
         register_model(make_factory(_name), name=_name, aliases=ALIASES.get(_name, ()),
-                       info=_info(_name), source="bundled")
+                       info=_info(_name), source="bundled", paper=_paper, venue=_venue,
+                       architecture=_arch + (" (+ learned intrinsics)" if _name.endswith("_k") else ""),
+                       training_data=TRAINING_DATA)

@@ -113,6 +113,10 @@ def _provenance(cards: pd.DataFrame) -> list[dict]:
     for row, g in cards.groupby("row"):
         created = sorted(g["created"].dropna().astype(str))
         facts = {
+            **{label: ", ".join(sorted(set(g[col].dropna().astype(str))))
+               for label, col in (("paper", "model_paper"), ("venue", "model_venue"),
+                                  ("architecture", "model_architecture"), ("training data", "model_training_data"))
+               if col in g and g[col].notna().any()},
             "weights sha256": ", ".join(sorted(set(g["weights_sha256"].dropna().astype(str)))) or "none (unverified)",
             "weights": ", ".join(sorted(set(g["weights"].dropna().astype(str)))),
             "suites": ", ".join(sorted({f"{s} v{v}" for s, v in zip(g["suite"], g["suite_version"], strict=True)
