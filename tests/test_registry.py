@@ -40,6 +40,7 @@ def _write_plugin(root, dist="rbsfm_test_plugin", module="rbsfm_test_plugin_mod"
 
 @pytest.fixture
 def clean_registry():
+    registry._discover()  # the snapshot holds the zoo, whichever test ran first
     before = dict(registry._REGISTRY), dict(registry._ALIASES)
     yield
     registry._REGISTRY.clear(); registry._REGISTRY.update(before[0])
