@@ -128,3 +128,17 @@ def test_run_help_shows_its_defaults_and_the_readme_tour_parses():
         for part in cmd.split(" | "):
             if part.startswith("rbsfm "):
                 parser.parse_args(shlex.split(part)[1:])
+
+
+def test_run_ends_with_the_suites_aggregates_or_what_they_miss(tmp_path, capsys):
+    from robustbench_sfm.cli import main
+
+    results = str(tmp_path / "r")
+    assert main(["run", "--model", "monodepth2", "--suite", "corruptions", "--limit", "6", "--results", results,
+                 "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "µRMSE natural " in out and "≈[" in out and "mRR-15" in out and "t_err" not in out
+    assert main(["run", "--model", "monodepth2", "--suite", "pgd", "--eps", "1", "--limit", "6", "--results",
+                 results, "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "PGD AUC: incomplete, missing pgd@0.25" in out and "µRMSE natural" not in out

@@ -230,6 +230,37 @@ def aggregates_of(cards: pd.DataFrame) -> list[Aggregate]:
             mrr_aggregate(corruption_dee(cards)), pgd_auc(cards), pose_under_corruption(cards)]
 
 
+def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
+    """What a finished run says of itself: each aggregate its cards make, with its 95 %
+    interval when complete, or what it still misses when some of its cards are there."""
+    from ..metrics.table import metric
+    from .evidence import Evidence
+    from .intervals import APPROXIMATE
+
+    if cards_df.empty:
+        return []
+    ev, lines = Evidence(cards), []
+    perturbed = cards_df[cards_df["kind"] != "clean"]
+    names_of = dict(zip(perturbed["key"], perturbed["perturbation"], strict=True))
+    for agg in aggregates_of(cards_df):
+        parts = {m.split("@")[0] for m in agg.missing} | {names_of.get(k) for k, _ in agg.sources}
+        if not parts & set(names_of.values()):
+            continue  # none of its own perturbations was run (a clean card alone says nothing of it)
+        if agg.name == "t_err_natural" and ("t_err" not in cards_df or cards_df["t_err"].isna().all()):
+            continue  # a split without trajectories: no pose metric to aggregate
+        m = metric(agg.name)
+        label = m.label if m else agg.name
+        if agg.complete and agg.sources:
+            iv = ev.combine(list(agg.sources), agg.f, agg.value)
+            mark = APPROXIMATE if iv.approximate else ""
+            ci = f" {mark}[{iv.lo:.3f}, {iv.hi:.3f}]" if iv.available else f" (no interval: {iv.why})"
+            lines.append(f"{label} {agg.value:.3f}{ci}")
+        elif agg.missing:
+            more = f" (+{len(agg.missing) - 5} more)" if len(agg.missing) > 5 else ""
+            lines.append(f"{label}: incomplete, missing {', '.join(agg.missing[:5])}{more}")
+    return lines
+
+
 def _images_groups(cards: pd.DataFrame):
     """(identity of the run, its cards) per model run and set of images: an
     aggregate combines cards of one set of images only (a paired design)."""
