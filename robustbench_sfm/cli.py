@@ -299,10 +299,10 @@ def _cmd_run(args) -> int:
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
     from .reporting.aggregates import run_summary
-    from .results import ResultsStore, read_card
+    from .results import ResultsStore
 
     store = ResultsStore(run.results)
-    cards = [read_card(store._listed[k]) for k in df["key"] if k in store._listed] if len(df) else []
+    cards = [c for c in map(store.by_key, df["key"]) if c is not None] if len(df) else []
     for line in run_summary(df, cards):  # the suite's aggregates, with their intervals (or what is missing)
         print(line)
     print(f"{len(df)} cards in {run.results}/ (render them with `rbsfm report --results {run.results}`)")

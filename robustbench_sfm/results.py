@@ -122,6 +122,11 @@ class ResultsStore:
                 self._damaged[key] = path
         return None
 
+    def by_key(self, key: str) -> dict | None:
+        """The card with this job key among those listed (or written) here, or None."""
+        path = self._listed.get(key)
+        return None if path is None else read_card(path)
+
     def drop_replaced_damaged(self) -> None:
         """Delete the damaged copies (found under other names) of cards that
         jobs have since written at their own path; `write` does this for the
