@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-COMMANDS = [["--help"], ["models"], ["suites"], ["datasets"], *([c, "--help"] for c in (
+COMMANDS = [["--help"], ["models"], ["suites"], ["datasets"], ["weights"], *([c, "--help"] for c in (
     "run", "sweep", "report", "compare", "check", "export-corrupted", "train"))]
 
 

@@ -12,7 +12,7 @@ from .errors import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError
 EXAMPLES = {
     "run": ["rbsfm run --model tt_deit --suite corruptions",
             "rbsfm run --model tt_deit --suite pgd --limit 16",
-            "rbsfm run --model monodepth2 --checkpoint mono_640x192/ --data kitti:/data/kitti "
+            "rbsfm run --model monodepth2 --weights mono_640x192 --data kitti:/data/kitti "
             "--split-file splits/eigen/test_files.txt --suite corruptions --device cuda",
             "rbsfm run --model mymodel.py:factory --suite corruptions --limit 8"],
     "sweep": ["rbsfm sweep sweep.toml --plan", "rbsfm sweep sweep.toml --executor ray --address auto"],
@@ -27,6 +27,7 @@ EXAMPLES = {
     "train": ["rbsfm train --model monodepth2 --steps 200 --out runs/md2.safetensors",
               "rbsfm train --model tt_deit --preset demo"],
     "models": ["rbsfm models"], "suites": ["rbsfm suites"], "datasets": ["rbsfm datasets"],
+    "weights": ["rbsfm weights", "rbsfm weights --fetch mono_640x192 --fetch mono_odom_640x192"],
 }
 
 
@@ -204,6 +205,14 @@ def _add_listing(sub) -> None:
             "identity) and what it measures.").set_defaults(func=_cmd_suites)
     _parser(sub, "datasets", "list dataset specs and what each needs on disk", "The data specs --data takes "
             "and the files each needs on disk.").set_defaults(func=_cmd_datasets)
+    p = _parser(sub, "weights", "list release weights by name (--weights NAME), or fetch one now",
+                "Release checkpoints `rbsfm run --weights NAME` loads: the architecture each is for, what verifies "
+                "its download (a published sha256 / md5, or trust-on-first-use: the sha256 of the first download "
+                "is recorded and later ones must match) and whether it is in the cache. More entries: "
+                "$RBSFM_RELEASES=path/to/releases.toml.")
+    p.add_argument("--fetch", metavar="NAME", action="append", default=[],
+                   help="download, verify and unpack NAME into the cache now (repeatable)")
+    p.set_defaults(func=_cmd_weights)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -276,6 +285,22 @@ def _cmd_datasets(args) -> int:
         spec = k.name if k.name == "synthetic" else f"{k.name}:/path"
         print(f"{spec}\n  {k.description}\n  splits: {', '.join(k.splits)}; protocol: {k.protocol}\n"
               f"  needs: {k.needs}\n")
+    return EXIT_OK
+
+
+def _cmd_weights(args) -> int:
+    from .models.releases import fetch_release, releases, status
+
+    for name in args.fetch:
+        path, got = fetch_release(name)
+        print(f"{name}: {path} (archive sha256 {got['archive_sha256']}, verified by {got['verified']})")
+    if args.fetch:
+        return EXIT_OK
+    rows = [[r.name, r.model, r.resolution or "-", r.verification, status(r), r.training or "-"]
+            for r in releases().values()]
+    print(_table(rows, ["name", "model", "resolution", "verified by", "cache", "training"]))
+    print("\nrun one: rbsfm run --model MODEL --weights NAME ...; trust-on-first-use: no digest is published, "
+          "the first download's sha256 is recorded (cache: weights/NAME.json) and later downloads must match")
     return EXIT_OK
 
 

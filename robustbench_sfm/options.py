@@ -104,6 +104,9 @@ class RunOptions:
     checkpoint: str | None = option(None, "weights to load: a path, or 'demo' for a bundled model's demo checkpoint "
                                     "(the default on synthetic; required for bundled models on other data)",
                                     sweep="model", metavar="PATH|demo")
+    weights: str | None = option(None, "release weights by name (see `rbsfm weights`), e.g. mono_640x192: "
+                                 "downloaded once into the cache and verified; excludes --checkpoint",
+                                 sweep="model", metavar="NAME")
     random_weights: bool = option(False, "run a bundled model with random initialisation (smoke tests; such cards "
                                   "are never ranked or accepted into a baseline)", sweep="model")
     severities: str | None = option(None, "corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)",

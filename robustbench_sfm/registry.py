@@ -190,11 +190,19 @@ def _import_file(path: str, file: str):
     return module
 
 
-def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAdapter:
-    """Build a registered model (or ``package.module:factory``) as an adapter."""
+def create_model(name: str, checkpoint: str | None = None, *, weights: str | None = None,
+                 progress: bool = True, **kwargs) -> ModelAdapter:
+    """Build a registered model (or ``package.module:factory``) as an adapter.
+    ``weights``: a release name (see `rbsfm weights`), downloaded once into
+    the cache, verified and loaded; excludes ``checkpoint``."""
     from .adapter import as_adapter  # torch: only when a model is built, never for listing
 
     spec = get_spec(name)
+    release = None
+    if weights is not None:
+        if checkpoint is not None:
+            raise InputError(f"weights={weights!r} (a release) and checkpoint={checkpoint!r} exclude each other")
+        checkpoint, release = release_checkpoint(spec, weights, progress)
     try:
         obj = spec.factory(checkpoint=checkpoint, **kwargs)
     except TypeError as exc:
@@ -208,4 +216,19 @@ def create_model(name: str, checkpoint: str | None = None, **kwargs) -> ModelAda
         adapter.name = spec.name
     if spec.meta and not getattr(adapter, "meta", None):
         adapter.meta = dict(spec.meta)
+    if release is not None:
+        adapter.release, adapter.checkpoint_path = release, str(checkpoint)
     return adapter
+
+
+def release_checkpoint(spec: ModelSpec, weights: str, progress: bool = True) -> tuple[str, dict]:
+    """(local path, provenance) of the release ``weights`` for the model
+    ``spec``: refused when the release holds another architecture's weights."""
+    from .models.releases import fetch_release, get_release
+
+    release = get_release(weights)
+    if get_spec(release.model).name != spec.name:
+        raise InputError(f"release {weights!r} holds {release.model} weights, not {spec.name}'s: run it with "
+                         f"--model {release.model} (see `rbsfm weights`)")
+    path, provenance = fetch_release(weights, progress=progress)
+    return str(path), provenance

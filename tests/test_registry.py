@@ -165,7 +165,7 @@ def test_help_and_the_listings_never_import_torch():
     import sys
 
     code = ("import sys\nfrom robustbench_sfm.cli import main\n"
-            "for c in (['models'], ['suites'], ['datasets']):\n    main(c)\n"
+            "for c in (['models'], ['suites'], ['datasets'], ['weights']):\n    main(c)\n"
             "for c in (['--help'], ['run', '--help'], ['report', '--help'], ['check', '--help']):\n"
             "    try:\n        main(c)\n    except SystemExit:\n        pass\n"
             "heavy = [m for m in ('torch', 'numpy', 'cv2', 'numba', 'pandas') if m in sys.modules]\n"

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -42,17 +43,31 @@ def uses_demo_checkpoint(spec, checkpoint: str | None, data_kind: str, random_we
 
 
 def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, progress: bool,
-                  random_weights: bool = False, seed: int = 0) -> tuple[ModelAdapter, str]:
+                  random_weights: bool = False, seed: int = 0, release: str | None = None
+                  ) -> tuple[ModelAdapter, str]:
     """An adapter from a name or an object, and where its weights come from:
-    'checkpoint' (a file the user named), 'demo' (the cached demo checkpoint:
-    the default on synthetic, `--checkpoint demo` elsewhere), 'random'
-    (a bundled model with --random-weights) or 'plugin' (a plugin's own).
+    'checkpoint' (a file the user named), 'release' (release weights by
+    name, fetched into the cache: models/releases.py), 'demo' (the cached
+    demo checkpoint: the default on synthetic, `--checkpoint demo`
+    elsewhere), 'random' (a bundled model with --random-weights) or 'plugin'
+    (a plugin's own).
 
     A bundled model on real data needs its weights named: without them its
     numbers would come from random initialisation, so that is an input error.
     Random weights are drawn from ``seed`` (the run's): the same seed, the same
     weights (and so the same weights digest), another seed, other weights."""
     weights = "checkpoint"
+    if release is not None:
+        if not isinstance(model, str):
+            raise InputError(f"--weights {release}: release weights load into a registered model by name, "
+                             "not into an adapter object")
+        if random_weights:
+            raise InputError("--random-weights and --weights exclude each other")
+        if checkpoint is not None:
+            raise InputError(f"--weights {release} and --checkpoint {checkpoint} exclude each other")
+        from ..registry import create_model
+
+        return create_model(model, weights=release, progress=progress).to(device).eval(), "release"
     if isinstance(model, str):
         from ..registry import create_model, get_spec
 
@@ -83,8 +98,6 @@ def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, pr
         adapter = as_adapter(model)
         weights = "checkpoint" if checkpoint is not None else "plugin"
     if checkpoint is not None and getattr(adapter, "checkpoint_sha256", None) is None:
-        from pathlib import Path
-
         from ..files import file_sha256, paths_sha256
 
         p = Path(checkpoint)
@@ -105,6 +118,7 @@ def model_identity(adapter: ModelAdapter, weights: str) -> dict:
             "checkpoint_sha256": getattr(adapter, "checkpoint_sha256", None),
             "checkpoint": None if path is None else portable_path(path), "weights": weights,
             "config": adapter.config(), "capabilities": sorted(adapter.capabilities),
+            **({"release": dict(adapter.release)} if getattr(adapter, "release", None) else {}),
             **({"meta": dict(adapter.meta)} if getattr(adapter, "meta", None) else {})}
 
 
@@ -113,8 +127,6 @@ def portable_path(path: str) -> str:
     the package>` and the user cache as `cache:<path in it>`, so a committed
     card holds no folder of the machine that measured it; a user's own path
     as given."""
-    from pathlib import Path
-
     from ..cache import cache_dir
 
     p = Path(path).resolve()
@@ -184,10 +196,10 @@ class RunSetup(RunOptions):
     """Everything a worker needs to rebuild a run's shared parts: the run's
     options (without its suite, which the jobs carry one perturbation at a
     time) and what planning resolved: ``checkpoint`` is a real path (never
-    'demo'), ``weights`` says where it came from, ``threads`` is the torch
+    'demo'), ``weights_from`` says where it came from, ``threads`` is the torch
     thread count of each job (None: the process default)."""
 
-    weights: str | None = None  # demo | checkpoint | random | plugin (set by planning)
+    weights_from: str | None = None  # demo | checkpoint | release | random | plugin (set by planning)
     threads: int | None = None
 
     @classmethod
@@ -271,8 +283,6 @@ def _file_signature(path: str | None) -> tuple:
     a kept context is rebuilt when the weights file changed under it."""
     if path is None or path == DEMO_CHECKPOINT:
         return ()
-    from pathlib import Path
-
     p = Path(path)
     files = sorted(p.iterdir()) if p.is_dir() else [p] if p.exists() else []
     return tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.is_file())
@@ -315,8 +325,8 @@ def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Conte
     if setup.device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
     adapter, weights = resolve_model(model if model is not None else setup.model, setup.checkpoint, kind,
-                                     setup.device, progress, setup.random_weights, setup.seed)
-    weights = setup.weights or weights
+                                     setup.device, progress, setup.random_weights, setup.seed, setup.weights)
+    weights = setup.weights_from or weights
     kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
     if setup.split_file:
         kw["split_file"] = setup.split_file
@@ -443,8 +453,10 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     setup = RunSetup.of(run, execution)
     device = setup.device
     ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
-    # the jobs carry the resolved weights: a real path, and where it came from
-    setup = replace(setup, checkpoint=getattr(ctx.adapter, "checkpoint_path", None), weights=ctx.weights)
+    # the jobs carry the resolved weights: a real path, and where it came from (a release by its name: each
+    # machine fetches it into its own cache)
+    path = None if ctx.weights == "release" else getattr(ctx.adapter, "checkpoint_path", None)
+    setup = replace(setup, checkpoint=path, weights_from=ctx.weights)
     suite = with_depth_source(suite, run.corruption_depth, ctx)
     suite = with_stored_corruptions(suite, run.corrupted_from, ctx)
     suite = with_budget(suite, run.budget)

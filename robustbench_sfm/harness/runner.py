@@ -131,8 +131,9 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, p
     max_retries); robustbench_sfm/options.py documents each.
 
     checkpoint: a path, or 'demo' for a bundled model's demo checkpoint (the
-    default on synthetic). A bundled model on other data without one is an
-    InputError unless ``random_weights`` asks for random initialisation.
+    default on synthetic); weights: a release name instead (`rbsfm weights`),
+    fetched and verified once. A bundled model on other data without either
+    is an InputError unless ``random_weights`` asks for random initialisation.
 
     Pose: on a split of consecutive frames with GT poses (synthetic `odom`,
     `kitti-odom`), a model with `pose` also gets trajectory errors on every

@@ -1,0 +1,215 @@
+"""Release weights by name: the manifest (`releases.toml`, plus a user's
+files in $RBSFM_RELEASES) and fetching one into the cache.
+
+`fetch_release(name)` downloads a release once into
+``$RBSFM_CACHE/weights/<name>/``, verifies it (the published sha256 / md5 /
+size, or, where the authors publish none, the sha256 recorded on the first
+download: trust-on-first-use), unpacks it and returns the local path with
+the provenance a card records. Later calls find the unpacked copy and touch
+no network. $RBSFM_RELEASE_MIRROR=http://host/prefix/ fetches every URL's
+path from a mirror instead (an offline cluster, the tests' loopback server);
+the digests checked stay the manifest's.
+
+Imports no torch: `rbsfm weights` lists the manifest instantly.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tomllib
+import zipfile
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from ..errors import InputError, unknown_name
+
+FORMATS = ("monodepth2-zip", "file")
+USER_MANIFESTS = "RBSFM_RELEASES"  # os.pathsep-separated TOML files with more entries
+MIRROR = "RBSFM_RELEASE_MIRROR"
+TOFU = "trust-on-first-use"
+
+
+@dataclass(frozen=True)
+class Release:
+    """One manifest entry (see releases.toml for the fields)."""
+
+    name: str
+    model: str
+    url: str
+    format: str
+    sha256: str | None = None
+    md5: str | None = None
+    size: int | None = None
+    resolution: str | None = None
+    training: str | None = None
+    published: str | None = None
+    source: str | None = None
+    manifest: str = field(default="bundled", compare=False)
+
+    @property
+    def verification(self) -> str:
+        """What a download is checked against: 'sha256', 'md5' (both
+        published by the authors) or trust-on-first-use."""
+        return "sha256" if self.sha256 else "md5" if self.md5 else TOFU
+
+    @property
+    def filename(self) -> str:
+        return Path(urlsplit(self.url).path).name or f"{self.name}.bin"
+
+
+def _entries(text: str, where: str) -> dict[str, Release]:
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"release manifest {where}: not valid TOML ({exc})") from None
+    known = set(Release.__dataclass_fields__) - {"name", "manifest"}
+    out = {}
+    for name, entry in table.items():
+        if not isinstance(entry, dict):
+            raise InputError(f"release manifest {where}: [{name}] must be a table")
+        extra = sorted(set(entry) - known)
+        missing = [k for k in ("model", "url", "format") if k not in entry]
+        if extra or missing:
+            raise InputError(f"release manifest {where}: [{name}] "
+                             + (f"has unknown keys {', '.join(extra)}" if extra else f"needs {', '.join(missing)}"))
+        if entry["format"] not in FORMATS:
+            raise InputError(f"release manifest {where}: [{name}] format {entry['format']!r}: expected one of "
+                             f"{', '.join(FORMATS)}")
+        if "size" in entry and (not isinstance(entry["size"], int) or entry["size"] <= 0):
+            raise InputError(f"release manifest {where}: [{name}] size must be a positive integer (bytes)")
+        for key, n in (("sha256", 64), ("md5", 32)):
+            v = entry.get(key)
+            if v is not None and (len(v) != n or any(c not in "0123456789abcdefABCDEF" for c in v)):
+                raise InputError(f"release manifest {where}: [{name}] {key} must be {n} hex digits, got {v!r}")
+        out[name] = Release(name=name, manifest=where, **entry)
+    return out
+
+
+def releases() -> dict[str, Release]:
+    """Every release name: the bundled manifest, then $RBSFM_RELEASES files
+    (a later file's entry replaces an earlier one of the same name)."""
+    found = _entries(resources.files(__package__).joinpath("releases.toml").read_text(), "bundled releases.toml")
+    for path in filter(None, os.environ.get(USER_MANIFESTS, "").split(os.pathsep)):
+        p = Path(path)
+        if not p.is_file():
+            raise InputError(f"${USER_MANIFESTS}: release manifest {p} does not exist")
+        found.update(_entries(p.read_text(), str(p)))
+    return found
+
+
+def get_release(name: str) -> Release:
+    table = releases()
+    if name not in table:
+        raise unknown_name("release", name, table)
+    return table[name]
+
+
+def source_url(release: Release) -> str:
+    """The URL fetched: the manifest's, or its path under $RBSFM_RELEASE_MIRROR."""
+    mirror = os.environ.get(MIRROR)
+    if not mirror:
+        return release.url
+    return mirror.rstrip("/") + urlsplit(release.url).path
+
+
+def _root() -> Path:
+    from ..cache import cache_dir
+
+    return cache_dir("weights")
+
+
+def installed_path(release: Release) -> Path:
+    """Where a fetched release lives: the unpacked folder (monodepth2-zip)
+    or the file inside its folder."""
+    folder = _root() / release.name
+    return folder if release.format == "monodepth2-zip" else folder / release.filename
+
+
+def _record_path(release: Release) -> Path:
+    return _root() / f"{release.name}.json"
+
+
+def recorded(release: Release) -> dict | None:
+    """The record of the first download (its sha256, md5, size, date), if any."""
+    p = _record_path(release)
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def provenance(release: Release, record: dict) -> dict:
+    """What a card says of where its weights came from."""
+    return {"name": release.name, "url": release.url, "archive_sha256": record["sha256"],
+            "verified": release.verification, "manifest": release.manifest}
+
+
+def fetch_release(name: str, *, progress: bool = True) -> tuple[Path, dict]:
+    """(local path, provenance) of a release, downloading it the first time."""
+    from ..cache import publish_dir, temp_dir_next_to
+    from ..downloads import DownloadError, download
+    from ..files import write_atomic
+
+    release = get_release(name)
+    path, record = installed_path(release), recorded(release)
+    if path.exists() and record is not None:
+        return path, provenance(release, record)
+    staging = _root() / ".downloads"
+    archive = staging / f"{release.name}{Path(release.filename).suffix or '.bin'}"
+    # trust-on-first-use: a release without a published digest must match the one recorded at its first download
+    sha256 = release.sha256 or (record or {}).get("sha256")
+    got = download(source_url(release), archive, sha256=sha256, md5=release.md5, size=release.size,
+                   what=f"release {release.name}", progress=progress)
+    tmp = temp_dir_next_to(path if release.format == "monodepth2-zip" else path.parent)
+    try:
+        if release.format == "monodepth2-zip":
+            _unpack_monodepth2(archive, tmp, release)
+        else:
+            shutil.copyfile(archive, tmp / release.filename)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if path.exists():  # an earlier, unrecorded copy (a crash between unpacking and recording): replaced
+        shutil.rmtree(path if release.format == "monodepth2-zip" else path.parent)
+    publish_dir(tmp, path if release.format == "monodepth2-zip" else path.parent)
+    record = record or {"name": release.name, "url": release.url, **got, "verified": release.verification,
+                        "first_fetched": datetime.now(UTC).isoformat(timespec="seconds")}
+    write_atomic(_record_path(release), json.dumps(record, indent=1) + "\n")
+    archive.unlink(missing_ok=True)
+    if not path.exists():
+        raise DownloadError(f"release {release.name}: unpacking left no {path}")
+    return path, provenance(release, record)
+
+
+def _unpack_monodepth2(archive: Path, out: Path, release: Release) -> None:
+    """The weights folder of a Monodepth2 zip into ``out``: members at the
+    zip's root or in one top folder; no member may leave ``out`` (zip slip)."""
+    try:
+        with zipfile.ZipFile(archive) as z:
+            names = [m for m in z.namelist() if not m.endswith("/")]
+            for m in names:
+                if m.startswith(("/", "\\")) or ".." in Path(m).parts:
+                    raise InputError(f"release {release.name}: archive member {m!r} points outside its folder")
+            weights = [m for m in names if Path(m).name == "encoder.pth"]
+            if len(weights) != 1:
+                raise InputError(f"release {release.name}: expected one encoder.pth in {release.filename}, "
+                                 f"found {len(weights)} ({', '.join(names[:5]) or 'an empty archive'})")
+            top = Path(weights[0]).parent
+            for m in names:
+                rel = Path(m)
+                if top.parts:  # one top folder: its content is the weights folder, the rest is left out
+                    if not rel.is_relative_to(top):
+                        continue
+                    rel = rel.relative_to(top)
+                target = out / rel
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with z.open(m) as src, open(target, "wb") as dst:
+                    shutil.copyfileobj(src, dst)
+    except zipfile.BadZipFile as exc:
+        raise InputError(f"release {release.name}: {release.filename} is not a zip archive ({exc})") from None
+
+
+def status(release: Release) -> str:
+    """'fetched' or 'not fetched' (for `rbsfm weights`)."""
+    return "fetched" if installed_path(release).exists() and recorded(release) is not None else "not fetched"
