@@ -140,3 +140,22 @@ def test_missing_demo_checkpoint_is_trained_first(tmp_path, monkeypatch):
     card = R.read_card(R.iter_card_files(tmp_path / "r")[0])
     assert card["model"]["checkpoint_sha256"] == file_sha256(demo_zoo.demo_path("cc"))
     assert len(df) == 1
+
+
+def test_the_card_bars_eta_leaves_out_the_first_cards_set_up():
+    import io
+
+    from robustbench_sfm.harness.runner import CardBar
+
+    clock = [0.0]
+    bar = CardBar(total=10, file=io.StringIO(), mininterval=0, miniters=1)
+    bar._time = lambda: clock[0]
+    bar.start_t = bar.last_print_t = 0.0
+    clock[0] = 100.0  # the first card: 99 s of rendering the split, 1 s of measuring
+    bar.update(1)
+    assert "<?" in bar.__str__(), "one card says nothing about the rate yet"
+    clock[0] = 101.0
+    bar.update(1)
+    assert bar.format_dict["rate"] == 1.0
+    assert "<00:08" in str(bar), str(bar)  # 8 cards left at 1 card/s, not 8 x 101 / 2 s
+    bar.close()

@@ -55,6 +55,30 @@ def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
     return cards
 
 
+class CardBar(tqdm):
+    """The cards' progress bar, its rate (and so its ETA) counted from the
+    first finished card on: the first one also pays the run's one-off
+    set-up (rendering or opening the split, warming up the model), and an
+    average that includes it promised minutes for a run that ended a second
+    later. Until a second card is done the ETA is '?'."""
+
+    _first: tuple[float, float] | None = None  # (cards, time) when the first card finished
+
+    def update(self, n: float = 1):
+        out = super().update(n)
+        if self._first is None:
+            self._first = (self.n, self._time())
+        return out
+
+    @property
+    def format_dict(self):
+        d = super().format_dict
+        if self._first is not None:
+            done, since = self.n - self._first[0], self._time() - self._first[1]
+            d["rate"] = done / since if done and since > 0 else 0  # 0: tqdm shows the ETA as '?'
+        return d
+
+
 def _say(line: str) -> None:
     tqdm.write(line, file=sys.stderr)  # above the bars, not through them
     sys.stderr.flush()
@@ -84,7 +108,7 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
                 work.append((job, planned.model))
     quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
     name = plans[0].jobs[0].setup.model if len(plans) == 1 and plans[0].jobs else "sweep"
-    with tqdm(total=len(work), desc=name, unit="card", disable=quiet) as bar:
+    with CardBar(total=len(work), desc=name, unit="card", disable=quiet) as bar:
         def on_result(job, result):
             bar.update(1)
             if progress and result.get("line"):

@@ -23,10 +23,16 @@ def _plt():
     return plt
 
 
+#: margin around a saved figure: the file is cropped to what is drawn ("tight"), so rotated tick labels are
+#: never cut off and no blank strip is left below them (a fixed figure size gave both)
+PAD_INCHES = 0.08
+DPI = 110
+
+
 def _save(fig, path: Path) -> list[Path]:
     out = [path.with_suffix(".png"), path.with_suffix(".svg")]
-    fig.savefig(out[0], dpi=110)
-    fig.savefig(out[1])
+    fig.savefig(out[0], dpi=DPI, bbox_inches="tight", pad_inches=PAD_INCHES)
+    fig.savefig(out[1], bbox_inches="tight", pad_inches=PAD_INCHES)
     _plt().close(fig)
     return out
 
@@ -37,9 +43,12 @@ def text_colour(rgba) -> str:
     return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "white"
 
 
-def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)", marks: dict | None = None) -> list[Path]:
+def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)", marks: dict | None = None,
+            legend: str | None = None) -> list[Path]:
     """Annotated heatmap; ``marks[(row, column)]`` is appended to a cell's number
-    (e.g. ▲ / ▼: resolved worse / better than the baseline model)."""
+    (e.g. ▲ / ▼: resolved worse / better than the baseline model) and
+    ``legend`` (what the marks mean) is printed under the title: a figure
+    saved on its own still explains itself."""
     marks = marks or {}
     plt = _plt()
     values = t.to_numpy(dtype=float)
@@ -60,7 +69,11 @@ def heatmap(t: pd.DataFrame, title: str, path: Path, label: str = "RMSE (m)", ma
                 mark = marks.get((t.index[i], t.columns[j]), "")
                 ax.text(j, i, f"{v:.2f}{mark}", ha="center", va="center", fontsize=7,
                         color=text_colour(cmap(norm(v))))
-    ax.set_title(title)
+    if legend:
+        ax.set_title(title, pad=16)
+        ax.text(0.5, 1.01, legend, transform=ax.transAxes, ha="center", va="bottom", fontsize=8)
+    else:
+        ax.set_title(title)
     fig.colorbar(im, ax=ax, label=label)
     fig.tight_layout()
     return _save(fig, path)

@@ -79,10 +79,12 @@ def _figures(t: dict, part: pd.DataFrame, cards: list[dict], results: Path, out:
         c = t["corruptions"]
         marks = {k: ("▲" if v == "+" else "▼") for k, v in c.attrs.get("versus", {}).items()}
         base = str(c.attrs.get("versus_model", "")).split(" (")[0]
+        legend = f"▲ / ▼: worse / better than {base} (paired 95 % interval of the difference excludes 0)"
         note = f" (▲/▼: worse/better than {base}, paired 95 %)" if marks else ""
         made.append((f"RMSE under the 15 corruptions (severity 5){note}",
                      figures.heatmap(c.drop(columns="mean-15"), f"RMSE, corruptions: {title}",
-                                     out / f"heatmap_corruptions_{safe}", marks=marks)))
+                                     out / f"heatmap_corruptions_{safe}", marks=marks,
+                                     legend=legend if marks else None)))
     for name, what in (("pgd", "the paper's PGD"), ("pgd_gt", "pgd_gt (label-based)")):
         if name in t and figures.available(t[name]):
             made.append((f"RMSE under {what} by eps", figures.heatmap(t[name], f"RMSE, {what}: {title}",

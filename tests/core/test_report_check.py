@@ -214,3 +214,25 @@ def test_bad_input_names_the_file_and_entry(cards, tmp_path, capsys):
     (tmp_path / "ghost.json").write_text(json.dumps(ghost))
     assert main(["check", "--baseline", str(tmp_path / "ghost.json"), "--results", str(cards)]) == 2
     assert "match a card" in capsys.readouterr().err
+
+
+def test_a_heatmap_explains_its_marks_and_is_cropped_to_what_it_draws(tmp_path):
+    """The ▲ / ▼ legend is in the figure itself, and the file ends just below the
+    rotated tick labels: neither cut off nor followed by a blank strip."""
+    import matplotlib.image as mpimg
+    import numpy as np
+    import pandas as pd
+
+    from robustbench_sfm.reporting import figures
+
+    t = pd.DataFrame([[7.6, 10.1, 8.2], [7.7, 8.8, 11.4]], index=["monodepth2 (7605d02e)", "tt_deit (bb738fbd)"],
+                     columns=["clean", "gaussian_noise", "jpeg_compression"])
+    png, svg = figures.heatmap(t, "RMSE, corruptions", tmp_path / "h", marks={("tt_deit (bb738fbd)", "clean"): "▲"},
+                               legend="▲ / ▼: worse / better than monodepth2")
+    assert "worse / better than monodepth2" in svg.read_text()
+    img = mpimg.imread(png)[..., :3]
+    ink = np.where((img < 0.9).any(axis=(1, 2)))[0]  # rows with anything drawn
+    pad = figures.PAD_INCHES * figures.DPI
+    assert ink[0] > 0 and ink[-1] < img.shape[0] - 1, "something is cut off at the top or bottom edge"
+    assert img.shape[0] - 1 - ink[-1] <= pad + 3, f"a blank strip of {img.shape[0] - 1 - ink[-1]} px at the bottom"
+    assert ink[0] <= pad + 3
