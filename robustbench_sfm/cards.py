@@ -319,6 +319,8 @@ def flatten_card(card: dict) -> dict:
             row[f"time_{k}"] = float(v)
     for k, v in (card["model"].get("meta") or {}).items():
         row[f"model_{k}"] = v
+    release = card["model"].get("release") or {}
+    row["release"] = f"{release['name']} (verified by {release['verified']})" if release else None
     row["dataset_kind"] = card["dataset"].get("kind")
     row["dataset_size"] = "x".join(map(str, card["dataset"].get("size", []))) or None
     row["device"] = (card.get("timings") or {}).get("device")

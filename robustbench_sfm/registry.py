@@ -221,6 +221,14 @@ def create_model(name: str, checkpoint: str | None = None, *, weights: str | Non
     return adapter
 
 
+def bundled_meta(name: str) -> dict[str, str]:
+    """The metadata of a bundled model of that name ({} for any other name:
+    a plugin's cards say their own)."""
+    _discover()
+    spec = _REGISTRY.get(_ALIASES.get(name, name))
+    return dict(spec.meta) if spec is not None and spec.source == "bundled" else {}
+
+
 def release_checkpoint(spec: ModelSpec, weights: str, progress: bool = True) -> tuple[str, dict]:
     """(local path, provenance) of the release ``weights`` for the model
     ``spec``: refused when the release holds another architecture's weights."""

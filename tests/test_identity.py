@@ -554,3 +554,13 @@ def test_models_carry_their_metadata_onto_cards_and_the_page(tmp_path):
         assert "My Depth (Doe et al.)" in page and "my garage" in page and "ICCV 2019" in page
     finally:
         unregister_model("meta_plugin")
+
+
+def test_a_bundled_models_cards_written_before_metadata_take_it_from_the_registry_and_say_so(tmp_path):
+    df = run("monodepth2", tmp_path)
+    card = R.read_card(df["path"])
+    del card["model"]["meta"]  # as the cards measured before cards carried metadata
+    R.write_card(card, tmp_path / "r")
+    assert main(["report", "--results", str(tmp_path / "r"), "--out", str(tmp_path / "rep")]) == 0
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "paper (registry; the cards predate it)" in page and "Digging Into Self-Supervised" in page

@@ -66,14 +66,14 @@ class CardBar(tqdm):
 
     def update(self, n: float = 1):
         out = super().update(n)
-        if self._first is None:
+        if self._first is None and not self.disable:  # (a disabled bar keeps no clock)
             self._first = (self.n, self._time())
         return out
 
     @property
     def format_dict(self):
         d = super().format_dict
-        if self._first is not None:
+        if self._first is not None and not self.disable:
             done, since = self.n - self._first[0], self._time() - self._first[1]
             d["rate"] = done / since if done and since > 0 else 0  # 0: tqdm shows the ETA as '?'
         return d

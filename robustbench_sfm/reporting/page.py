@@ -106,19 +106,34 @@ def _flags(cards: pd.DataFrame) -> dict:
     return out
 
 
+META = (("paper", "paper"), ("venue", "venue"), ("architecture", "architecture"), ("training data", "training_data"))
+
+
+def _model_facts(g: pd.DataFrame) -> dict:
+    """What the cards say of the model (paper, venue, architecture, training data); cards written before
+    cards carried it, of a bundled model, take its registry entry, and say so."""
+    facts = {label: ", ".join(sorted(set(g[f"model_{key}"].dropna().astype(str))))
+             for label, key in META if f"model_{key}" in g and g[f"model_{key}"].notna().any()}
+    if facts:
+        return facts
+    from ..registry import bundled_meta
+
+    meta = bundled_meta(str(g["model"].iloc[0]))
+    return {f"{label} (registry; the cards predate it)": meta[key] for label, key in META if meta.get(key)}
+
+
 def _provenance(cards: pd.DataFrame) -> list[dict]:
     cards = cards.copy()
     cards["row"] = row_label(cards)
     items = []
     for row, g in cards.groupby("row"):
         created = sorted(g["created"].dropna().astype(str))
+        releases = sorted(set(g["release"].dropna().astype(str))) if "release" in g else []
         facts = {
-            **{label: ", ".join(sorted(set(g[col].dropna().astype(str))))
-               for label, col in (("paper", "model_paper"), ("venue", "model_venue"),
-                                  ("architecture", "model_architecture"), ("training data", "model_training_data"))
-               if col in g and g[col].notna().any()},
+            **_model_facts(g),
             "weights sha256": ", ".join(sorted(set(g["weights_sha256"].dropna().astype(str)))) or "none (unverified)",
             "weights": ", ".join(sorted(set(g["weights"].dropna().astype(str)))),
+            **({"release": ", ".join(releases)} if releases else {}),
             "suites": ", ".join(sorted({f"{s} v{v}" for s, v in zip(g["suite"], g["suite_version"], strict=True)
                                         if pd.notna(s)})),
             "protocols": ", ".join(sorted(set(g["protocol_version"].dropna().astype(str)))),
