@@ -1,4 +1,4 @@
-"""RoboDepth's KITTI-C scores, exactly as RoboDepth defines them
+"""RoboDepth's KITTI-C scores, computed as RoboDepth's code computes them
 (docs/PROTOCOLS.md §9.2), against its **published** Monodepth2-R18 mono
 values, so no baseline run is needed.
 
@@ -7,8 +7,15 @@ DEE1 = abs_rel - a1 + 1, DEE2 = DEE1 / 2 (the headline), DEE3 = abs_rel / a1;
 CE_i = DEE2_i / DEE2_base,i and mCE = mean CE_i (%);
 RCE_i = (DEE2_clean - DEE2_i) / (DEE2_base,clean - DEE2_base,i), RmCE = mean (%);
 RR_i = (1 - DEE2_i) / (1 - DEE2_clean), mRR = mean (%).
-Named `robodepth_*`, distinct from this project's `mce_15` / `mrr_15`
-(15 corruptions, against a baseline model's own run).
+
+Rounding, as RoboDepth's `evaluate_kittic.py` does it: each severity's (and
+clean's) mean abs rel and a1 are rounded to 3 decimals, the severity average
+is the plain mean of those, and every DEE (clean's too) is rounded to 3
+decimals before CE / RCE / RR; unrounded, MonoDepth2 scored against itself
+gives mCE 99.96. The unrounded values are kept beside (``KittiC.raw``): the
+bootstrap intervals are computed on them (a rounded statistic is a step
+function of the resample). Named `robodepth_*`, distinct from this project's
+`mce_15` / `mrr_15` (15 corruptions, against a baseline model's own run).
 """
 from __future__ import annotations
 
@@ -35,17 +42,33 @@ BASELINE = {
 BASELINE_NAME = "MonoDepth2 R18 mono 640x192 (RoboDepth's published values)"
 
 
+DIGITS = 3  # RoboDepth's round(x, 3) of every mean metric and every DEE
+
+
 def dee(abs_rel: float, a1: float) -> tuple[float, float, float]:
     d2 = dee2(abs_rel, a1)
     return 2.0 * d2, d2, abs_rel / a1
 
 
-def scores(dee2: dict[str, float], clean: float, base: dict = BASELINE) -> dict:
-    """CE / RCE / RR per corruption and mCE / RmCE / mRR (%) from DEE2 values
-    of the 18 and of clean."""
-    b_clean = base["clean"][1]
-    ce = {c: dee2[c] / base[c][1] for c in KITTI_C_NAMES}
-    rce = {c: (clean - dee2[c]) / (b_clean - base[c][1]) for c in KITTI_C_NAMES}
+def dee_as_robodepth(levels: list[tuple[float, float]]) -> tuple[float, float, float]:
+    """(DEE1, DEE2, DEE3) of one corruption's (abs_rel, a1) per severity (or
+    of clean's one pair) with RoboDepth's rounding: each mean to 3 decimals,
+    their plain average, each DEE to 3 decimals (Python's round, as its code)."""
+    n = len(levels)
+    abs_rel = sum(round(float(a), DIGITS) for a, _ in levels) / n
+    a1 = sum(round(float(b), DIGITS) for _, b in levels) / n
+    return (round(abs_rel - a1 + 1, DIGITS), round((abs_rel - a1 + 1) / 2, DIGITS),
+            round(abs_rel / a1, DIGITS))
+
+
+def scores(dee2: dict[str, float], clean: float, base: dict = BASELINE, which: int = 2) -> dict:
+    """CE / RCE / RR per corruption and mCE / RmCE / mRR (%) from the DEE
+    values of the 18 and of clean (``which``: DEE1, DEE2 (the headline) or
+    DEE3, against the baseline's same DEE)."""
+    i = which - 1
+    b_clean = base["clean"][i]
+    ce = {c: dee2[c] / base[c][i] for c in KITTI_C_NAMES}
+    rce = {c: (clean - dee2[c]) / (b_clean - base[c][i]) for c in KITTI_C_NAMES}
     rr = {c: (1.0 - dee2[c]) / (1.0 - clean) for c in KITTI_C_NAMES}
     n = len(KITTI_C_NAMES)
     return {"ce": ce, "rce": rce, "rr": rr, "mce": 100.0 * sum(ce.values()) / n,
@@ -65,6 +88,8 @@ class KittiC:
     mrr: float | None = None
     missing: list = field(default_factory=list)
     sources: list = field(default_factory=list)  # (key, metric): clean abs_rel, a1, then per corruption x severity
+    #: the same scores without RoboDepth's rounding (dee2, clean, mce, rmce, mrr): what the intervals rest on
+    raw: dict = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -104,10 +129,12 @@ def kitti_c(cards: pd.DataFrame) -> KittiC:
     if not {"abs_rel", "a1"} <= set(cards.columns):
         out.missing = ["abs_rel / a1"]
         return out
+    raw_dee2: dict = {}
     clean = cards[cards["perturbation"] == "clean"]
     if len(clean):
         r = clean.iloc[0]
-        out.clean = dee(float(r["abs_rel"]), float(r["a1"]))[1]
+        out.clean = dee_as_robodepth([(r["abs_rel"], r["a1"])])[1]
+        out.raw["clean"] = dee(float(r["abs_rel"]), float(r["a1"]))[1]
         out.sources += [(r.get("key"), "abs_rel"), (r.get("key"), "a1")]
     else:
         out.missing.append("clean")
@@ -118,10 +145,14 @@ def kitti_c(cards: pd.DataFrame) -> KittiC:
             have = set(g["level"])
             out.missing += [f"{name}@{v:g}" for v in SEVERITIES if v not in have]
             continue
-        d1, d2, d3 = dee(float(g["abs_rel"].mean()), float(g["a1"].mean()))
-        out.dee1[name], out.dee2[name], out.dee3[name] = d1, d2, d3
+        out.dee1[name], out.dee2[name], out.dee3[name] = dee_as_robodepth(list(zip(g["abs_rel"], g["a1"],
+                                                                                   strict=True)))
+        raw_dee2[name] = dee(float(g["abs_rel"].mean()), float(g["a1"].mean()))[1]
         out.sources += [(k, m) for k in g.get("key", [None] * len(g)) for m in ("abs_rel", "a1")]
+    out.raw["dee2"] = raw_dee2
     if not out.missing:
         sc = scores(out.dee2, out.clean)
         out.mce, out.rmce, out.mrr = sc["mce"], sc["rmce"], sc["mrr"]
+        raw = scores(raw_dee2, out.raw["clean"])
+        out.raw.update(mce=raw["mce"], rmce=raw["rmce"], mrr=raw["mrr"])
     return out
