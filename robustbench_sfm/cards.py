@@ -319,6 +319,8 @@ def flatten_card(card: dict) -> dict:
             row[f"time_{k}"] = float(v)
     for k, v in (card["model"].get("meta") or {}).items():
         row[f"model_{k}"] = v
+    size = (card["model"].get("config") or {}).get("input_size")
+    row["model_input_size"] = "x".join(map(str, size)) if isinstance(size, (list, tuple)) and size else None
     release = card["model"].get("release") or {}
     row["release"] = f"{release['name']} (verified by {release['verified']})" if release else None
     row["dataset_kind"] = card["dataset"].get("kind")

@@ -109,6 +109,9 @@ class RunOptions:
                                  sweep="model", metavar="NAME")
     random_weights: bool = option(False, "run a bundled model with random initialisation (smoke tests; such cards "
                                   "are never ranked or accepted into a baseline)", sweep="model")
+    corruptions: str | None = option(None, "only these corruptions of the suite, comma-separated, e.g. fog,snow "
+                                     "(default: all; clean and attacks stay)", type=str, metavar="NAMES",
+                                     sweep_type=(str, list))
     severities: str | None = option(None, "corruption severities, e.g. 1,3,5 or 1-5 (default: the suite's)",
                                     type=str, sweep_type=(str, int), check=levels_of("severities"))
     eps: str | None = option(None, "attack eps in 0-255 units, e.g. 1,4 (default: the suite's)", type=str,

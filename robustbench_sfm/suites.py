@@ -192,6 +192,29 @@ def with_levels(suite: Suite, severities: str | None = None, eps: str | None = N
     return Suite(suite.name, suite.version, suite.description, tuple(out))
 
 
+def with_corruptions(suite: Suite, names: str | None = None) -> Suite:
+    """The suite keeping only the corruptions named (comma-separated, in
+    any order); clean, attacks and efficiency stay. The suite's name and
+    version stay too: each card's identity carries its own perturbation, so
+    a selection's cards are the full suite's, and a report says what the
+    aggregates miss."""
+    from .errors import InputError, unknown_name
+
+    if names is None:
+        return suite
+    wanted = [n.strip() for n in str(names).split(",") if n.strip()]
+    have = list(dict.fromkeys(p.name for p in suite.perturbations if p.kind == "corruption"))
+    if not have:
+        raise InputError(f"--corruptions: suite {suite.name!r} has no corruptions")
+    if not wanted:
+        raise InputError(f"--corruptions: no names given (suite {suite.name!r} has {', '.join(have)})")
+    for name in wanted:
+        if name not in have:
+            raise InputError(f"--corruptions (suite {suite.name}): {unknown_name('corruption', name, have)}")
+    return Suite(suite.name, suite.version, suite.description,
+                 tuple(p for p in suite.perturbations if p.kind != "corruption" or p.name in wanted))
+
+
 ALL_CORRUPTIONS = frozenset(KITTI_C_NAMES) | frozenset(DEPTH_NAMES)
 
 

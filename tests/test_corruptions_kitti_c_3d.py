@@ -249,3 +249,37 @@ def test_kitti_c_layout_paths():
     assert sample_path("kitti/2011_09_26/2011_09_26_drive_0002_sync/0000000069_r", "kitti-c").endswith(
         "image_03/data/0000000069.png")
     assert sample_path("synthetic/test-00/000001", "kitti-c") == "test-00/000001.png"
+
+
+def test_a_partial_kitti_c_tree_scores_from_the_cli_and_the_summary_says_what_it_misses(tmp_path, capsys):
+    from robustbench_sfm.cli import main
+
+    assert main(["export-corrupted", "--suite", "kitti-c", "--corruptions", "dark,fog", "--severities", "2",
+                 "--limit", "2", "--out", str(tmp_path / "kc"), "--quiet"]) == 0
+    args = ["run", "--model", "monodepth2", "--suite", "kitti-c", "--corrupted-from", str(tmp_path / "kc"),
+            "--limit", "2", "--results", str(tmp_path / "r"), "--quiet"]
+    assert main(args) == 2  # the whole suite: the tree lacks brightness/1/
+    assert "no folder brightness/1/" in capsys.readouterr().err
+    assert main([*args, "--corruptions", "dark,fog", "--severities", "2"]) == 0
+    out = capsys.readouterr().out
+    names = {c["perturbation"]["name"] for c in R.load_cards_list(tmp_path / "r")}
+    assert names == {"clean", "dark", "fog"}
+    assert "mCE (RoboDepth): incomplete, missing" in out and "not comparable with RoboDepth's table" not in out
+
+
+def test_corruptions_selects_within_a_suite_in_runs_and_sweeps(tmp_path):
+    from robustbench_sfm.harness.plan import plan_run
+    from robustbench_sfm.harness.sweep import read_sweep
+
+    p = plan_run("monodepth2", "corruptions", corruptions="snow,fog", severities="1,5", limit=1,
+                 results=str(tmp_path / "r"), progress=False)
+    assert sorted(j.label for j in p.jobs) == ["clean", "fog@1", "fog@5", "snow@1", "snow@5"]
+    with pytest.raises(InputError, match="unknown corruption 'fogg'. Did you mean 'fog'"):
+        plan_run("monodepth2", "corruptions", corruptions="fogg", progress=False)
+    with pytest.raises(InputError, match="suite 'pgd' has no corruptions"):
+        plan_run("monodepth2", "pgd", corruptions="fog", progress=False)
+    f = tmp_path / "s.toml"
+    f.write_text('suites = ["clean", "corruptions"]\ncorruptions = ["fog"]\n[[models]]\nname = "monodepth2"\n'
+                 '[[datasets]]\ndata = "synthetic"\n')
+    runs = read_sweep(f).runs
+    assert [r.corruptions for r in runs] == [None, "fog"]

@@ -71,3 +71,85 @@ def test_screenshot(page, tmp_path):
     shot = tmp_path / "leaderboard.png"
     out = browser(page.as_uri(), f"--screenshot={shot}", "--window-size=1400,1600")
     assert out.returncode == 0 and shot.stat().st_size > 10_000, out.stderr[-2000:]
+
+
+# ----------------------------------------------------------------- every table, and the page's widths
+MEASURE = """<script>window.addEventListener('load', () => {
+  const out = {viewport: window.innerWidth, page: document.documentElement.scrollWidth, wrapped: [], underlined: []};
+  out.board = document.querySelector('.scroll').getBoundingClientRect().right;
+  for (const td of document.querySelectorAll('td')) {
+    const ci = td.querySelector('.ci');
+    if (!ci || !td.firstChild || td.firstChild.nodeType !== 3) continue;
+    const r = document.createRange(); r.selectNodeContents(td.firstChild);
+    const lines = el => new Set([...el.getClientRects()].map(x => Math.round(x.top))).size;
+    if (lines(r) !== 1 || lines(ci) !== 1 || ci.getBoundingClientRect().top < r.getBoundingClientRect().bottom - 1)
+      out.wrapped.push(td.textContent);
+  }
+  for (const el of document.querySelectorAll('body *'))
+    if (getComputedStyle(el).textDecorationLine.includes('underline') && !el.closest('a'))
+      out.underlined.push(el.tagName + '.' + el.className);
+  const pre = document.createElement('pre'); pre.id = 'measure'; pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+});</script>"""
+
+
+@pytest.fixture(scope="module")
+def full_page(tmp_path_factory):
+    """The committed demo's cards (every suite but KITTI-C) plus a KITTI-C run, rendered now."""
+    from conftest import ROOT
+
+    from corruptions import KITTI_C_NAMES
+
+    root = tmp_path_factory.mktemp("full")
+    shutil.copytree(ROOT / "reports" / "demo" / "results", root / "r")
+    write(root / "r", "kc_model", "clean", None, 4.0, "clean", {"rmse": 4.0, "abs_rel": 0.11, "a1": 0.88})
+    for i, n in enumerate(KITTI_C_NAMES):
+        for s in range(1, 6):
+            write(root / "r", "kc_model", n, float(s), 5.0, metrics={"rmse": 5.0 + i, "abs_rel": 0.12 + 0.01 * s,
+                                                                     "a1": 0.86 - 0.02 * s})
+    render_report(str(root / "r"), str(root / "out"))
+    return root / "out"
+
+
+def test_the_page_shows_every_table_of_the_markdown(full_page):
+    import re
+
+    md = (full_page / "leaderboard.md").read_text()
+    html = (full_page / "index.html").read_text()
+    in_md = set(re.findall(r"^### (\S+)$", md, flags=re.M))
+    on_page = set(re.findall(r'<h3 id="([^"]+)"', html))
+    assert {"kitti_c", "kitti_c_published", "worst_case", "corruptions_3d", "drop"} <= in_md
+    assert on_page | {"leaderboard"} == in_md, (in_md ^ (on_page | {"leaderboard"}))
+    assert not re.search(r">(mu_rmse_natural|t_err_09|t_err_10|mrr_18|fps_depth)<", html), "a raw key shown as a label"
+    assert "100 (baseline)" in html and "100 (baseline)" in md
+    assert "Incomplete aggregates: " not in html or "pgd_auc" not in html.split("Incomplete aggregates: ")[1][:300]
+
+
+@pytest.mark.parametrize("width", [1366, 1920])
+def test_the_page_fits_its_width_numbers_keep_their_line_and_only_links_are_underlined(full_page, width, tmp_path):
+    import json
+
+    page = tmp_path / "index.html"
+    shutil.copytree(full_page, tmp_path, dirs_exist_ok=True)
+    page.write_text((full_page / "index.html").read_text().replace("</body>", MEASURE + "</body>"))
+    out = browser(page.as_uri(), "--dump-dom", f"--window-size={width},1000", "--virtual-time-budget=5000")
+    assert out.returncode == 0, out.stderr[-2000:]
+    m = json.loads(out.stdout.split('<pre id="measure">')[1].split("</pre>")[0].replace("&quot;", '"'))
+    assert m["viewport"] == width
+    assert m["page"] <= width, f"the page scrolls sideways: {m['page']} px wide in a {width} px window"
+    assert m["board"] <= width, "the leaderboard runs past the window"
+    assert m["wrapped"] == [], f"numbers or intervals broken over lines: {m['wrapped'][:3]}"
+    assert m["underlined"] == [], f"underlined text that is not a link: {m['underlined'][:3]}"
+
+
+def test_a_robodepth_score_off_kitti_is_marked_not_comparable_in_every_output(full_page):
+    import csv
+
+    mark = "not comparable with RoboDepth's table"
+    md = (full_page / "leaderboard.md").read_text()
+    assert mark in md.split("### kitti_c\n")[1].split("###")[0]
+    import html
+
+    assert mark in html.unescape((full_page / "index.html").read_text().split('<h3 id="kitti_c">')[1].split("<h3")[0])
+    rows = list(csv.DictReader(next(full_page.glob("kitti_c_synthetic*.csv")).open()))
+    assert rows and all(mark in r["note"] and "data synthetic (RoboDepth: kitti)" in r["note"] for r in rows)

@@ -28,7 +28,7 @@ from ..measure.depth import protocol_of
 from ..measure.trajectory import has_trajectories
 from ..options import ExecutionOptions, RunOptions, from_kwargs
 from ..results import ResultsStore
-from ..suites import Perturbation, Suite, get_suite, with_levels
+from ..suites import Perturbation, Suite, get_suite, with_corruptions, with_levels
 
 HARNESS_VERSION = "1"
 DEMO_CHECKPOINT = "demo"  # --checkpoint demo: the synthetic-trained demo checkpoint, on any data
@@ -381,9 +381,9 @@ def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, pr
 
 
 def run_suite(run: RunOptions) -> Suite:
-    """The run's suite, with its --severities / --eps levels."""
+    """The run's suite, with its --severities / --eps levels and its --corruptions selection."""
     suite = get_suite(run.suite) if isinstance(run.suite, str) else run.suite
-    return with_levels(suite, run.severities, run.eps)
+    return with_corruptions(with_levels(suite, run.severities, run.eps), run.corruptions)
 
 
 def with_depth_source(suite: Suite, spec: str, ctx: Context) -> Suite:

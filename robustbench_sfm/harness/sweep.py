@@ -5,6 +5,7 @@
     seeds = [0]                      # optional (default [0])
     limit = 8                        # optional: the first N samples
     severities = "1,3,5"             # optional: corruption severities (suites with corruptions)
+    corruptions = ["fog", "snow"]    # optional: only these corruptions (suites with corruptions)
     eps = "1,4"                      # optional: attack eps (suites with attacks)
     device = "cpu"                   # optional; also batch_size, workers, alignment, threads
 
@@ -122,6 +123,10 @@ def read_sweep(path: str | Path) -> Sweep:
     for key in ("severities", "eps"):
         if key in common:
             common[key] = str(common[key])
+    if isinstance(common.get("corruptions"), list):
+        if not all(isinstance(n, str) for n in common["corruptions"]):
+            raise InputError(f"{source}: corruptions = {common['corruptions']!r} should list corruption names")
+        common["corruptions"] = ",".join(common["corruptions"])
     runs = []
     for i, m in enumerate(doc["models"]):
         _check_entry(m, MODEL_KEYS, f"models[{i}]", "name", source)
@@ -139,6 +144,7 @@ def read_sweep(path: str | Path) -> Sweep:
             for suite in suites:
                 kinds = {p.kind for p in suite.perturbations}
                 levels = {"severities": common.get("severities") if "corruption" in kinds else None,
+                          "corruptions": common.get("corruptions") if "corruption" in kinds else None,
                           "eps": common.get("eps") if "attack" in kinds else None}
                 for seed in seeds:
                     try:

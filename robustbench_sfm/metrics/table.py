@@ -77,6 +77,18 @@ def metric(name: str) -> Metric | None:
     return METRICS.get(name)
 
 
+#: keys of the papers' published figures (reporting/published.json) that are not card metrics or aggregates
+FIGURE_LABELS = {"clean": "clean RMSE (m)", "pgd@4": "PGD ε 4 RMSE (m)", "pgd@16": "PGD ε 16 RMSE (m)",
+                 "t_err_09": "t_err seq 09 (%)", "t_err_10": "t_err seq 10 (%)", "fps_depth": "fps depth",
+                 "mrr_18": "mRR (RoboDepth, 18)"}
+
+
+def label(key: str) -> str:
+    """How a column named by a metric or figure key is shown (the key itself when neither knows it)."""
+    m = METRICS.get(key)
+    return m.label if m else FIGURE_LABELS.get(key, key)
+
+
 def gated() -> dict[str, Metric]:
     """The metrics the gate compares."""
     return {n: m for n, m in METRICS.items() if m.gated}

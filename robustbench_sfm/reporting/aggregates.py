@@ -166,7 +166,7 @@ def mrr(dees: dict[str, float], clean: float | None, names=CORRUPTIONS) -> float
 def mrr_aggregate(d: DEE) -> Aggregate:
     rr = mrr(d.per_corruption, d.clean)
     if rr is None:
-        return Aggregate("mrr_15", None, len(CORRUPTIONS), sorted(set(CORRUPTIONS) - set(d.per_corruption)))
+        return Aggregate("mrr_15", None, len(CORRUPTIONS), sorted(set(CORRUPTIONS) - set(d.per_corruption)), d.sources)
     n_sev, n_corr = len(d.severities), len(CORRUPTIONS)
 
     def f(*means):
@@ -204,7 +204,7 @@ def pgd_auc(cards: pd.DataFrame, metric: str = "rmse") -> Aggregate:
         else:
             missing.append(name if level is None else f"{name}@{level:g}")
     if missing:
-        return Aggregate("pgd_auc", None, len(parts), missing)
+        return Aggregate("pgd_auc", None, len(parts), missing, sources)  # (the parts there are: what started it)
     eps = [e for e, _ in pts]
 
     def f(*means):
@@ -258,6 +258,31 @@ def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
         elif agg.missing:
             more = f" (+{len(agg.missing) - 5} more)" if len(agg.missing) > 5 else ""
             lines.append(f"{label}: incomplete, missing {', '.join(agg.missing[:5])}{more}")
+    return lines + _robodepth_summary(cards_df, ev)
+
+
+def _robodepth_summary(cards_df: pd.DataFrame, ev) -> list[str]:
+    """RoboDepth's mCE / mRR / RmCE of a run with KITTI-C's own corruptions (rounded as RoboDepth rounds,
+    the interval from the unrounded values), or what they miss; marked when not comparable with its table."""
+    from corruptions import EXTRA_NAMES
+
+    from .intervals import APPROXIMATE
+    from .robodepth import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
+
+    if "perturbation" not in cards_df or not cards_df["perturbation"].isin(EXTRA_NAMES).any():
+        return []
+    k = kitti_c(cards_df)
+    if not k.complete:
+        more = f" (+{len(k.missing) - 5} more)" if len(k.missing) > 5 else ""
+        return [f"mCE (RoboDepth): incomplete, missing {', '.join(k.missing[:5])}{more}"]
+    why = not_comparable(cards_df)
+    note = f" ({NOT_COMPARABLE}: {why})" if why else ""
+    fns, lines = interval_functions(), []
+    for name, label, value in (("robodepth_mce", "mCE (RoboDepth)", k.mce), ("robodepth_mrr", "mRR (RoboDepth)", k.mrr),
+                               ("robodepth_rmce", "RmCE (RoboDepth)", k.rmce)):
+        iv = ev.combine(list(k.sources), fns[name], k.raw[name.removeprefix("robodepth_")])
+        ci = f" {APPROXIMATE if iv.approximate else ''}[{iv.lo:.2f}, {iv.hi:.2f}]" if iv.available else ""
+        lines.append(f"{label} {value:.2f}{ci}{note}")
     return lines
 
 
@@ -287,6 +312,9 @@ def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", wi
     for ident, images, part in _images_groups(cards[cards["model"] == baseline_model]):
         base_dee[(ident.get("dataset"), ident.get("split"), images)] = corruption_dee(part)
     runs: dict = {}
+    # an aggregate is incomplete (and said so) only once one of its own perturbations was measured: a clean
+    # card alone (a part of pgd_auc, mRR) does not start the PGD curve
+    perturbed = set(cards.loc[cards["kind"] != "clean", "key"]) if "key" in cards and "kind" in cards else set()
     for ident, images, part in _images_groups(cards):
         key = tuple(ident.items())
         run = runs.setdefault(key, {"ident": ident, "candidates": {}, "severities": [], "has_dees": False,
@@ -310,7 +338,8 @@ def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", wi
             best = max(complete or cands, key=lambda c: (c[0], c[1]))[2]
             chosen[name] = best
             row[name] = best.value
-            if best.value is None and best.missing and len(best.missing) < best.n_parts:
+            started = any(k in perturbed for k, _ in best.sources) or not perturbed
+            if best.value is None and best.missing and len(best.missing) < best.n_parts and started:
                 incomplete[name] = best.missing
         row.setdefault("mce_15", None)
         row["severities"] = run["severities"]

@@ -31,8 +31,10 @@ DPI = 110
 
 def _save(fig, path: Path) -> list[Path]:
     out = [path.with_suffix(".png"), path.with_suffix(".svg")]
-    fig.savefig(out[0], dpi=DPI, bbox_inches="tight", pad_inches=PAD_INCHES)
-    fig.savefig(out[1], bbox_inches="tight", pad_inches=PAD_INCHES)
+    fig.savefig(out[0], dpi=DPI, bbox_inches="tight", pad_inches=PAD_INCHES, metadata={"Software": None})
+    # the same figure, the same bytes: fixed SVG ids and no date, so a re-render changes only what changed
+    with _plt().rc_context({"svg.hashsalt": "rbsfm"}):
+        fig.savefig(out[1], bbox_inches="tight", pad_inches=PAD_INCHES, metadata={"Date": None})
     _plt().close(fig)
     return out
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics.table import metric
+from ..metrics.table import label, metric
 from .intervals import APPROXIMATE, SMALL_SAMPLE
 from .tables import NOT_CONVERGED, best_marks, col_label, column_metric, row_label
 
@@ -69,11 +69,12 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
     best = best_marks(t) if marks else {}
     intervals, vs = t.attrs.get("intervals", {}), t.attrs.get("versus", {})
     vs_model = str(t.attrs.get("versus_model", "")).split(" (")[0]
-    bands = t.attrs.get("rank_bands", {})
+    bands, fixed, labels = t.attrs.get("rank_bands", {}), t.attrs.get("fixed_text", {}), t.attrs.get("labels", {})
     columns = []
     for c in t.columns:
         m = metric(column_metric(t, c) or "")
-        columns.append({"slug": _slug(col_label(c)), "label": col_label(c), "title": m.describe() if m else ""})
+        columns.append({"slug": _slug(col_label(c)), "label": labels.get(c, col_label(c)),
+                        "title": m.describe() if m else ""})
     rows = []
     for idx, row in t.iterrows():
         cells = []
@@ -82,6 +83,9 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
                 lo, hi = bands[idx]
                 cells.append({**_cell(v), "text": f"{lo}" if lo == hi else f"{lo}–{hi}",
                               "title": f"rank {v}; band {lo}–{hi} over the paired bootstrap"})
+                continue
+            if (idx, c) in fixed:  # a value by definition (the baseline's own mCE): no interval
+                cells.append({**_cell(v), "text": fixed[(idx, c)], "title": "by definition"})
                 continue
             cell = _cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""), intervals.get((idx, c)),
                          vs.get((idx, c), ""))
@@ -151,6 +155,7 @@ def _published(published: dict) -> dict:
     cols = [c for c in ("clean", "mu_rmse_natural", "pgd@4", "pgd@16", "mu_rmse_flip_h", "mu_rmse_flip_v",
                         "t_err_09", "t_err_10", "fps_depth", "j_per_frame_depth", "mrr_18") if c in rows]
     t = rows[cols].astype(float)
+    t.attrs["labels"] = {c: label(c) for c in cols}  # human labels, never the JSON keys
     return {"note": published["note"], "sources": "; ".join(sorted(set(rows["source"]))),
             "table": table_context(t, css="sortable published", marks=False)}
 
@@ -167,8 +172,11 @@ def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *
             "board": table_context(board, flags),
             "missing": [name for name in ("corruptions", "pgd", "pgd_gt", "flip", "pose") if name not in t],
             "incomplete": "; ".join(f"{r}: {', '.join(inc[r])}" for r in inc),
-            "tables": [(name, table_context(t[name], flags if name != "table9" else {}))
-                       for name in ("corruptions", "pgd", "pgd_gt", "flip", "pose", "table9") if name in t],
+            # every table of leaderboard.md, in its order, with its note (report.ordered_tables: one list)
+            "tables": [{"name": name, "note": note, "table": table_context(
+                           table, flags if name not in ("table9", "kitti_c_published") else {},
+                           css="sortable published" if table.attrs.get("published") else "sortable")}
+                       for name, note, table in sec["ordered"] if name != "leaderboard"],
             "figures": [{"caption": caption, "png": paths[0].name, "svg": paths[1].name}
                         for caption, paths in sec["figures"]],
             "provenance": _provenance(cards),

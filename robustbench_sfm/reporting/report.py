@@ -26,6 +26,7 @@ from .tables import (
     latex,
     markdown,
     md_escape,
+    row_caveats,
     tables,
     versus,
     why_no_interval,
@@ -52,6 +53,18 @@ TABLE_NOTES = {
     "kitti_c_published": "Reported by RoboDepth (its README, docs/PROTOCOLS.md §11.9; the baseline's DEE2 from its "
                          "code, §9.2), not reproduced here, never ranked with the rows above: no interval.",
 }
+
+
+#: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither)
+TABLE_ORDER = ("leaderboard", "table9", "corruptions", "drop", "severities", "corruptions_3d", "pgd", "pgd_gt",
+               "flip", "worst_case", "pose", "kitti_c", "kitti_c_published")
+
+
+def ordered_tables(t: dict) -> list[tuple[str, str, pd.DataFrame]]:
+    """(name, note, table) of every table of a section, in TABLE_ORDER (any other after, by name)."""
+    names = [n for n in TABLE_ORDER if n in t] + sorted(set(t) - set(TABLE_ORDER))
+    return [(n, " ".join(x for x in (TABLE_NOTES.get(n, ""), row_caveats(t[n]) and f"⚠ {row_caveats(t[n])}.") if x),
+             t[n]) for n in names]
 
 
 # ------------------------------------------------------------------ rendering
@@ -199,12 +212,13 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         figs = _figures(t, part, section_cards, Path(results), out_dir, safe, title)
         written += [p for _, paths in figs for p in paths]
         md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`.", ""]
-        for name, table in sorted(t.items(), key=lambda kv: kv[0] != "leaderboard"):
+        ordered = ordered_tables(t)
+        for name, note, table in ordered:
             stem = out_dir / f"{name}_{safe}"
             with_interval_columns(table).to_csv(stem.with_suffix(".csv"))
             stem.with_suffix(".tex").write_text(latex(table))
             written += [stem.with_suffix(".csv"), stem.with_suffix(".tex")]
-            md += [f"### {name}", "", *([TABLE_NOTES[name], ""] if name in TABLE_NOTES else []), markdown(table), ""]
+            md += [f"### {name}", "", *([note, ""] if note else []), markdown(table), ""]
             reasons = why_no_interval(table)
             if reasons:
                 md += [f"{NO_INTERVAL} no interval: " + md_escape("; ".join(reasons)), ""]
@@ -217,7 +231,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
             md.append("")
         md += [f"![{md_escape(cap)}]({paths[0].name})" for cap, paths in figs] + [""]
         sections.append({"dataset": dataset, "split": split, "title": title, "tables": t, "figures": figs,
-                         "cards": part})
+                         "cards": part, "ordered": ordered})
     if len(unranked):
         names = sorted(set(unranked["model"].astype(str)))
         md += ["## Not ranked", "", f"{len(unranked)} card(s) of {md_escape(', '.join(names))} ran with random weights "

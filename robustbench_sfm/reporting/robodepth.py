@@ -123,6 +123,30 @@ def interval_functions() -> dict:
     return {"robodepth_mce": mce, "robodepth_mrr": mrr, "robodepth_rmce": rmce}
 
 
+#: what RoboDepth's table was measured on: KITTI's Eigen test split (697 images, Monodepth2's evaluation)
+#: with the baseline at 640x192
+COMPARABLE = {"dataset_kind": "kitti", "protocol": "kitti_eigen", "model_input_size": "192x640", "n_images": 697}
+NOT_COMPARABLE = "not comparable with RoboDepth's table"
+
+
+def not_comparable(cards: pd.DataFrame) -> str | None:
+    """Why a run's RoboDepth scores cannot stand beside RoboDepth's table
+    (None when they can): other data than KITTI's Eigen test split, another
+    protocol, fewer images, or a model of another input size than the baseline's."""
+    def values(col):
+        return sorted({str(v) for v in cards[col].dropna()}) if col in cards else []
+
+    reasons = []
+    for col, what in (("dataset_kind", "data"), ("protocol", "protocol"), ("model_input_size", "model input")):
+        got = values(col)
+        if got and got != [COMPARABLE[col]]:
+            reasons.append(f"{what} {', '.join(got)} (RoboDepth: {COMPARABLE[col]})")
+    n = int(cards["n_images"].max()) if "n_images" in cards and cards["n_images"].notna().any() else 0
+    if n < COMPARABLE["n_images"]:
+        reasons.append(f"{n} images (RoboDepth: the Eigen split's {COMPARABLE['n_images']})")
+    return "; ".join(reasons) or None
+
+
 def kitti_c(cards: pd.DataFrame) -> KittiC:
     """The scores of one model run's cards (one dataset, split and image set)."""
     out = KittiC()

@@ -177,7 +177,8 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     if cols:
         table9 = board[cols].copy()
         table9.attrs = {"metrics": {c: LEADERBOARD_METRICS[c] for c in cols},
-                        "cells": {k: v for k, v in board.attrs.get("cells", {}).items() if k[1] in cols}}
+                        "cells": {k: v for k, v in board.attrs.get("cells", {}).items() if k[1] in cols},
+                        "fixed_text": dict(board.attrs.get("fixed_text", {}))}
         out["table9"] = table9
     return out
 
@@ -192,14 +193,17 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
     all five severities; CE / RR against RoboDepth's published Monodepth2-R18."""
     from corruptions import EXTRA_NAMES, KITTI_C_NAMES
 
-    from .robodepth import interval_functions, kitti_c
+    from .robodepth import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
 
-    rows, cells = {}, {}
+    rows, cells, notes = {}, {}, {}
     fns = interval_functions()
     for r, part in df.groupby("row"):
         if not part["perturbation"].isin(EXTRA_NAMES).any():
             continue
         k = kitti_c(part)
+        why = not_comparable(part)
+        if why:
+            notes[r] = f"{NOT_COMPARABLE}: {why}"
         row = {"mCE (RoboDepth)": k.mce, "mRR (RoboDepth)": k.mrr, "RmCE": k.rmce, "clean": k.clean}
         row.update({c: k.dee2.get(c) for c in KITTI_C_NAMES})
         rows[r] = row
@@ -219,7 +223,7 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
     t = pd.DataFrame.from_dict(rows, orient="index").astype(float)
     t = t.sort_values("mCE (RoboDepth)", na_position="last")
     t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
-                                              "RmCE": "robodepth_mce"}, "cells": cells}
+                                              "RmCE": "robodepth_mce"}, "cells": cells, "row_notes": notes}
     return t
 
 
@@ -385,6 +389,10 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     board.insert(0, "rank", [str(i) for i in range(1, int(ranked.sum()) + 1)] + ["–"] * int((~ranked).sum()))
     board.attrs["sort_key"] = key
     board.attrs["incomplete"] = {r: v for r, v in agg["incomplete"].items() if v} if "incomplete" in agg else {}
+    if "mCE-15" in board:  # the baseline against itself is 100 by definition: said so, not given an interval
+        model_of = dict(zip(df["row"], df["model"], strict=False))
+        board.attrs["fixed_text"] = {(r, "mCE-15"): "100 (baseline)" for r in board.index
+                                     if model_of.get(r) == baseline_model and board.loc[r, "mCE-15"] == 100.0}
     return board
 
 
@@ -496,6 +504,8 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
     if col == "rank" and row in t.attrs.get("rank_bands", {}):
         lo, hi = t.attrs["rank_bands"][row]
         return f"{lo}" if lo == hi else f"{lo}–{hi}"
+    if (row, col) in t.attrs.get("fixed_text", {}):  # e.g. the baseline model's own mCE: 100 by definition
+        return t.attrs["fixed_text"][(row, col)]
     text = _fmt(v)
     if (row, col) in t.attrs.get("lower_bounds", {}):
         text += NOT_CONVERGED
@@ -520,8 +530,15 @@ def why_no_interval(t: pd.DataFrame) -> list[str]:
     return sorted({iv.why for iv in t.attrs.get("intervals", {}).values() if not iv.available and iv.why})
 
 
+def row_caveats(t: pd.DataFrame) -> str:
+    """The table's per-row caveats in one line (e.g. a RoboDepth score not comparable with RoboDepth's table)."""
+    notes = t.attrs.get("row_notes", {})
+    return "; ".join(f"{r}: {n}" for r, n in notes.items())
+
+
 def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
-    """The table for CSV: each column with intervals followed by `<column>_lo` and `<column>_hi`."""
+    """The table for CSV: each column with intervals followed by `<column>_lo` and `<column>_hi`
+    (and a `note` column where rows carry caveats)."""
     flat = pd.DataFrame(index=t.index)
     for c in t.columns:
         name = col_label(c)
@@ -532,6 +549,8 @@ def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
             flat[f"{name}_hi"] = [iv.hi if iv is not None else None for iv in ivs]
             if any(iv is not None and iv.approximate for iv in ivs):  # fewer than 30 images
                 flat[f"{name}_approximate"] = [bool(iv is not None and iv.approximate) for iv in ivs]
+    if t.attrs.get("row_notes"):
+        flat["note"] = [t.attrs["row_notes"].get(r, "") for r in t.index]
     return flat
 
 
