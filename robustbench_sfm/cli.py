@@ -17,7 +17,7 @@ EXAMPLES = {
             "rbsfm run --model mymodel.py:factory --suite corruptions --limit 8"],
     "sweep": ["rbsfm sweep sweep.toml --plan", "rbsfm sweep sweep.toml --executor ray --address auto"],
     "report": ["rbsfm report --results results --out reports", "rbsfm report --results reports/demo/results "
-               "--out reports/demo"],
+               "--out reports/demo", "rbsfm report --results results --rank-by robodepth_mce"],
     "compare": ["rbsfm compare --results results tt_deit monodepth2",
                 "rbsfm compare --results results tt_deit monodepth2 --metric abs_rel --format md"],
     "check": ["rbsfm check --results results --save-baseline b.json", "rbsfm check --baseline b.json --results results",
@@ -93,6 +93,9 @@ def _add_report(sub) -> None:
     p.add_argument("--out", default="reports", help="output folder (default: ./reports)")
     p.add_argument("--baseline-model", default="monodepth2", help="the model mCE is relative to (default monodepth2)")
     p.add_argument("--resamples", type=int, default=None, help="bootstrap resamples per interval (default 10,000)")
+    p.add_argument("--rank-by", default=None, metavar="METRIC",
+                   help="rank the leaderboard (and its rank bands) by this column or metric: mu_rmse_natural "
+                        "(default), mce_15, mrr_15, robodepth_mce, robodepth_mrr, worst_case, or a column label")
     p.set_defaults(func=_cmd_report)
 
 
@@ -391,7 +394,7 @@ def _cmd_report(args) -> int:
     from .reporting.report import render_report
 
     written = render_report(args.results, args.out, baseline_model=args.baseline_model,
-                            resamples=args.resamples or RESAMPLES)
+                            resamples=args.resamples or RESAMPLES, rank_by=args.rank_by)
     print(f"wrote {len(written)} files to {args.out}/ (open {args.out}/index.html; {args.out}/leaderboard.md)")
     return EXIT_OK
 

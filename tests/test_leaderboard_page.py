@@ -153,3 +153,26 @@ def test_a_robodepth_score_off_kitti_is_marked_not_comparable_in_every_output(fu
     assert mark in html.unescape((full_page / "index.html").read_text().split('<h3 id="kitti_c">')[1].split("<h3")[0])
     rows = list(csv.DictReader(next(full_page.glob("kitti_c_synthetic*.csv")).open()))
     assert rows and all(mark in r["note"] and "data synthetic (RoboDepth: kitti)" in r["note"] for r in rows)
+
+
+def test_rank_by_reorders_the_leaderboard_and_recomputes_its_bands(full_page, tmp_path):
+    from robustbench_sfm.errors import InputError
+
+    def board_rows(out, title="Synthetic world, split test"):
+        md = (out / "leaderboard.md").read_text().split(f"## {title}")[1].split("### leaderboard")[1]
+        table = [[c.strip() for c in line.split("|")[1:-1]] for line in md.split("###")[0].splitlines()
+                 if line.startswith("| ")]
+        return [row[0] for row in table[1:]], {row[0]: dict(zip(table[0], row, strict=True)) for row in table[1:]}
+
+    results = full_page.parent / "r"
+    default, _ = board_rows(full_page)
+    render_report(str(results), str(tmp_path / "mrr"), rank_by="mrr_15", resamples=500)
+    by_mrr, cells = board_rows(tmp_path / "mrr")
+    assert sorted(by_mrr) == sorted(default) and by_mrr != default
+    mrr = [float(cells[r]["mRR-15"].split()[0]) for r in by_mrr]
+    assert mrr == sorted(mrr, reverse=True), "higher is better: the first row has the largest mRR"
+    assert "ranked by mRR-15." in (tmp_path / "mrr" / "leaderboard.md").read_text()
+    render_report(str(results), str(tmp_path / "kc"), rank_by="robodepth_mce", resamples=500)
+    assert "ranked by mCE (RoboDepth)." in (tmp_path / "kc" / "leaderboard.md").read_text()
+    with pytest.raises(InputError, match="unknown --rank-by value 'mce'. Did you mean"):
+        render_report(str(results), str(tmp_path / "x"), rank_by="mce")

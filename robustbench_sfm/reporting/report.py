@@ -170,11 +170,18 @@ def load_published() -> dict:
 
 
 def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2",
-                  resamples: int = RESAMPLES) -> list[Path]:
+                  resamples: int = RESAMPLES, rank_by: str | None = None) -> list[Path]:
     """Render everything from the cards under ``results`` into ``out``; every
-    number with its 95 % interval (``resamples`` bootstrap resamples)."""
+    number with its 95 % interval (``resamples`` bootstrap resamples).
+    ``rank_by``: the leaderboard column (label or metric name, e.g. mce_15,
+    robodepth_mce, mrr_15, worst_case) the ranks and rank bands are of;
+    default µRMSE natural."""
     from ..errors import InputError
     from .page import render_page
+    from .tables import check_rank_by
+
+    if rank_by is not None:
+        check_rank_by(rank_by)
 
     errors: list = []
     cards = load_cards_list(results, errors, with_paths=True)
@@ -202,7 +209,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         keys = set(part["key"])
         section_cards = [c for c in cards if c["key"] in keys]
         evidence = Evidence(section_cards, resamples)
-        t = tables(part, baseline_model=baseline_model)
+        t = tables(part, baseline_model=baseline_model, rank_by=rank_by)
         for table in t.values():
             attach_intervals(table, evidence)
         if "corruptions" in t:
@@ -211,7 +218,8 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         safe = "".join(c if c.isalnum() else "_" for c in f"{dataset}_{split}")[:80]
         figs = _figures(t, part, section_cards, Path(results), out_dir, safe, title)
         written += [p for _, paths in figs for p in paths]
-        md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`.", ""]
+        md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`; ranked by "
+               f"{md_escape(t['leaderboard'].attrs.get('sort_key', ''))}.", ""]
         ordered = ordered_tables(t)
         for name, note, table in ordered:
             stem = out_dir / f"{name}_{safe}"

@@ -93,7 +93,8 @@ def _column_of(df: pd.DataFrame, name: str, metric: str, level=None, images=None
                                                                                     strict=True)}
 
 
-def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monodepth2") -> dict[str, pd.DataFrame]:
+def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monodepth2",
+           rank_by: str | None = None) -> dict[str, pd.DataFrame]:
     """The tables of one dataset / split; rows are labelled model (checkpoint).
     Each table's attrs say which metric it shows and where each cell comes
     from (`cells`), so that `attach_intervals` can give every number its interval."""
@@ -171,7 +172,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     if not kc.empty:
         out["kitti_c"] = kc
         out["kitti_c_published"] = kitti_c_published()
-    out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model)
+    out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model, rank_by)
     board = out["leaderboard"]
     cols = [c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15") if c in board]
     if cols:
@@ -316,8 +317,33 @@ def robustness_drop(corruptions: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
+#: what `report --rank-by` takes besides a leaderboard column's label or metric name
+RANK_ALIASES = {"worst_case": "the worst case at eps 16 (whichever budget the cards name)"}
+DEFAULT_RANKING = ("µRMSE natural", "clean RMSE", "t_err natural", "t_err clean")
+
+
+def check_rank_by(name: str) -> None:
+    """InputError unless ``name`` can rank a leaderboard (a column label, its metric, or an alias)."""
+    from ..errors import unknown_name
+
+    valid = set(LEADERBOARD_METRICS) | {m for m in LEADERBOARD_METRICS.values() if m not in ("rmse", "abs_rel", "a1")}
+    if name not in valid | set(RANK_ALIASES):
+        raise unknown_name("--rank-by value", name, valid | set(RANK_ALIASES))
+
+
+def rank_column(board: pd.DataFrame, rank_by: str) -> str | None:
+    """The board column ``rank_by`` names (None when this board has none)."""
+    if rank_by in board.columns:
+        return rank_by
+    if rank_by == "worst_case":
+        hits = [c for c in board.columns if str(c).startswith("worst case") and str(c).endswith("@16")]
+    else:
+        hits = [c for c in board.columns if LEADERBOARD_METRICS.get(c) == rank_by]
+    return hits[0] if len(hits) == 1 and board[hits[0]].notna().any() else None
+
+
 def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series, clean_cells: dict,
-                baseline_model: str) -> pd.DataFrame:
+                baseline_model: str, rank_by: str | None = None) -> pd.DataFrame:
     agg = robustness_table(full, baseline_model, with_aggregates=True)
     agg["row"] = row_label(agg)
     agg = agg.set_index("row")
@@ -341,6 +367,12 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     aggregate_column("µRMSE natural", "mu_rmse_natural")
     aggregate_column("mCE-15", "mce_15")
     aggregate_column("mRR-15", "mrr_15")
+    if "kitti_c" in t:  # RoboDepth's own scores: a leaderboard can be ranked by them, as RoboDepth's is
+        kc = t["kitti_c"]
+        for col in ("mCE (RoboDepth)", "mRR (RoboDepth)"):
+            board[col] = kc[col].reindex(board.index)
+            board.attrs["cells"].update({(r, c): cell for (r, c), cell in kc.attrs["cells"].items()
+                                         if c == col and r in board.index})
     if "worst_case" in t:  # the adversarial column: the best known attack (RobustBench's rule), labelled
         label = t["worst_case"].attrs.get("label", WORST_CASE_LABEL["worst_case"])  # names the budget
         for eps in (4.0, 16.0):
@@ -379,15 +411,19 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     board = board.dropna(axis=1, how="all")
     board.attrs = {"metrics": {c: m for c, m in LEADERBOARD_METRICS.items() if c in board},
                    "cells": {k: v for k, v in cells.items() if k[1] in board.columns}}
-    # rank by depth robustness, else clean depth, else (pose-only splits) pose robustness
-    key = next((k for k in ("µRMSE natural", "clean RMSE", "t_err natural", "t_err clean")
-                if k in board and board[k].notna().any()), "clean RMSE")
+    # rank by depth robustness, else clean depth, else (pose-only splits) pose robustness; or as asked
+    key = next((k for k in DEFAULT_RANKING if k in board and board[k].notna().any()), "clean RMSE")
+    asked = rank_column(board, rank_by) if rank_by else None
+    note = f"{rank_by} is not measured here" if rank_by and asked is None else ""
+    key = asked or key
     attrs = board.attrs
-    board = board.sort_values(key, na_position="last") if key in board else board
+    descending = better(LEADERBOARD_METRICS.get(key)) == HIGHER  # mRR: higher is better
+    board = board.sort_values(key, ascending=not descending, na_position="last") if key in board else board
     board.attrs = attrs
     ranked = board[key].notna() if key in board else pd.Series(False, board.index)
     board.insert(0, "rank", [str(i) for i in range(1, int(ranked.sum()) + 1)] + ["–"] * int((~ranked).sum()))
-    board.attrs["sort_key"] = key
+    board.attrs["sort_key"] = key + (f" ({note})" if note else "")
+    board.attrs["rank_column"] = key
     board.attrs["incomplete"] = {r: v for r, v in agg["incomplete"].items() if v} if "incomplete" in agg else {}
     if "mCE-15" in board:  # the baseline against itself is 100 by definition: said so, not given an interval
         model_of = dict(zip(df["row"], df["model"], strict=False))
@@ -417,7 +453,7 @@ def attach_intervals(t: pd.DataFrame, evidence) -> pd.DataFrame:
         else:
             out[(r, col)] = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
     t.attrs["intervals"] = out
-    key = t.attrs.get("sort_key")
+    key = t.attrs.get("rank_column")
     if key and key in t.columns:
         t.attrs["rank_bands"] = rank_band_of(t, key, evidence)
     return t
@@ -613,4 +649,5 @@ LEADERBOARD_METRICS = {
     "pgd_gt@16": "rmse", "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
     "t_err natural": "t_err_natural", "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1",
     "J/frame depth": "j_per_frame_depth", "params (M)": "params_depth",
+    "mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
 }
