@@ -23,7 +23,8 @@ EXAMPLES = {
     "check": ["rbsfm check --results results --save-baseline b.json", "rbsfm check --baseline b.json --results results",
               "rbsfm check --baseline b.json --results results --rule noise --match model"],
     "export-corrupted": ["rbsfm export-corrupted --data synthetic --out kitti_c --severities 1-5 --limit 8",
-                         "rbsfm export-corrupted --data kitti:/data/kitti --suite kitti-c --out kitti_c"],
+                         "rbsfm export-corrupted --data kitti:/data/kitti --split-file splits/eigen/test_files.txt "
+                         "--suite kitti-c --out kitti_c"],
     "train": ["rbsfm train --model monodepth2 --steps 200 --out runs/md2.safetensors",
               "rbsfm train --model tt_deit --preset demo"],
     "models": ["rbsfm models"], "suites": ["rbsfm suites"], "datasets": ["rbsfm datasets"],
@@ -146,6 +147,8 @@ def _add_export(sub) -> None:
                 "<corruption>/<severity>/ tree other tools can evaluate on; an interrupted export resumes.")
     p.add_argument("--data", default="synthetic", help="dataset spec")
     p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
+    p.add_argument("--split-file", default=None, metavar="FILE",
+                   help="Monodepth2-format split file (kitti: e.g. splits/eigen/test_files.txt, RoboDepth's list)")
     p.add_argument("--limit", type=int, default=None, help="only the first N samples")
     p.add_argument("--out", required=True, help="export folder (<corruption>/<severity>/<sample>.png + manifest.json)")
     p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (default 1-5)")
@@ -171,7 +174,7 @@ def _cmd_export(args) -> int:
     res = export_corrupted(args.data, args.out, split=args.split, limit=args.limit, severities=args.severities,
                            size=size, seed=args.seed, workers=args.workers,
                            names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet,
-                           layout="kitti-c" if args.suite == "kitti-c" else "rbsfm")
+                           layout="kitti-c" if args.suite == "kitti-c" else "rbsfm", split_file=args.split_file)
     print(f"exported {res['written']} images ({res['skipped']} already there) of {res['n_images']} samples to "
           f"{args.out}/ (manifest {res['manifest']})")
     return EXIT_OK

@@ -28,6 +28,21 @@ def sample_path(sample_id: str, layout: str = "rbsfm") -> str:
     return rel + ".png"
 
 
+#: RoboDepth's KITTI-C archive keeps these two corruptions again at 1024x320 (blurs whose extent depends on the
+#: resolution: its loader reads `<name>_1024x320/` for 1024x320 models), the others only at 640x192
+HIGH_RES = (320, 1024)
+HIGH_RES_FOLDERS = {"glass_blur": "glass_blur_1024x320", "zoom_blur": "zoom_blur_1024x320"}
+
+
+def stored_folder(root: Path, name: str, input_size: tuple[int, int] | None) -> str:
+    """The folder a corruption is read from: RoboDepth's `<name>_1024x320`
+    for a 1024x320 model where the tree has it, else `<name>`."""
+    high = HIGH_RES_FOLDERS.get(name)
+    if high and input_size is not None and tuple(input_size) == HIGH_RES and (Path(root) / high).is_dir():
+        return high
+    return name
+
+
 def stored_file(root: Path, name: str, level: float, sample_id: str) -> Path | None:
     for layout in LAYOUTS:
         p = Path(root) / name / f"{level:g}" / sample_path(sample_id, layout)

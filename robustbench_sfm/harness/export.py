@@ -45,7 +45,8 @@ def parse_size(spec: str) -> tuple[int, int]:
 
 def export_corrupted(data: str, out: str, *, split: str | None = None, limit: int | None = None,
                      severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, workers: int = 0,
-                     names: list[str] | None = None, progress: bool = True, layout: str = "rbsfm") -> dict:
+                     names: list[str] | None = None, progress: bool = True, layout: str = "rbsfm",
+                     split_file: str | None = None) -> dict:
     from ..data.spec import default_split, open_dataset, parse_spec
     from ..measure.inputs import corrupt_images, load_batch
 
@@ -65,15 +66,23 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
                 "seed": int(seed), "corruptions_params_hash": corruptions.params_hash(),
                 "resize": "PIL LANCZOS to size, before corrupting", "layout": layout,
                 "paths": "<corruption>/<severity>/<sample path>.png"}
+    if split_file:  # KITTI raw: the Monodepth2-format list of the samples (RoboDepth's is Eigen's test list)
+        import hashlib
+
+        if not Path(split_file).is_file():
+            raise InputError(f"--split-file {split_file}: no such file")
+        manifest["split_file_sha256"] = hashlib.sha256(Path(split_file).read_bytes()).hexdigest()
     mpath = root / "manifest.json"
     if mpath.exists():
         old = json.loads(mpath.read_text())
-        clash = [k for k in ("format", "data", "split", "size", "seed", "corruptions_params_hash", "layout")
-                 if old.get(k, "rbsfm" if k == "layout" else None) != manifest[k]]
+        clash = [k for k in ("format", "data", "split", "size", "seed", "corruptions_params_hash", "layout",
+                             "split_file_sha256")
+                 if old.get(k, "rbsfm" if k == "layout" else None) != manifest.get(k)]
         if clash:
             raise InputError(f"{root} holds another export ({', '.join(f'{k}: {old.get(k)!r}' for k in clash)}); "
                              "use an empty folder")
-    dataset = open_dataset(data, split, **({"size": tuple(size)} if kind == "synthetic" else {}))
+    dataset = open_dataset(data, split, **({"size": tuple(size)} if kind == "synthetic" else {}),
+                           **({"split_file": split_file} if split_file else {}))
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     if n == 0:
         raise InputError(f"{data} split {split!r} has no samples")
@@ -109,7 +118,8 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
 
 
 # ----------------------------------------------------------------- reading a stored tree
-def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str]) -> dict[tuple, dict]:
+def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str],
+                  input_size: tuple[int, int] | None = None) -> dict[tuple, dict]:
     """Per (corruption, severity), the perturbation params of cards whose
     corrupted targets are read from ``root`` (an export or RoboDepth's KITTI-C
     tree), checked before any compute: every <corruption>/<severity>/ folder
@@ -117,7 +127,10 @@ def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[st
     images it scores by their content: `tree:<digest>` of that folder's files
     for these samples (relative paths, sizes, bytes; digests.files_sha256,
     cached), never by the tree's folder name, which RoboDepth's archive
-    always unpacks to."""
+    always unpacks to. A 1024x320 model (``input_size``) reads RoboDepth's
+    `glass_blur_1024x320/` / `zoom_blur_1024x320/` where the tree has them
+    (`stored_folder`, recorded on the card)."""
+    from ..data.stored import stored_folder
     from ..digests import files_sha256
 
     base = Path(root)
@@ -125,16 +138,18 @@ def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[st
         raise InputError(f"--corrupted-from {root}: no such folder")
     out = {}
     for name, level in names_levels:
-        folder = base / name / f"{level:g}"
+        sub = stored_folder(base, name, input_size)
+        folder = base / sub / f"{level:g}"
         if not folder.is_dir():
-            raise InputError(f"--corrupted-from {root}: no folder {name}/{level:g}/ for {name}@{level:g}")
+            raise InputError(f"--corrupted-from {root}: no folder {sub}/{level:g}/ for {name}@{level:g}")
         files = []
         for sid in ids:
-            f = stored_file(base, name, level, sid)
+            f = stored_file(base, sub, level, sid)
             if f is None:
-                raise InputError(f"--corrupted-from {root}: {name}/{level:g}/ has no image of sample {sid} "
+                raise InputError(f"--corrupted-from {root}: {sub}/{level:g}/ has no image of sample {sid} "
                                  f"(looked for {sample_path(sid, 'kitti-c')} and {sample_path(sid)})")
             files.append(f)
         out[(name, float(level))] = {"stored": f"tree:{files_sha256(folder, files)[:16]}",
-                                     "stored_root": str(base.resolve())}
+                                     "stored_root": str(base.resolve()),
+                                     **({"stored_folder": sub} if sub != name else {})}
     return out

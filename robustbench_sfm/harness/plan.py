@@ -413,7 +413,8 @@ def with_stored_corruptions(suite: Suite, root: str | None, ctx: Context) -> Sui
     wanted = [p for p in suite.perturbations if p.kind == "corruption" and p.name not in corruptions.DEPTH_NAMES]
     if not wanted:
         raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
-    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], sample_ids(ctx))
+    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], sample_ids(ctx),
+                           tuple(ctx.adapter.input_size))
     return replace(suite, perturbations=tuple(
         replace(p, params={**p.params, **params[(p.name, float(p.level))]}) if p in wanted else p
         for p in suite.perturbations))

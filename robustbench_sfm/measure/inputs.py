@@ -94,7 +94,7 @@ def stored_images(batch: Batch, p: Perturbation) -> torch.Tensor:
     out = []
     size = tuple(batch.images.shape[-2:])
     for s in batch.samples:
-        path = stored_file(Path(p.params["stored_root"]), p.name, float(p.level), s.id)
+        path = stored_file(Path(p.params["stored_root"]), p.params.get("stored_folder", p.name), float(p.level), s.id)
         if path is None:
             raise InputError(f"--corrupted-from {p.params['stored_root']}: no image of sample {s.id} under "
                              f"{p.name}/{p.level:g}/")
