@@ -50,14 +50,20 @@ TABLE_NOTES = {
     "kitti_c": "RoboDepth's KITTI-C scores, computed as RoboDepth does: DEE2 = (abs rel - a1 + 1) / 2 averaged over "
                "severities 1-5; mCE / mRR / RmCE in % against RoboDepth's published MonoDepth2-R18 mono values (no "
                "baseline run). Distinct from mCE-15 / mRR-15 above.",
-    "kitti_c_published": "Reported by RoboDepth (its README, docs/PROTOCOLS.md §11.9; the baseline's DEE2 from its "
-                         "code, §9.2), not reproduced here, never ranked with the rows above: no interval.",
+    "kitti_c_dee1": "RoboDepth's CE on DEE1 = abs rel - a1 + 1 (its per-model pages list DEE1, DEE2 and DEE3): "
+                    "mCE1 / RmCE1 / mRR1 and each corruption's CE1 in %, against the baseline's published DEE1.",
+    "kitti_c_dee3": "RoboDepth's CE on DEE3 = abs rel / a1: mCE3 / RmCE3 / mRR3 and each corruption's CE3 in %, "
+                    "against the baseline's published DEE3.",
+    "kitti_c_published": "RoboDepth's whole KITTI-C table as it lists it (docs/RESULT.md, docs/PROTOCOLS.md §11.9): "
+                         "modality, resolution (+HR: 1024x320), mCE and mRR; RmCE computed here from its listed "
+                         "DEE2 with its arithmetic; reported, not reproduced, never ranked with the rows above: "
+                         "no interval.",
 }
 
 
 #: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither)
 TABLE_ORDER = ("leaderboard", "table9", "corruptions", "drop", "severities", "corruptions_3d", "pgd", "pgd_gt",
-               "flip", "worst_case", "pose", "kitti_c", "kitti_c_published")
+               "flip", "worst_case", "pose", "kitti_c", "kitti_c_dee1", "kitti_c_dee3", "kitti_c_published")
 
 
 def ordered_tables(t: dict) -> list[tuple[str, str, pd.DataFrame]]:

@@ -25,7 +25,7 @@ import pandas as pd
 
 from corruptions import KITTI_C_NAMES
 
-from .aggregates import dee2, dee2_of_means
+from .aggregates import dee2
 
 SEVERITIES = (1.0, 2.0, 3.0, 4.0, 5.0)
 #: RoboDepth zoo/CADepth/utils_kittic.py get_scores_monodepth2_mono: (DES1, DES2, DES3), severity-averaged
@@ -83,6 +83,7 @@ class KittiC:
     dee1: dict = field(default_factory=dict)
     dee3: dict = field(default_factory=dict)
     clean: float | None = None  # clean DEE2
+    clean_dee: tuple = ()  # clean (DEE1, DEE2, DEE3)
     mce: float | None = None
     rmce: float | None = None
     mrr: float | None = None
@@ -96,28 +97,38 @@ class KittiC:
         return not self.missing
 
 
-def _dee2_from_means(means, n_corr: int, n_sev: int):
-    out = [dee2_of_means(*means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)]) for c in range(n_corr)]
-    return dee2(means[0], means[1]), out
+#: DEE1, DEE2, DEE3 of (abs_rel, a1): any of them may be arrays (bootstrap replicates)
+DEE_OF = {1: lambda a, b: a - b + 1.0, 2: dee2, 3: lambda a, b: a / b}
 
 
-def interval_functions() -> dict:
-    """aggregate -> f(*means of KittiC.sources) (for intervals, reporting/evidence.py)."""
-    n, s = len(KITTI_C_NAMES), len(SEVERITIES)
-    b = [BASELINE[c][1] for c in KITTI_C_NAMES]
+def dee_of_means(*means, which: int = 2):
+    """A DEE from the (abs_rel, a1) means of one corruption's severities, interleaved."""
+    n = len(means) // 2
+    return DEE_OF[which](sum(means[0::2]) / n, sum(means[1::2]) / n)
+
+
+def _dees_from_means(means, n_corr: int, n_sev: int, which: int = 2):
+    out = [dee_of_means(*means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)], which=which) for c in range(n_corr)]
+    return DEE_OF[which](means[0], means[1]), out
+
+
+def interval_functions(which: int = 2) -> dict:
+    """aggregate -> f(*means of KittiC.sources) (for intervals, reporting/evidence.py), on DEE ``which``."""
+    n, s, i = len(KITTI_C_NAMES), len(SEVERITIES), which - 1
+    b = [BASELINE[c][i] for c in KITTI_C_NAMES]
 
     def mce(*m):
-        _, d = _dee2_from_means(m, n, s)
+        _, d = _dees_from_means(m, n, s, which)
         return 100.0 * sum(x / y for x, y in zip(d, b, strict=True)) / n
 
     def mrr(*m):
-        clean, d = _dee2_from_means(m, n, s)
+        clean, d = _dees_from_means(m, n, s, which)
         return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in d) / n
 
-    b_clean = BASELINE["clean"][1]
+    b_clean = BASELINE["clean"][i]
 
     def rmce(*m):
-        clean, d = _dee2_from_means(m, n, s)
+        clean, d = _dees_from_means(m, n, s, which)
         return 100.0 * sum((clean - x) / (b_clean - y) for x, y in zip(d, b, strict=True)) / n
 
     return {"robodepth_mce": mce, "robodepth_mrr": mrr, "robodepth_rmce": rmce}
@@ -157,7 +168,8 @@ def kitti_c(cards: pd.DataFrame) -> KittiC:
     clean = cards[cards["perturbation"] == "clean"]
     if len(clean):
         r = clean.iloc[0]
-        out.clean = dee_as_robodepth([(r["abs_rel"], r["a1"])])[1]
+        out.clean_dee = dee_as_robodepth([(r["abs_rel"], r["a1"])])
+        out.clean = out.clean_dee[1]
         out.raw["clean"] = dee(float(r["abs_rel"]), float(r["a1"]))[1]
         out.sources += [(r.get("key"), "abs_rel"), (r.get("key"), "a1")]
     else:

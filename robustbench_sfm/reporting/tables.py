@@ -171,6 +171,10 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     kc = kitti_c_table(df)
     if not kc.empty:
         out["kitti_c"] = kc
+        for which in (1, 3):  # RoboDepth's CE on its two other scores, beside DEE2's
+            ce = kitti_c_ce_table(df, which)
+            if not ce.empty:
+                out[f"kitti_c_dee{which}"] = ce
         out["kitti_c_published"] = kitti_c_published()
     out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model, rank_by)
     board = out["leaderboard"]
@@ -228,15 +232,57 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
-def kitti_c_published() -> pd.DataFrame:
-    """RoboDepth's own rows (docs/PROTOCOLS.md §11.9, §9.2): reported, not reproduced; never ranked with ours."""
-    from .report import load_published
+def kitti_c_ce_table(df: pd.DataFrame, which: int) -> pd.DataFrame:
+    """RoboDepth's CE table on DEE1 or DEE3 (its per-model pages show all three): mCE / RmCE / mRR and
+    the 18 CE_i (%) against the baseline's same DEE, each with its interval (unrounded, as for DEE2)."""
+    from corruptions import KITTI_C_NAMES
 
-    rows = {r["model"]: {"mCE (RoboDepth)": r["mce"], "mRR (RoboDepth)": r["mrr"], **r.get("dee2", {})}
-            for r in load_published().get("robodepth_kitti_c", [])}
-    t = pd.DataFrame.from_dict(rows, orient="index")
-    t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr"},
-               "published": True, "cells": {}}
+    from .robodepth import BASELINE, dee_of_means, interval_functions, kitti_c, scores
+
+    rows, cells, fns = {}, {}, interval_functions(which)
+    dee_attr = {1: "dee1", 3: "dee3"}[which]
+    for r, part in df.groupby("row"):
+        k = kitti_c(part)
+        if not k.complete:
+            continue
+        sc = scores(getattr(k, dee_attr), k.clean_dee[which - 1], which=which)
+        row = {f"mCE{which}": sc["mce"], f"RmCE{which}": sc["rmce"], f"mRR{which}": sc["mrr"]}
+        row.update({c: 100.0 * sc["ce"][c] for c in KITTI_C_NAMES})
+        rows[r] = row
+        for name, col in (("mce", f"mCE{which}"), ("rmce", f"RmCE{which}"), ("mrr", f"mRR{which}")):
+            cells[(r, col)] = Cell(tuple(k.sources), fns[f"robodepth_{name}"])
+        for j, c in enumerate(KITTI_C_NAMES):
+            base = BASELINE[c][which - 1]
+            cells[(r, c)] = Cell(tuple(k.sources[2 + 10 * j : 12 + 10 * j]),
+                                 lambda *m, base=base: 100.0 * dee_of_means(*m, which=which) / base)
+    if not rows:
+        return pd.DataFrame()
+    t = pd.DataFrame.from_dict(rows, orient="index").astype(float).sort_values(f"mCE{which}")
+    t.attrs = {"metric": "robodepth_mce", "metrics": {f"mRR{which}": "robodepth_mrr"}, "cells": cells}
+    return t
+
+
+def kitti_c_published() -> pd.DataFrame:
+    """RoboDepth's whole KITTI-C table (docs/RESULT.md; docs/PROTOCOLS.md §11.9): modality, resolution, mCE /
+    mRR as listed, RmCE from its listed DEE2 (RoboDepth's arithmetic), clean and the 18 DEE2; sorted by mCE,
+    as RoboDepth ranks; reported, not reproduced, never ranked with measured rows."""
+    from corruptions import KITTI_C_NAMES
+
+    from .report import load_published
+    from .robodepth import scores
+
+    published = load_published()
+    rows = {}
+    for r in published.get("robodepth_kitti_c", []):
+        d = r.get("dee2", {})
+        rmce = scores(d, d["clean"])["rmce"] if set(KITTI_C_NAMES) <= set(d) and "clean" in d else None
+        rows[r["model"]] = {"modality": r.get("modality"), "resolution": r.get("resolution"),
+                            "mCE (RoboDepth)": r["mce"], "mRR (RoboDepth)": r["mrr"], "RmCE (from its DEE2)": rmce,
+                            **d}
+    t = pd.DataFrame.from_dict(rows, orient="index").sort_values("mCE (RoboDepth)")
+    t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
+                                             "RmCE (from its DEE2)": "robodepth_mce"},
+               "published": True, "cells": {}, "row_notes": published.get("robodepth_kitti_c_notes", {})}
     return t
 
 

@@ -51,3 +51,32 @@ def test_the_published_dee2_of_every_corruption_comes_out():
     k = kitti_c(as_cards(DATA["MonoViT_mono_640x192"]["levels"]))
     assert [k.dee2[c] for c in KITTI_C_NAMES] == MONOVIT_DEE2 and k.clean == 0.099
     assert k.dee1["dark"] == 0.485 and k.dee3["snow"] == 0.320
+
+
+def test_robodepths_whole_table_is_there_and_agrees_with_itself_but_for_two_noted_rows():
+    """All 37 KITTI-C rows of RoboDepth's table, with modality and resolution; its arithmetic on each row's
+    listed DEE2 gives the listed mCE / mRR to the printed digit, except where the notes say it does not."""
+    from robustbench_sfm.reporting.report import load_published
+    from robustbench_sfm.reporting.robodepth import scores
+
+    published = load_published()
+    rows, notes = published["robodepth_kitti_c"], published["robodepth_kitti_c_notes"]
+    assert len(rows) == 37 and len({r["model"] for r in rows}) == 37
+    assert {r["modality"] for r in rows} == {"Mono", "Stereo", "M+S"}
+    assert sum(r["resolution"] == "1024x320" for r in rows) == 11
+    disagree = []
+    for r in rows:
+        s = scores({c: r["dee2"][c] for c in KITTI_C_NAMES}, r["dee2"]["clean"])
+        if f"{s['mce']:.2f}" != f"{r['mce']:.2f}" or f"{s['mrr']:.2f}" != f"{r['mrr']:.2f}":
+            disagree.append(r["model"])
+    assert sorted(disagree) == sorted(k for k in notes if "not what its listed" in notes[k])
+
+
+def test_dee1_and_dee3_ce_tables_stand_beside_dee2():
+    from robustbench_sfm.reporting.tables import kitti_c_ce_table
+
+    cards = as_cards(DATA["MonoViT_mono_640x192"]["levels"]).assign(row="monovit")
+    for which, published in ((1, 0.7932), (3, 0.7353)):  # its page: mCE_1, mCE_3
+        t = kitti_c_ce_table(cards, which)
+        assert f"{t.loc['monovit', f'mCE{which}'] / 100:.4f}" == f"{published:.4f}"
+        assert ("monovit", f"mCE{which}") in t.attrs["cells"] and ("monovit", "dark") in t.attrs["cells"]
