@@ -151,6 +151,7 @@ def test_a_robodepth_score_off_kitti_is_marked_not_comparable_in_every_output(fu
     import html
 
     assert mark in html.unescape((full_page / "index.html").read_text().split('<h3 id="kitti_c">')[1].split("<h3")[0])
+    assert mark in next(full_page.glob("kitti_c_synthetic*.tex")).read_text()
     rows = list(csv.DictReader(next(full_page.glob("kitti_c_synthetic*.csv")).open()))
     assert rows and all(mark in r["note"] and "data synthetic (RoboDepth: kitti)" in r["note"] for r in rows)
 

@@ -684,8 +684,12 @@ def latex(t: pd.DataFrame) -> str:
                 s += f"$\\pm${(iv.hi - iv.lo) / 2:.3f}" if iv.available else r"$^{\dagger}$"
                 s += r"$^{\approx}$" if iv.approximate else ""
             cells.append(s)
-        lines.append(latex_escape(col_label(idx)) + " & " + " & ".join(cells) + r" \\")
-    return "\n".join(lines + [r"\bottomrule", r"\end{tabular}"]) + "\n"
+        note = r"$^{\ast}$" if idx in t.attrs.get("row_notes", {}) else ""
+        lines.append(latex_escape(col_label(idx)) + note + " & " + " & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    if t.attrs.get("row_notes"):  # the caveats travel with the table (e.g. not comparable with RoboDepth's)
+        lines += [r"\par\footnotesize $^{\ast}$ " + latex_escape(row_caveats(t))]
+    return "\n".join(lines) + "\n"
 
 #: the metric each leaderboard column shows (for its best value and its title)
 LEADERBOARD_METRICS = {
