@@ -253,4 +253,35 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
     (out_dir / "leaderboard.md").write_text("\n".join(md))
     page = render_page(sections, unranked, load_published(), results=str(results), errors=errors)
     (out_dir / "index.html").write_text(page)
-    return written + [out_dir / "leaderboard.md", out_dir / "index.html"]
+    written += [out_dir / "leaderboard.md", out_dir / "index.html"]
+    remove_stale(out_dir, written)
+    return written
+
+
+MANIFEST = ".rbsfm-report.json"  # in the report folder: the files the last report wrote there
+
+
+def remove_stale(out_dir: Path, written: list[Path]) -> list[Path]:
+    """Remove the files the previous report wrote into ``out_dir`` that this
+    one did not (a model dropped from the results leaves no panel behind);
+    only files listed in the folder's manifest, never anything else there
+    (the cards of `reports/demo/results/`, a user's own notes). Returns the removed."""
+    import json
+
+    from ..files import write_atomic
+
+    manifest = out_dir / MANIFEST
+    now = sorted({p.resolve().relative_to(out_dir.resolve()).as_posix() for p in written})
+    removed = []
+    if manifest.exists():
+        try:
+            before = json.loads(manifest.read_text()).get("files", [])
+        except (ValueError, AttributeError):
+            before = []  # a damaged manifest: remove nothing, write a new one
+        for rel in sorted(set(before) - set(now)):
+            p = out_dir / rel
+            if ".." not in Path(rel).parts and p.is_file():
+                p.unlink()
+                removed.append(p)
+    write_atomic(manifest, json.dumps({"written_by": "rbsfm report", "files": now}, indent=1) + "\n")
+    return removed

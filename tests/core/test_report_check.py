@@ -236,3 +236,25 @@ def test_a_heatmap_explains_its_marks_and_is_cropped_to_what_it_draws(tmp_path):
     assert ink[0] > 0 and ink[-1] < img.shape[0] - 1, "something is cut off at the top or bottom edge"
     assert img.shape[0] - 1 - ink[-1] <= pad + 3, f"a blank strip of {img.shape[0] - 1 - ink[-1]} px at the bottom"
     assert ink[0] <= pad + 3
+
+
+def test_a_report_removes_what_its_previous_render_wrote_and_this_one_does_not(tmp_path):
+    """A model dropped from the results leaves no table or figure of it behind; files the report never
+    wrote (the user's notes, the cards) stay."""
+    from robustbench_sfm.reporting.report import MANIFEST
+
+    res = tmp_path / "r"
+    for m in ("a", "b"):
+        write(res, m, "clean", None, 4.0, "clean")
+    out = tmp_path / "rep"
+    render_report(str(res), str(out), resamples=200)
+    first = set(json.loads((out / MANIFEST).read_text())["files"])
+    (out / "notes.txt").write_text("mine")
+    (out / "old_figure.png").write_bytes(b"x")  # not the report's: never touched
+    stale = out / "only_in_the_first.csv"
+    stale.write_text("x")
+    (out / MANIFEST).write_text(json.dumps({"files": sorted(first | {stale.name})}))
+    render_report(str(res), str(out), resamples=200)
+    assert not stale.exists()
+    assert (out / "notes.txt").read_text() == "mine" and (out / "old_figure.png").exists()
+    assert set(json.loads((out / MANIFEST).read_text())["files"]) == first
