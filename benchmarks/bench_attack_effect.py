@@ -38,7 +38,8 @@ def main():
     perts = [CLEAN] + [Perturbation("attack", n, e, prm) for n, prm in (("pgd", PGD_PARAMS), ("pgd_gt", PGD_GT_PARAMS))
                        for e in EPS] + [Perturbation("attack", n, 4.0, FLIP_PARAMS) for n in ("flip_h", "flip_v")]
     head = (["model", "clean"] + [f"pgd {e:g}" for e in EPS] + [f"pgd_gt {e:g}" for e in EPS]
-            + ["flip_h 4 (GT / target before→after)", "flip_v 4 (GT / target before→after)", "noise 16", "s / iter / img"])
+            + ["flip_h 4 (GT / target before→after)", "flip_v 4 (GT / target before→after)", "noise 16",
+               "s / iter / img"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name in args.models.split(","):
         model = rb.create_model(name, checkpoint=str(demo_checkpoint(name)))

@@ -66,7 +66,8 @@ def main() -> None:
                 continue
             r = json.loads(out.stdout.strip().splitlines()[-1])
             print(f"{name:<12} {size:<6} {r['input'][0]:>3}x{r['input'][1]:<4} {r['params'] / 1e6:>8.1f}M "
-                  f"{r['depth_ms']:>9.1f} {1000 / r['depth_ms']:>9.2f} {r['pose_ms']:>9.1f} {1000 / r['pose_ms']:>9.2f} "
+                  f"{r['depth_ms']:>9.1f} {1000 / r['depth_ms']:>9.2f} "
+                  f"{r['pose_ms']:>9.1f} {1000 / r['pose_ms']:>9.2f} "
                   f"{r['peak_mb']:>8.0f}", flush=True)
 
 

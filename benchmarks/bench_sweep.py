@@ -90,7 +90,8 @@ def main():
         print("|---|---|---|---|---|")
         for name, folder in (("local", "local"), ("--jobs 2", "jobs2"), ("ray", "ray")):
             other = metrics_of(f"{root}/{folder}")
-            same = "yes (0)" if other == ref else f"same keys: {set(other) == set(ref)}; max rel. diff {max_rel_diff(ref, other):.1e}"
+            same = ("yes (0)" if other == ref
+                    else f"same keys: {set(other) == set(ref)}; max rel. diff {max_rel_diff(ref, other):.1e}")
             print(f"| {name} | {walls[name]:.1f} | {walls[name] / n:.2f} | {walls['local'] / walls[name]:.2f}x | "
                   f"{same} |")
         print(f"\nray.init (local instance, 2 CPUs): {ray_init:.1f} s; "

@@ -24,7 +24,7 @@ def disk(radius: int, alias_blur: float, dtype=np.float32) -> np.ndarray:
     return cv2.GaussianBlur(aliased, ksize=ksize, sigmaX=alias_blur)
 
 
-def defocus_blur(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def defocus_blur(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     radius, alias = PARAMS["defocus_blur"][severity - 1]
     kernel = disk(radius=radius, alias_blur=alias)
     # one call filters the three channels independently, like the reference's loop
@@ -61,7 +61,7 @@ def zoom_geometry(h: int, w: int, factors) -> np.ndarray:
     return np.array(rows, dtype=np.int64)
 
 
-def zoom_blur(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def zoom_blur(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     from . import _kernels
 
     factors = zoom_factors(severity)

@@ -91,7 +91,7 @@ def fog_transmittance(depth: np.ndarray, severity: int) -> np.ndarray:
     return np.exp(-alpha * np.minimum(depth, FOG_METRES_PER_UNIT) / FOG_METRES_PER_UNIT)
 
 
-def fog_3d(x: np.ndarray, depth: np.ndarray, severity: int, rng=None) -> np.ndarray:
+def fog_3d(x: np.ndarray, depth: np.ndarray, severity: int, _rng=None) -> np.ndarray:
     img = x / 255.0
     t = fog_transmittance(depth, severity)[..., None]
     return (t * img + img.mean() * (1.0 - t)) * 255
@@ -175,11 +175,11 @@ def focus(x: np.ndarray, depth: np.ndarray, severity: int, which: str) -> np.nda
     return composite(lambda k: gaussian_layer(img, float(r[k])), depth, q) * 255
 
 
-def near_focus(x, depth, severity, rng=None):
+def near_focus(x, depth, severity, _rng=None):
     return focus(x, depth, severity, "near_focus")
 
 
-def far_focus(x, depth, severity, rng=None):
+def far_focus(x, depth, severity, _rng=None):
     return focus(x, depth, severity, "far_focus")
 
 
@@ -243,7 +243,7 @@ def xy_motion_blur_layered(x: np.ndarray, depth: np.ndarray, severity: int, rng)
     return composite(layers.__getitem__, depth, q) * 255
 
 
-def z_motion_blur_layered(x: np.ndarray, depth: np.ndarray, severity: int, rng=None) -> np.ndarray:
+def z_motion_blur_layered(x: np.ndarray, depth: np.ndarray, severity: int, _rng=None) -> np.ndarray:
     img = (x / 255.0).astype(np.float32)
     h, w = img.shape[:2]
     q = quantiles(depth)

@@ -10,7 +10,7 @@ from ._filters import gaussian
 from .params import PARAMS
 
 
-def contrast(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def contrast(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     c = PARAMS["contrast"][severity - 1]
     x = x / 255.0
     means = np.mean(x, axis=(0, 1), keepdims=True)
@@ -26,8 +26,12 @@ def elastic_transform(x: np.ndarray, severity: int, rng) -> np.ndarray:
     h, w = image.shape[:2]
     sigma = np.array((h, w)) * 0.01
     max_d = h * 0.005  # the reference uses the height for both directions
-    dx = (gaussian(rng.uniform(-max_d, max_d, size=(h, w)), sigma, mode="reflect", truncate=3) * alpha).astype(np.float32)
-    dy = (gaussian(rng.uniform(-max_d, max_d, size=(h, w)), sigma, mode="reflect", truncate=3) * alpha).astype(np.float32)
+    def field():
+        return (gaussian(rng.uniform(-max_d, max_d, size=(h, w)), sigma, mode="reflect", truncate=3)
+                * alpha).astype(np.float32)
+
+    dx = field()  # drawn in this order: dx, then dy (the reference's order of draws)
+    dy = field()
     from . import _kernels
 
     rows = np.arange(h)[:, None] + dy  # float64 coordinates, as in the reference
@@ -35,7 +39,7 @@ def elastic_transform(x: np.ndarray, severity: int, rng) -> np.ndarray:
     return np.clip(_kernels.bilinear_reflect(image, rows, cols), 0, 1) * 255
 
 
-def pixelate(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def pixelate(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     c = PARAMS["pixelate"][severity - 1]
     h, w = x.shape[:2]
     img = Image.fromarray(x)
@@ -43,7 +47,7 @@ def pixelate(x: np.ndarray, severity: int, rng) -> np.ndarray:
     return np.asarray(img.resize((w, h), Image.Resampling.NEAREST))
 
 
-def jpeg_compression(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def jpeg_compression(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     quality = PARAMS["jpeg_compression"][severity - 1]
     buf = BytesIO()
     Image.fromarray(x).save(buf, "JPEG", quality=quality)

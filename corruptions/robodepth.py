@@ -43,7 +43,7 @@ def dark(x: np.ndarray, severity: int, rng) -> np.ndarray:
     return poisson_gaussian(dark_map(x / 255.0, severity), photons, sigma, rng) * 255
 
 
-def color_quant(x: np.ndarray, severity: int, rng=None) -> np.ndarray:
+def color_quant(x: np.ndarray, severity: int, _rng=None) -> np.ndarray:
     """Keep the top `bits` bits of every channel value (PIL ImageOps.posterize)."""
     bits = ROBODEPTH_PARAMS["color_quant"][severity - 1]
     mask = np.uint8((0xFF << (8 - bits)) & 0xFF)

@@ -31,7 +31,8 @@ def frost_path(index: int) -> Path:
         ) from None
     path = Path(dist.locate_file(f"imagecorruptions/frost/{FROST_FILES[index]}"))
     if not path.is_file():
-        raise MissingTextures(f"frost texture {path} is missing from the imagecorruptions install; reinstall: {INSTALL_HINT}")
+        raise MissingTextures(f"frost texture {path} is missing from the imagecorruptions install; "
+                              f"reinstall: {INSTALL_HINT}")
     return path
 
 

@@ -74,7 +74,7 @@ def fog(x: np.ndarray, severity: int, rng) -> np.ndarray:
     return np.clip(x * max_val / (max_val + thickness), 0, 1) * 255
 
 
-def brightness(x: np.ndarray, severity: int, rng) -> np.ndarray:
+def brightness(x: np.ndarray, severity: int, _rng) -> np.ndarray:
     """HSV V + c (clipped to 1), H and S unchanged: the reference's skimage
     rgb2hsv -> hsv2rgb round trip, fused per pixel with the same formulas."""
     from . import _kernels

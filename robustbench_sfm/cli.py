@@ -133,7 +133,8 @@ def _add_check(sub) -> None:
     p.add_argument("--tolerance", default=None,
                    help="per-metric tolerances, e.g. rmse=0.02,a1=0.005 (a bare number sets all; 0 = exact)")
     p.add_argument("--match", default="full", choices=["full", "model"],
-                   help="full: the same weights digest (default); model: compare a retrained checkpoint of the same model")
+                   help="full: the same weights digest (default); "
+                        "model: compare a retrained checkpoint of the same model")
     p.add_argument("--format", default="text", choices=["text", "md", "json"], help="verdict table format")
     p.add_argument("--rule", default="fixed", choices=["fixed", "noise"],
                    help="fixed: beyond tolerance is a regression (default); noise: and the paired 95 %% interval of "
@@ -248,7 +249,7 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _cmd_models(args) -> int:
+def _cmd_models(_args) -> int:  # (every command takes the parsed args)
     from .registry import get_spec, list_models
 
     rows = []
@@ -276,7 +277,7 @@ def _fmt_params(n) -> str:
     return f"{n / 1e6:.1f}M" if n >= 1e5 else f"{n / 1e3:.0f}k"
 
 
-def _cmd_suites(args) -> int:
+def _cmd_suites(_args) -> int:  # (every command takes the parsed args)
     from .suites import SUITES
 
     rows = [[s.name, s.version, len(s.perturbations), s.description] for s in SUITES.values()]
@@ -284,7 +285,7 @@ def _cmd_suites(args) -> int:
     return EXIT_OK
 
 
-def _cmd_datasets(args) -> int:
+def _cmd_datasets(_args) -> int:  # (every command takes the parsed args)
     from .data.spec import DATASET_KINDS
 
     for k in DATASET_KINDS.values():
@@ -444,7 +445,7 @@ def _cmd_train(args) -> int:
     return EXIT_OK
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> str:
+def _one_line_warning(message, *_where) -> str:  # warnings.formatwarning's signature; the source is left out
     """A warning for a person: one line, no source location (`--debug` keeps Python's format)."""
     return f"rbsfm: warning: {message}\n"
 

@@ -114,7 +114,8 @@ def appearance_loss(
         tgt, srcs, Ks, ident = target, sources, K, identity
         if config.scales_at == "native" and disp.shape[-2:] != (h, w):
             size = disp.shape[-2:]
-            down = lambda x, size=size: F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)  # noqa: E731
+            def down(x, size=size):
+                return F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)
             tgt, srcs = down(target), {o: down(sources[o]) for o in offsets}
             Ks = geometry.scale_intrinsics(K, size[1] / w, size[0] / h)
             ident = None if identity is None else torch.cat(

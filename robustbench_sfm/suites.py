@@ -155,7 +155,8 @@ def parse_levels(spec: str, what: str) -> tuple[float, ...]:
         try:
             vals = [float(v) for v in range(int(lo), int(hi) + 1)] if dash else [float(lo)]
         except ValueError:
-            raise InputError(f"--{what}: cannot read {part!r} (expected e.g. {'1,3,5 or 1-5' if what == 'severities' else '1,4'})") from None
+            example = "1,3,5 or 1-5" if what == "severities" else "1,4"
+            raise InputError(f"--{what}: cannot read {part!r} (expected e.g. {example})") from None
         for v in vals:
             if what == "severities" and (v not in (1.0, 2.0, 3.0, 4.0, 5.0)):
                 raise InputError(f"--severities: {v:g} is not a severity (they are 1 to 5)")

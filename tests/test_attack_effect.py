@@ -133,7 +133,8 @@ def test_pgd_gt_raises_the_gt_error_monotonically_in_eps(tmp_path):
 # ------------------------------------------------------------------ flips record their own objective
 def test_flip_cards_record_target_rmse_before_and_after(tmp_path):
     benchmark(PixelDepth(), suite_of("flip_h", [1, 4]), limit=2, results=str(tmp_path), progress=False)
-    cards = {c["perturbation"]["level"]: c for c in R.load_cards_list(tmp_path) if c["perturbation"]["kind"] == "attack"}
+    cards = {c["perturbation"]["level"]: c for c in R.load_cards_list(tmp_path)
+             if c["perturbation"]["kind"] == "attack"}
     for eps, card in cards.items():
         reach = card["checks"]["reaches_target"]
         assert reach["ok"] and reach["target_rmse_after"] < reach["target_rmse_before"], (eps, reach)

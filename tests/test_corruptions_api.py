@@ -101,7 +101,8 @@ def test_bad_images(bad, match):
 
 def test_bad_name_severity_rng():
     img = image()
-    with pytest.raises(ValueError, match="name: unknown corruption 'fogg'. Did you mean 'fog'.*Allowed: gaussian_noise"):
+    with pytest.raises(ValueError,
+                       match="name: unknown corruption 'fogg'. Did you mean 'fog'.*Allowed: gaussian_noise"):
         corrupt(img, "fogg", 5)
     for sev in (0, 6, 2.5, "5", True):
         with pytest.raises(ValueError, match="severity: expected an integer in 1..5"):

@@ -60,8 +60,8 @@ def test_generation_is_deterministic_and_cached(tmp_path, capsys):
     again = S.SyntheticDataset("test", (96, 320), cfg, root=tmp_path / "a", progress=True)
     assert capsys.readouterr().err == ""  # served from the cache
     assert again.root == a.root
-    other = S.SyntheticDataset("test", (96, 320), S.SyntheticConfig(seed=4, test_sequences=1, test_samples=2,
-                                                                      test_stride=2), root=tmp_path / "a", progress=False)
+    other_cfg = S.SyntheticConfig(seed=4, test_sequences=1, test_samples=2, test_stride=2)
+    other = S.SyntheticDataset("test", (96, 320), other_cfg, root=tmp_path / "a", progress=False)
     assert not np.array_equal(other[0].image, a[0].image)
 
 
@@ -113,7 +113,7 @@ def test_train_has_stationary_stretches():
     found = 0
     for i in range(cfg.train_sequences):
         rng = np.random.default_rng([cfg.seed, S.SPLIT_CODE["train"], i])
-        steps = np.diff(S._drive(cfg, "train", i, rng))
+        steps = np.diff(S._drive(cfg, "train", rng))
         found += int((steps == 0).sum())
     assert found >= 10
 
@@ -122,7 +122,7 @@ def test_default_odometry_sequences_are_longer_than_a_kilometre():
     cfg = S.SyntheticConfig()
     for i in range(cfg.odom_sequences):
         rng = np.random.default_rng([cfg.seed, S.SPLIT_CODE["odom"], i])
-        dist = S._drive(cfg, "odom", i, rng)
+        dist = S._drive(cfg, "odom", rng)
         assert dist[-1] - dist[0] >= 1000.0
     assert cfg.odom_sequences >= 2
 

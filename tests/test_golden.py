@@ -45,7 +45,8 @@ def check_disparities(model, x, ref, tol=TOL):
             disps = model.disparities(x[tag])
             assert len(disps) == 4
             for s, d in enumerate(disps):
-                assert golden.rel_err(d, ref[f"disp{s}_{tag}"]) < tol, (tag, s, golden.rel_err(d, ref[f"disp{s}_{tag}"]))
+                err = golden.rel_err(d, ref[f"disp{s}_{tag}"])
+                assert err < tol, (tag, s, err)
 
 
 # ------------------------------------------------------------------ MT-SfMLearner

@@ -523,7 +523,8 @@ def test_warnings_are_one_line_for_a_person(capsys):
 
     from robustbench_sfm.cli import _one_line_warning
 
-    assert _one_line_warning("damaged card x.json", UserWarning, "/a/b.py", 12) == "rbsfm: warning: damaged card x.json\n"
+    assert _one_line_warning("damaged card x.json", UserWarning, "/a/b.py", 12) == \
+        "rbsfm: warning: damaged card x.json\n"
     old = warnings.formatwarning
     try:
         main(["suites"])  # main installs it for the run

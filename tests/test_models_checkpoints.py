@@ -115,7 +115,8 @@ def write_mt_ckpt(path, name, size, *, mim=False, seed=3):
     yacs, config_mod, CfgNode = _fake_yacs()
     sys.modules["yacs"], sys.modules["yacs.config"] = yacs, config_mod
     try:
-        cfg = CfgNode(model=CfgNode(name="SelfSupModel"), datasets=CfgNode(augmentation=CfgNode(image_shape=(192, 640))))
+        cfg = CfgNode(model=CfgNode(name="SelfSupModel"),
+                      datasets=CfgNode(augmentation=CfgNode(image_shape=(192, 640))))
         torch.save({"config": cfg, "epoch": 19, "state_dict": state,
                     "depth_optimizer": {"state": {}, "param_groups": [{"lr": 1e-5, "params": [0]}]},
                     "pose_optimizer": {"state": {}, "param_groups": [{"lr": 1e-5, "params": [0]}]},

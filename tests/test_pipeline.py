@@ -47,7 +47,8 @@ def test_a_pipelined_pass_scores_exactly_what_each_card_alone_scores(name):
         _same(got, alone)
         assert got["pass"]["cards"] == len(CARDS) and got["seconds"] > 0
     if name.endswith("_k"):
-        assert "fx_err" in together[1]["metrics"] and together[1]["metrics"]["fx_err"] != together[0]["metrics"]["fx_err"]
+        assert "fx_err" in together[1]["metrics"]
+        assert together[1]["metrics"]["fx_err"] != together[0]["metrics"]["fx_err"]
     # the corruptions changed the input the model saw (the cards are not copies of clean)
     assert len({r["metrics"]["rmse"] for r in together}) == len(CARDS)
 

@@ -67,7 +67,8 @@ def test_pooled_errors_weigh_segments_as_the_devkit_pools_them():
     b = kitti_odometry_errors(gt_b, gt_b, alignment="scale")
     pooled = pooled_odometry_errors([(gt_a, pred_a), (gt_b, gt_b)])
     assert pooled["segments"] == a["segments"] + b["segments"]
-    assert pooled["t_err"] == pytest.approx((a["t_err"] * a["segments"] + b["t_err"] * b["segments"]) / pooled["segments"])
+    assert pooled["t_err"] == pytest.approx(
+        (a["t_err"] * a["segments"] + b["t_err"] * b["segments"]) / pooled["segments"])
 
 
 class DriftingPose(rb.ModelAdapter):

@@ -268,7 +268,8 @@ def test_step_budget_explicit_steps_win_over_epochs_over_the_preset():
     recipe = recipe_for(zoo_config("tt_deit_k", "demo"), "demo")
     b = step_budget(recipe, n_samples=40)  # batch 4: 10 steps per epoch; the demo preset's own budget
     assert (b.total, b.steps_per_epoch) == (recipe.steps, 10)
-    assert b.decay_step == round(recipe.decay_at * recipe.steps) and b.k_from_step == recipe.steps - recipe.k_learn_steps
+    assert b.decay_step == round(recipe.decay_at * recipe.steps)
+    assert b.k_from_step == recipe.steps - recipe.k_learn_steps
     assert step_budget(recipe, 40, epochs=3).total == 30 and step_budget(recipe, 40, steps=7, epochs=3).total == 7
     assert step_budget(recipe, 40, steps=100).k_from_step == 0  # shorter than the K schedule: learns K throughout
 

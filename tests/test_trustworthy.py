@@ -149,7 +149,8 @@ def test_a_card_of_a_newer_schema_is_refused_naming_both_versions(two_cards, ckp
     card = json.loads(seed0.read_text())
     card["schema_version"] = cards.SCHEMA_VERSION + 1
     seed0.write_text(json.dumps(card))
-    with pytest.raises(cards.NewerSchemaError, match=f"version {cards.SCHEMA_VERSION + 1} is newer .* reads \\({cards.SCHEMA_VERSION}\\)"):
+    newer = f"version {cards.SCHEMA_VERSION + 1} is newer .* reads \\({cards.SCHEMA_VERSION}\\)"
+    with pytest.raises(cards.NewerSchemaError, match=newer):
         benchmark("monodepth2", "clean", checkpoint=str(ckpt), limit=1, results=str(results), progress=False)
     assert json.loads(seed0.read_text())["schema_version"] == cards.SCHEMA_VERSION + 1  # not overwritten
 

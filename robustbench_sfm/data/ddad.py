@@ -22,7 +22,8 @@ from .sample import Sample, to_tensor_image
 
 SPLIT_IDS = {"train": "0", "val": "1", "test": "1", "robust11": "1"}
 # the 11 validation scenes of the seed paper's robustness study
-ROBUST11 = ("000151", "000154", "000156", "000167", "000174", "000177", "000179", "000184", "000192", "000194", "000195")
+ROBUST11 = ("000151", "000154", "000156", "000167", "000174", "000177", "000179", "000184", "000192", "000194",
+            "000195")
 
 
 def _json(path: Path) -> Any:
@@ -127,7 +128,8 @@ class DDADDataset(torch.utils.data.Dataset):
             datums = {d["key"]: d for d in scene["data"]}
             samples = sorted(scene["samples"], key=lambda s: int(s["id"]["timestamp"]))
         except (KeyError, TypeError, ValueError):
-            raise InputError(f"{scene_path}: expected 'data' (datums with keys) and 'samples' with id.timestamp") from None
+            raise InputError(f"{scene_path}: expected 'data' (datums with keys) and 'samples' with "
+                             "id.timestamp") from None
         frames = []
         for k, sample in enumerate(samples):
             cam = lid = None
@@ -149,7 +151,8 @@ class DDADDataset(torch.utils.data.Dataset):
             frames.append({
                 "scene": folder.name, "folder": folder, "timestamp": str(cam["id"]["timestamp"]),
                 "image": folder / image["filename"],
-                "pose": pose_matrix(image.get("pose", {"translation": {}, "rotation": {"qw": 1}}), f"{scene_path} {cam['key']}"),
+                "pose": pose_matrix(image.get("pose", {"translation": {}, "rotation": {"qw": 1}}),
+                                    f"{scene_path} {cam['key']}"),
                 "lidar": None if lid is None else folder / lid["datum"]["point_cloud"]["filename"],
                 "lidar_pose": None if lid is None else pose_matrix(
                     lid["datum"]["point_cloud"].get("pose", {"translation": {}, "rotation": {"qw": 1}}),

@@ -67,8 +67,10 @@ def _level(footprint, scale, n_levels, texels):
 
 
 @njit(cache=True, nogil=True)
-def render_kernel(cam_x, cam_z, cam_h, yaw, fx, fy, cx, cy, height, width, boxes, tex, offsets, sizes, sun,
+def render_kernel(cam_x, cam_z, cam_h, yaw, fx, fy, cx, cy, height, width, boxes, tex, offsets, sizes, sun,  # noqa: C901
                   ground_tex, texels, out_img, out_depth):
+    # one ray per pixel, every branch of the hit test inline: numba compiles it to one loop; split into calls,
+    # the same bytes come out slower, so this kernel keeps its complexity (the only one above the threshold)
     cyaw, syaw = math.cos(yaw), math.sin(yaw)
     t_in_arr = np.empty(MAX_HITS)
     t_out_arr = np.empty(MAX_HITS)

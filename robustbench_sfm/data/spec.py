@@ -87,7 +87,8 @@ def synthetic_size(spec: str) -> tuple[int, int] | None:
     try:
         h, w = (int(v) for v in arg.lower().split("x"))
     except ValueError:
-        raise InputError(f"dataset spec {spec!r}: expected synthetic or synthetic:HxW (e.g. synthetic:192x640)") from None
+        raise InputError(f"dataset spec {spec!r}: expected synthetic or synthetic:HxW "
+                         "(e.g. synthetic:192x640)") from None
     return h, w
 
 

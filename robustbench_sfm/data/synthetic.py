@@ -50,7 +50,7 @@ class SyntheticConfig:
                 "odom": self.odom_sequences}[split]
 
 
-def _drive(cfg: SyntheticConfig, split: str, index: int, rng: np.random.Generator) -> np.ndarray:
+def _drive(cfg: SyntheticConfig, split: str, rng: np.random.Generator) -> np.ndarray:
     """Arclength of the camera at every frame of one sequence."""
     if split == "odom":
         speed = W.speed_profile(rng, int(cfg.odom_length / 0.3), stationary=True)
@@ -76,7 +76,7 @@ def kept_frames(cfg: SyntheticConfig, split: str, n_frames: int) -> np.ndarray:
 
 def generate_sequence(cfg: SyntheticConfig, split: str, index: int, size: tuple[int, int], out: Path) -> None:
     rng = np.random.default_rng([cfg.seed, SPLIT_CODE[split], index])
-    distances = _drive(cfg, split, index, rng)
+    distances = _drive(cfg, split, rng)
     world = W.build_world(int(rng.integers(2**31)), float(distances[-1]))
     poses = W.camera_poses(world, distances)
     h, w = size

@@ -105,7 +105,8 @@ def texture_bank(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     textures.append(0.55 + 0.25 * (_gray(_photo("camera", rng)) - 0.5) + 0.1 * n1())
     photos = ("astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry", "hubble_deep_field")
     for k in range(6):
-        base = 0.45 * _gray(_photo("brick", rng)) + 0.35 * _photo(photos[k], rng) + 0.2 * _periodic_noise(rng, s, 1.4, 3)
+        base = (0.45 * _gray(_photo("brick", rng)) + 0.35 * _photo(photos[k], rng)
+                + 0.2 * _periodic_noise(rng, s, 1.4, 3))
         textures.append(_windows(np.clip(base * 1.1, 0, 1), rng))
     textures.append(0.55 + 0.35 * (_gray(_photo("moon", rng)) - 0.5) + 0.1 * n1())
     textures.append(0.1 + 0.25 * _gray(_photo("astronaut", rng)) + 0.1 * n1() * np.array([0.8, 0.9, 1.0], np.float32))

@@ -67,7 +67,7 @@ def execute(work: Work, execution: ExecutionOptions | None = None, *, on_result:
             progress: bool = True) -> None:
     """Run every job of ``work`` where ``execution`` says ('local' with
     ``jobs`` > 1 means that many worker processes)."""
-    on_result = on_result or (lambda job, result: None)
+    on_result = on_result or (lambda _job, _result: None)
     ex = execution or ExecutionOptions()
     validate_executor(ex.executor, ex.jobs, ex.address, ex.gpus_per_job, ex.cpus_per_job)
     jobs = ex.jobs

@@ -339,8 +339,9 @@ def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Conte
     if has_trajectories(dataset, n) and "pose" in adapter.capabilities:
         trajectory = setup.alignment or "scale"
     elif setup.alignment is not None:
-        why = "the model has no pose" if "pose" not in adapter.capabilities else \
-            f"{setup.data} split {setup.split!r} has no consecutive frames with GT poses (try --split odom on synthetic)"
+        why = "the model has no pose" if "pose" not in adapter.capabilities else (
+            f"{setup.data} split {setup.split!r} has no consecutive frames with GT poses "
+            "(try --split odom on synthetic)")
         raise InputError(f"--alignment {setup.alignment}: pose metrics need a trajectory, but {why}")
     model_card = model_identity(adapter, weights)
     mt_depth = adapter.config().get("depth", {}).get("type") == "mt"

@@ -3,7 +3,7 @@
 The flow, one file per step:
   plan.py      (model, suite, data, options) -> Jobs, one per card, and which exist
   executors.py where the jobs run: local, --jobs N processes, or Ray tasks
-  job.py       one job: measure (measure.py) and write its card atomically
+  job.py       one job: measure (the measure/ package) and write its card atomically
   runner.py    this file: the above for one run or a sweep, then the checks
                across a suite's cards (attack RMSE monotone in eps) and the
                DataFrame of the cards
@@ -109,7 +109,7 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
     quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
     name = plans[0].jobs[0].setup.model if len(plans) == 1 and plans[0].jobs else "sweep"
     with CardBar(total=len(work), desc=name, unit="card", disable=quiet) as bar:
-        def on_result(job, result):
+        def on_result(_job, result):
             bar.update(1)
             if progress and result.get("line"):
                 _say(result["line"])

@@ -85,13 +85,8 @@ def _data_spec(spec: str, base: Path) -> str:
     return f"{kind}:{_relative(path, base)}"
 
 
-def read_sweep(path: str | Path) -> Sweep:
-    """The runs of a sweep file (nothing is loaded or trained yet)."""
-    from ..data.spec import parse_spec
-    from ..registry import get_spec
-    from ..suites import get_suite
-
-    source = Path(path)
+def _load(source: Path) -> dict:
+    """The file's TOML table, its top-level keys checked."""
     try:
         with open(source, "rb") as f:
             doc = tomllib.load(f)
@@ -103,13 +98,66 @@ def read_sweep(path: str | Path) -> Sweep:
     for key in ("suites", "models", "datasets"):
         if not doc.get(key):
             raise InputError(f"{source}: needs a non-empty `{key}`")
-    base = source.resolve().parent
+    return doc
+
+
+def _executor_table(doc: dict, source: Path) -> dict:
+    """The [executor] table and the top-level execution keys, as ExecutionOptions fields."""
     executor = {sweep_field(ExecutionOptions, "executor", k): v for k, v in doc.get("executor", {}).items()
                 if k in EXECUTOR_KEYS}
     _check(doc.get("executor", {}), EXECUTOR_KEYS, "executor.", source)
     for name in sweep_keys(ExecutionOptions, "top"):
         if name in doc:
             executor[name] = doc[name]
+    return executor
+
+
+def _common(doc: dict, source: Path) -> dict:
+    """The top-level run options every run of the file shares (levels as the strings the CLI takes)."""
+    common = {k: doc[k] for k in sweep_keys(RunOptions, "top") if k in doc and k != "results"}
+    for key in ("severities", "eps"):
+        if key in common:
+            common[key] = str(common[key])
+    if isinstance(common.get("corruptions"), list):
+        if not all(isinstance(n, str) for n in common["corruptions"]):
+            raise InputError(f"{source}: corruptions = {common['corruptions']!r} should list corruption names")
+        common["corruptions"] = ",".join(common["corruptions"])
+    return common
+
+
+def _model_entry(m: dict, i: int, base: Path, source: Path) -> dict:
+    """One [[models]] entry as RunOptions fields (a checkpoint path relative to the file)."""
+    from ..registry import get_spec
+
+    _check_entry(m, MODEL_KEYS, f"models[{i}]", "name", source)
+    get_spec(m["name"])
+    model = {sweep_field(RunOptions, "model", k): v for k, v in m.items()}
+    if model.get("checkpoint") not in (None, "demo"):
+        model["checkpoint"] = _relative(model["checkpoint"], base)
+    return model
+
+
+def _dataset_entry(d: dict, j: int, base: Path, source: Path) -> dict:
+    """One [[datasets]] entry as RunOptions fields (paths relative to the file)."""
+    from ..data.spec import parse_spec
+
+    _check_entry(d, DATASET_KEYS, f"datasets[{j}]", "data", source)
+    dataset = {sweep_field(RunOptions, "dataset", k): v for k, v in d.items()}
+    dataset["data"] = _data_spec(d["data"], base)
+    if dataset.get("split_file"):
+        dataset["split_file"] = _relative(dataset["split_file"], base)
+    parse_spec(dataset["data"])
+    return dataset
+
+
+def read_sweep(path: str | Path) -> Sweep:
+    """The runs of a sweep file (nothing is loaded or trained yet)."""
+    from ..suites import get_suite
+
+    source = Path(path)
+    doc = _load(source)
+    base = source.resolve().parent
+    executor = _executor_table(doc, source)
     suites = []
     for name in doc["suites"]:
         if not isinstance(name, str):
@@ -119,28 +167,12 @@ def read_sweep(path: str | Path) -> Sweep:
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise InputError(f"{source}: seeds = {seeds!r} should be a list of integers")
     results = _relative(doc.get("results", "results"), base)
-    common = {k: doc[k] for k in sweep_keys(RunOptions, "top") if k in doc and k != "results"}
-    for key in ("severities", "eps"):
-        if key in common:
-            common[key] = str(common[key])
-    if isinstance(common.get("corruptions"), list):
-        if not all(isinstance(n, str) for n in common["corruptions"]):
-            raise InputError(f"{source}: corruptions = {common['corruptions']!r} should list corruption names")
-        common["corruptions"] = ",".join(common["corruptions"])
+    common = _common(doc, source)
     runs = []
     for i, m in enumerate(doc["models"]):
-        _check_entry(m, MODEL_KEYS, f"models[{i}]", "name", source)
-        get_spec(m["name"])
-        model = {sweep_field(RunOptions, "model", k): v for k, v in m.items()}
-        if model.get("checkpoint") not in (None, "demo"):
-            model["checkpoint"] = _relative(model["checkpoint"], base)
+        model = _model_entry(m, i, base, source)
         for j, d in enumerate(doc["datasets"]):
-            _check_entry(d, DATASET_KEYS, f"datasets[{j}]", "data", source)
-            dataset = {sweep_field(RunOptions, "dataset", k): v for k, v in d.items()}
-            dataset["data"] = _data_spec(d["data"], base)
-            if dataset.get("split_file"):
-                dataset["split_file"] = _relative(dataset["split_file"], base)
-            parse_spec(dataset["data"])
+            dataset = _dataset_entry(d, j, base, source)
             for suite in suites:
                 kinds = {p.kind for p in suite.perturbations}
                 levels = {"severities": common.get("severities") if "corruption" in kinds else None,

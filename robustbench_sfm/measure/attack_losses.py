@@ -96,7 +96,8 @@ def gt_targets(batch, device, protocol: DepthProtocol, needs: str, hint: str = "
     return gts, masks
 
 
-def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol) -> Callable[[torch.Tensor], torch.Tensor]:
+def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
+                     ) -> Callable[[torch.Tensor], torch.Tensor]:
     """loss_fn(x) for `pgd_gt`: per sample, the scale-invariant log error of
     model.depth(x), resized to GT size as the protocol does, on valid GT pixels."""
     gts, masks = gt_targets(batch, device, protocol, "pgd_gt needs GT depth", "(use a split with depth, or the "
@@ -114,7 +115,8 @@ def gt_error_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
     return loss_fn
 
 
-def gt_rmse_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol) -> Callable[[torch.Tensor], torch.Tensor]:
+def gt_rmse_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
+                    ) -> Callable[[torch.Tensor], torch.Tensor]:
     """loss_fn(x) for the worst-case ensemble's APGD-RMSE: per sample, the
     protocol's RMSE to GT (prediction resized as the protocol does, median-scaled
     when it scales, clamped to [min_depth, max_depth], on valid GT pixels): the

@@ -18,7 +18,7 @@ and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
 error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
 depth; `worst_case` keeps per image the strongest of several attacks
 (worst_case.py). Every attack card carries sanity checks (non-zero gradients,
-determinism, loss vs noise) and effect checks (attack_checks.py: did the
+determinism, loss vs noise) and effect checks (attack_effects.py: did the
 prediction get worse, more than uniform noise); failed ones are listed in
 its `flags`.
 """

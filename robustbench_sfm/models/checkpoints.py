@@ -39,7 +39,7 @@ def _config_stand_ins():
 
     stand_ins = []
     for module, name in (("yacs.config", "CfgNode"), ("packnet_sfm.utils.config", "CfgNode")):
-        cls = type(name, (), {"__new__": staticmethod(lambda cls, *a, **k: OrderedDict()),
+        cls = type(name, (), {"__new__": staticmethod(lambda _cls, *_a, **_k: OrderedDict()),
                               "__module__": module, "__qualname__": name})
         stand_ins.append(cls)
     return stand_ins

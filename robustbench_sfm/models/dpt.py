@@ -63,7 +63,8 @@ def depth_reassembles(dim: int, channels) -> nn.ModuleList:
 def pose_reassembles(dim: int, channels=(64, 256, 512, 1024, 2048)) -> nn.ModuleList:
     """Pose encoder: transposed convs k = s = 8, 4, 2, 1 (the k = 1 one is
     kept: it is in the checkpoints), then a 1x1 conv + bilinear x0.5."""
-    mods = [Reassemble(dim, c, nn.ConvTranspose2d(c, c, k, stride=k)) for c, k in zip(channels[:4], (8, 4, 2, 1), strict=True)]
+    mods = [Reassemble(dim, c, nn.ConvTranspose2d(c, c, k, stride=k))
+            for c, k in zip(channels[:4], (8, 4, 2, 1), strict=True)]
     mods.append(Reassemble(dim, channels[4], Interpolate(0.5)))
     return nn.ModuleList(mods)
 

@@ -30,7 +30,8 @@ from .mtsfmlearner import MTDepthNet, MTPoseNet
 
 def build_depth_net(cfg: dict, input_size) -> nn.Module:
     if cfg["type"] == "monodepth2":
-        return Monodepth2DepthNet(cfg["resnet_depth"], cfg.get("width", 64), tuple(cfg.get("num_ch_dec", (16, 32, 64, 128, 256))))
+        return Monodepth2DepthNet(cfg["resnet_depth"], cfg.get("width", 64),
+                                  tuple(cfg.get("num_ch_dec", (16, 32, 64, 128, 256))))
     if cfg["type"] == "mt":
         return MTDepthNet(cfg["backbone"], tuple(input_size), cfg.get("vit"), cfg.get("pvt"),
                           tuple(cfg.get("reassemble_channels", (96, 768, 1536, 3072))), cfg.get("features", 96),
@@ -185,7 +186,8 @@ class SfMModel(ModelAdapter):
 
     def _load_monodepth2(self, folder, data: dict, dry_run: bool = False) -> None:
         if self._config["depth"]["type"] != "monodepth2":
-            raise ck.CheckpointError(f"{folder} is a Monodepth2 folder, but {self.name}'s depth network is not Monodepth2")
+            raise ck.CheckpointError(f"{folder} is a Monodepth2 folder, but {self.name}'s depth network is not "
+                                     "Monodepth2")
         enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
         ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
         ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)

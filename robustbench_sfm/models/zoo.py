@@ -122,7 +122,8 @@ def make_factory(name: str):
         # is built: a wrong or damaged checkpoint is named at once, not after a paper-size build
         loaded = None if checkpoint is None else read_checkpoint(checkpoint)
         size = size or _default_size(loaded)
-        cfg = _monodepth2_config(loaded, size) if name == "monodepth2" and loaded is not None else zoo_config(name, size)
+        cfg = (_monodepth2_config(loaded, size) if name == "monodepth2" and loaded is not None
+               else zoo_config(name, size))
         if loaded is not None:
             with torch.device("meta"):
                 SfMModel(cfg).load_checkpoint(checkpoint, loaded, dry_run=True)

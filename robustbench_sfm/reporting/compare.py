@@ -161,6 +161,7 @@ def render(result: dict, fmt: str = "text") -> str:
 
     def text(h, rows):
         widths = [max(len(str(x)) for x in col) for col in zip(h, *rows, strict=True)]
-        return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [h, *rows])
+        return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+                         for r in [h, *rows])
 
     return f"{text(head, body)}\n\n{text(drop_head, drop_body) if drop_body else ''}\nrbsfm compare: {summary}"

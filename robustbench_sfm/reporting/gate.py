@@ -236,7 +236,8 @@ def read_baseline(path: str | os.PathLike) -> dict:
         raise InputError(f"baseline {path} has schema version {data.get('schema_version')!r}; this rbsfm reads "
                          f"versions {', '.join(map(str, BASELINE_READS))} (re-save it with --save-baseline)")
     for i, e in enumerate(data.get("entries", [])):
-        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics") if k not in e and k not in OPTIONAL_IDENTITY]
+        missing = [k for k in ("key", *IDENTITY, "protocol_version", "metrics")
+                   if k not in e and k not in OPTIONAL_IDENTITY]
         if missing or not isinstance(e.get("metrics"), dict):
             raise InputError(f"baseline {path}: entry {i} lacks {', '.join(missing) or 'a metrics object'}")
         unknown = [m for m in e["metrics"] if m not in METRICS]
@@ -382,7 +383,8 @@ def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, matc
     for a in baseline.get("aggregates", []):
         what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
         ident = tuple(a.get(k) for k in fields)
-        now = current.get(ident + (a["images"], a["aggregate"])) if "images" in a else old.get(ident + (a["aggregate"],))
+        now = (current.get(ident + (a["images"], a["aggregate"])) if "images" in a
+               else old.get(ident + (a["aggregate"],)))
         if now is not None:
             r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
             out.append(Finding(verdict(r, a["value"], now["value"]), what, a["aggregate"], a["value"], now["value"],
@@ -469,7 +471,8 @@ def render(findings: list[Finding], fmt: str = "text", baseline: str | None = No
     if fmt != "text":
         raise InputError(f"--format: expected text, md or json, got {fmt!r}")
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)] if rows else []
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in [head, *rows]] if rows else []
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in [head, *rows]] if rows else []
     return "\n".join(lines + [f"rbsfm check: {summary}"])
 
 

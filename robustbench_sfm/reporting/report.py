@@ -79,7 +79,8 @@ def human_title(part: pd.DataFrame) -> str:
         else str(part["dataset"].iloc[0]).split("@")[0]
     names = {"synthetic": "Synthetic world", "kitti": "KITTI raw", "kitti-odom": "KITTI odometry", "ddad": "DDAD",
              "folder": "Folder"}
-    size = part["dataset_size"].dropna().iloc[0] if "dataset_size" in part and part["dataset_size"].notna().any() else None
+    has_size = "dataset_size" in part and part["dataset_size"].notna().any()
+    size = part["dataset_size"].dropna().iloc[0] if has_size else None
     return f"{names.get(kind, kind)}, split {part['split'].iloc[0]}" + (f", {size.replace('x', '×')}" if size else "")
 
 
@@ -92,7 +93,7 @@ def _bounds(t: pd.DataFrame, row, cols) -> list:
     return out
 
 
-def _figures(t: dict, part: pd.DataFrame, cards: list[dict], results: Path, out: Path, safe: str, title: str) -> list:
+def _figures(t: dict, cards: list[dict], out: Path, safe: str, title: str) -> list:
     made = []
     if "corruptions" in t and figures.available(t["corruptions"].drop(columns="mean-15")):
         c = t["corruptions"]
@@ -126,11 +127,11 @@ def _figures(t: dict, part: pd.DataFrame, cards: list[dict], results: Path, out:
     if "pose" in t and figures.available(t["pose"]):
         made.append(("t_err (%) under the corruptions", figures.heatmap(t["pose"], f"t_err: {title}",
                                                                         out / f"heatmap_pose_{safe}", "t_err (%)")))
-    made += _preview_figures(cards, results, out, safe, title)
+    made += _preview_figures(cards, out, safe, title)
     return made
 
 
-def _preview_figures(cards: list[dict], results: Path, out: Path, safe: str, title: str) -> list:
+def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> list:
     """Qualitative panels and trajectories from the previews the runs saved beside their cards."""
     made = []
     by_model: dict = {}
@@ -222,7 +223,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
             versus(t["corruptions"], baseline_model, evidence)
         title = human_title(part)
         safe = "".join(c if c.isalnum() else "_" for c in f"{dataset}_{split}")[:80]
-        figs = _figures(t, part, section_cards, Path(results), out_dir, safe, title)
+        figs = _figures(t, section_cards, out_dir, safe, title)
         written += [p for _, paths in figs for p in paths]
         md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`; ranked by "
                f"{md_escape(t['leaderboard'].attrs.get('sort_key', ''))}.", ""]

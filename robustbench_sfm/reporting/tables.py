@@ -97,95 +97,124 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
            rank_by: str | None = None) -> dict[str, pd.DataFrame]:
     """The tables of one dataset / split; rows are labelled model (checkpoint).
     Each table's attrs say which metric it shows and where each cell comes
-    from (`cells`), so that `attach_intervals` can give every number its interval."""
+    from (`cells`), so that `attach_intervals` can give every number its interval.
+    One builder per table; a table without cards to show is left out."""
     df = df.copy()
     df["row"] = row_label(df)
     full = df
     df = most_images(df)
-    out: dict[str, pd.DataFrame] = {}
     clean, clean_cells = _column_of(df, "clean", metric)
-    corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0) & df["perturbation"].isin(CORRUPTIONS)]
-    if len(corr) and metric in corr:
-        t = card_table(corr, "row", "perturbation", metric)
-        if not t.empty:
-            cells = t.attrs["cells"]
-            t = t.reindex(columns=[c for c in CORRUPTIONS if c in t.columns])
-            t.attrs = {"metric": metric, "cells": cells}
-            t.insert(0, "clean", clean.reindex(t.index))
-            t.attrs["cells"].update({(r, "clean"): c for r, c in clean_cells.items()})
-            present = [c for c in CORRUPTIONS if c in t.columns]
-            complete = t[list(CORRUPTIONS)].notna().all(axis=1) if set(CORRUPTIONS) <= set(t.columns) \
-                else pd.Series(False, t.index)
-            t["mean-15"] = t[present].mean(axis=1).where(complete)
-            for r in t.index[complete]:
-                t.attrs["cells"][(r, "mean-15")] = Cell(tuple(t.attrs["cells"][(r, c)].sources[0] for c in CORRUPTIONS),
-                                                        _mean)
-            if t.drop(columns=["clean", "mean-15"]).notna().any().any():  # a split without depth GT has no RMSE
-                out["corruptions"] = t
-    for name in ("pgd", "pgd_gt"):
-        part = df[df["perturbation"] == name]
-        t = card_table(part, "row", "level", metric) if len(part) else pd.DataFrame()
-        if not t.empty:
-            images = part["images"].dropna().iloc[0] if "images" in part and part["images"].notna().any() else ""
-            zero, zero_cells = _column_of(full, "clean", metric, images=images)  # clean on the attacks' images
-            t.insert(0, 0.0, zero.reindex(t.index))
-            t.attrs["cells"].update({(r, 0.0): c for r, c in zero_cells.items()})
-            out[name] = t
-    flip = df[df["perturbation"].isin(["flip_h", "flip_v"])]
-    if len(flip) and metric in flip:
-        t = card_table(flip, "row", ["perturbation", "level"], metric)
-        if not t.empty:
-            cells = t.attrs["cells"]
-            for d in ("flip_h", "flip_v"):
-                if d in t.columns.get_level_values(0):
-                    sub = t[d].reindex(columns=list(FLIP_EPSILONS))
-                    ok = sub.notna().all(axis=1)
-                    t[(d, "mean")] = sub.mean(axis=1).where(ok)
-                    for r in t.index[ok]:
-                        cells[(r, (d, "mean"))] = Cell(tuple(cells[(r, (d, e))].sources[0] for e in FLIP_EPSILONS),
-                                                       _mean)
-            t = t.sort_index(axis=1)
-            t.attrs = {"metric": metric, "cells": cells}
-            out["flip"] = t
-    sev = df[df["kind"] == "corruption"]
-    if len(sev) and sev["level"].nunique() > 1 and metric in sev:
-        t = card_table(sev, ["row", "perturbation"], "level", metric)
-        if not t.empty:
-            out["severities"] = t
-    if "t_err" in df and df["t_err"].notna().any():
-        pose = df[df["kind"].isin(["clean", "corruption"]) & df["t_err"].notna()]
-        pose = pose[(pose["kind"] == "clean") | (pose["level"] == 5.0)]
-        t = card_table(pose, "row", "perturbation", "t_err")
-        cells = t.attrs["cells"]
-        t = t.reindex(columns=[c for c in ["clean", *CORRUPTIONS] if c in t.columns])
-        t.attrs = {"metric": "t_err", "cells": cells}
-        out["pose"] = t
+    built = {"corruptions": corruptions_table(df, metric, clean, clean_cells),
+             **{name: pgd_table(df, full, name, metric) for name in ("pgd", "pgd_gt")},
+             "flip": flip_table(df, metric), "severities": severities_table(df, metric), "pose": pose_table(df)}
+    out = {name: t for name, t in built.items() if t is not None and not t.empty}
     if "corruptions" in out:
         out["drop"] = robustness_drop(out["corruptions"])
-    wc = worst_case_table(full, metric)
-    if not wc.empty:
-        out["worst_case"] = wc
-    t3 = corruptions_3d_table(df, metric, clean, clean_cells)
-    if not t3.empty:
-        out["corruptions_3d"] = t3
-    kc = kitti_c_table(df)
-    if not kc.empty:
-        out["kitti_c"] = kc
+    out["worst_case"] = worst_case_table(full, metric)
+    out["corruptions_3d"] = corruptions_3d_table(df, metric, clean, clean_cells)
+    out["kitti_c"] = kitti_c_table(df)
+    if not out["kitti_c"].empty:
         for which in (1, 3):  # RoboDepth's CE on its two other scores, beside DEE2's
-            ce = kitti_c_ce_table(df, which)
-            if not ce.empty:
-                out[f"kitti_c_dee{which}"] = ce
+            out[f"kitti_c_dee{which}"] = kitti_c_ce_table(df, which)
         out["kitti_c_published"] = kitti_c_published()
-    out["leaderboard"] = leaderboard(full, df, out, clean, clean_cells, baseline_model, rank_by)
-    board = out["leaderboard"]
-    cols = [c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15") if c in board]
-    if cols:
-        table9 = board[cols].copy()
-        table9.attrs = {"metrics": {c: LEADERBOARD_METRICS[c] for c in cols},
-                        "cells": {k: v for k, v in board.attrs.get("cells", {}).items() if k[1] in cols},
-                        "fixed_text": dict(board.attrs.get("fixed_text", {}))}
-        out["table9"] = table9
+    out = {name: t for name, t in out.items() if not t.empty}
+    out["leaderboard"] = leaderboard(full, df, out, baseline_model, rank_by)
+    t9 = table9(out["leaderboard"])
+    if t9 is not None:
+        out["table9"] = t9
     return out
+
+
+def corruptions_table(df: pd.DataFrame, metric: str, clean: pd.Series, clean_cells: dict) -> pd.DataFrame | None:
+    """Models x the 15 corruptions at severity 5, with clean and the mean of the 15 (when all exist)."""
+    corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0) & df["perturbation"].isin(CORRUPTIONS)]
+    if not len(corr) or metric not in corr:
+        return None
+    t = card_table(corr, "row", "perturbation", metric)
+    if t.empty:
+        return None
+    cells = t.attrs["cells"]
+    t = t.reindex(columns=[c for c in CORRUPTIONS if c in t.columns])
+    t.attrs = {"metric": metric, "cells": cells}
+    t.insert(0, "clean", clean.reindex(t.index))
+    t.attrs["cells"].update({(r, "clean"): c for r, c in clean_cells.items()})
+    present = [c for c in CORRUPTIONS if c in t.columns]
+    complete = t[list(CORRUPTIONS)].notna().all(axis=1) if set(CORRUPTIONS) <= set(t.columns) \
+        else pd.Series(False, t.index)
+    t["mean-15"] = t[present].mean(axis=1).where(complete)
+    for r in t.index[complete]:
+        t.attrs["cells"][(r, "mean-15")] = Cell(tuple(t.attrs["cells"][(r, c)].sources[0] for c in CORRUPTIONS),
+                                                _mean)
+    if not t.drop(columns=["clean", "mean-15"]).notna().any().any():  # a split without depth GT has no RMSE
+        return None
+    return t
+
+
+def pgd_table(df: pd.DataFrame, full: pd.DataFrame, name: str, metric: str) -> pd.DataFrame | None:
+    """Models x eps of one attack (pgd, pgd_gt), with clean on the attacks' own images at eps 0."""
+    part = df[df["perturbation"] == name]
+    t = card_table(part, "row", "level", metric) if len(part) else pd.DataFrame()
+    if t.empty:
+        return None
+    images = part["images"].dropna().iloc[0] if "images" in part and part["images"].notna().any() else ""
+    zero, zero_cells = _column_of(full, "clean", metric, images=images)  # clean on the attacks' images
+    t.insert(0, 0.0, zero.reindex(t.index))
+    t.attrs["cells"].update({(r, 0.0): c for r, c in zero_cells.items()})
+    return t
+
+
+def flip_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
+    """Models x (direction, eps) of the flip attacks, with each direction's mean over FLIP_EPSILONS."""
+    flip = df[df["perturbation"].isin(["flip_h", "flip_v"])]
+    if not len(flip) or metric not in flip:
+        return None
+    t = card_table(flip, "row", ["perturbation", "level"], metric)
+    if t.empty:
+        return None
+    cells = t.attrs["cells"]
+    for d in ("flip_h", "flip_v"):
+        if d in t.columns.get_level_values(0):
+            sub = t[d].reindex(columns=list(FLIP_EPSILONS))
+            ok = sub.notna().all(axis=1)
+            t[(d, "mean")] = sub.mean(axis=1).where(ok)
+            for r in t.index[ok]:
+                cells[(r, (d, "mean"))] = Cell(tuple(cells[(r, (d, e))].sources[0] for e in FLIP_EPSILONS), _mean)
+    t = t.sort_index(axis=1)
+    t.attrs = {"metric": metric, "cells": cells}
+    return t
+
+
+def severities_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
+    """(model, corruption) x severity, where more than one severity was run."""
+    sev = df[df["kind"] == "corruption"]
+    if not len(sev) or sev["level"].nunique() <= 1 or metric not in sev:
+        return None
+    return card_table(sev, ["row", "perturbation"], "level", metric)
+
+
+def pose_table(df: pd.DataFrame) -> pd.DataFrame | None:
+    """Models x clean and the 15 at severity 5, in t_err (splits with trajectories)."""
+    if "t_err" not in df or not df["t_err"].notna().any():
+        return None
+    pose = df[df["kind"].isin(["clean", "corruption"]) & df["t_err"].notna()]
+    pose = pose[(pose["kind"] == "clean") | (pose["level"] == 5.0)]
+    t = card_table(pose, "row", "perturbation", "t_err")
+    cells = t.attrs["cells"]
+    t = t.reindex(columns=[c for c in ["clean", *CORRUPTIONS] if c in t.columns])
+    t.attrs = {"metric": "t_err", "cells": cells}
+    return t
+
+
+def table9(board: pd.DataFrame) -> pd.DataFrame | None:
+    """The paper's Table 9 form: the leaderboard's aggregate columns."""
+    cols = [c for c in ("µRMSE natural", "µRMSE flip H", "µRMSE flip V", "mCE-15", "mRR-15") if c in board]
+    if not cols:
+        return None
+    t = board[cols].copy()
+    t.attrs = {"metrics": {c: LEADERBOARD_METRICS[c] for c in cols},
+               "cells": {k: v for k, v in board.attrs.get("cells", {}).items() if k[1] in cols},
+               "fixed_text": dict(board.attrs.get("fixed_text", {}))}
+    return t
 
 
 def _minus(a, b):
@@ -388,60 +417,52 @@ def rank_column(board: pd.DataFrame, rank_by: str) -> str | None:
     return hits[0] if len(hits) == 1 and board[hits[0]].notna().any() else None
 
 
-def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series, clean_cells: dict,
-                baseline_model: str, rank_by: str | None = None) -> pd.DataFrame:
-    agg = robustness_table(full, baseline_model, with_aggregates=True)
-    agg["row"] = row_label(agg)
-    agg = agg.set_index("row")
-    board = pd.DataFrame(index=sorted(set(df["row"])))
-    board.attrs["cells"] = {}
-    for col, metric in (("clean RMSE", "rmse"), ("clean abs rel", "abs_rel"), ("clean a1", "a1")):
-        if metric in df:
-            values, cells = _column_of(df, "clean", metric)
-            _set_column(board, col, values, cells)
+def _aggregate_column(board: pd.DataFrame, agg: pd.DataFrame, col: str, name: str) -> None:
+    """A leaderboard column of one aggregate (reporting/aggregates.py), each cell with its sources."""
+    if name not in agg:
+        return
+    cells = {}
+    for r, aggs in agg["aggregates"].items():
+        a = aggs.get(name)
+        if a is not None and a.value is not None and a.sources:
+            cells[r] = Cell(tuple(a.sources), a.f)
+    _set_column(board, col, agg[name], cells)
 
-    def aggregate_column(col, name):
-        if name not in agg:
-            return
-        cells = {}
-        for r, aggs in agg["aggregates"].items():
-            a = aggs.get(name)
-            if a is not None and a.value is not None and a.sources:
-                cells[r] = Cell(tuple(a.sources), a.f)
-        _set_column(board, col, agg[name], cells)
 
-    aggregate_column("µRMSE natural", "mu_rmse_natural")
-    aggregate_column("mCE-15", "mce_15")
-    aggregate_column("mRR-15", "mrr_15")
+def _copied_columns(board: pd.DataFrame, t: dict) -> None:
+    """Columns taken from the other tables: RoboDepth's mCE / mRR, the worst case (the adversarial column:
+    the best known attack, RobustBench's rule; with its lower-bound marks) and the paper's PGD at eps 4 / 16."""
     if "kitti_c" in t:  # RoboDepth's own scores: a leaderboard can be ranked by them, as RoboDepth's is
         kc = t["kitti_c"]
         for col in ("mCE (RoboDepth)", "mRR (RoboDepth)"):
             board[col] = kc[col].reindex(board.index)
             board.attrs["cells"].update({(r, c): cell for (r, c), cell in kc.attrs["cells"].items()
                                          if c == col and r in board.index})
-    if "worst_case" in t:  # the adversarial column: the best known attack (RobustBench's rule), labelled
-        label = t["worst_case"].attrs.get("label", WORST_CASE_LABEL["worst_case"])  # names the budget
+    if "worst_case" in t:
+        wc = t["worst_case"]
+        label = wc.attrs.get("label", WORST_CASE_LABEL["worst_case"])  # names the budget
         for eps in (4.0, 16.0):
             col = f"{label}@{eps:g}"
-            if col in t["worst_case"].columns:
-                cells = {(r, f"{label}@{eps:g}"): c for (r, e), c in t["worst_case"].attrs["cells"].items() if e == col}
-                board[f"{label}@{eps:g}"] = t["worst_case"][col].reindex(board.index)
-                board.attrs["cells"].update({k: v for k, v in cells.items() if k[0] in board.index})
+            if col in wc.columns:
+                board[col] = wc[col].reindex(board.index)
+                board.attrs["cells"].update({(r, c): cell for (r, c), cell in wc.attrs["cells"].items()
+                                             if c == col and r in board.index})
                 board.attrs.setdefault("lower_bounds", {}).update({
-                    (r, f"{label}@{eps:g}"): why for (r, c), why in t["worst_case"].attrs["lower_bounds"].items()
-                    if c == col and r in board.index})
+                    (r, c): why for (r, c), why in wc.attrs["lower_bounds"].items() if c == col and r in board.index})
     for name in ("pgd", "pgd_gt"):
         if name in t:
             for eps in (4.0, 16.0):
                 if eps in t[name].columns:
                     cells = {r: c for (r, e), c in t[name].attrs["cells"].items() if e == eps}
                     _set_column(board, f"{name}@{eps:g}", t[name][eps], cells)
-    aggregate_column("µRMSE flip H", "mu_rmse_flip_h")
-    aggregate_column("µRMSE flip V", "mu_rmse_flip_v")
+
+
+def _pose_and_efficiency_columns(board: pd.DataFrame, df: pd.DataFrame, agg: pd.DataFrame) -> None:
+    """Pose (clean t_err, t_err under corruption), intrinsics, speed, energy, size and flagged cards."""
     if "t_err" in df:
         values, cells = _column_of(df, "clean", "t_err")
         _set_column(board, "t_err clean", values, cells)
-        aggregate_column("t_err natural", "t_err_natural")
+        _aggregate_column(board, agg, "t_err natural", "t_err_natural")
     if "fx_abs_err" in df:
         values, cells = _column_of(df, "clean", "fx_abs_err")
         _set_column(board, "|fx| err % clean", values, cells)
@@ -453,11 +474,11 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
         board["params (M)"] = eff.groupby("row")[["params_depth", "params_pose"]].mean().sum(axis=1, min_count=1) / 1e6
     flagged = df[df["flags"].fillna("") != ""].groupby("row")["flags"].count()
     board["flagged cards"] = flagged.reindex(board.index).fillna(0).astype(int)
-    cells = board.attrs["cells"]
-    board = board.dropna(axis=1, how="all")
-    board.attrs = {"metrics": {c: m for c, m in LEADERBOARD_METRICS.items() if c in board},
-                   "cells": {k: v for k, v in cells.items() if k[1] in board.columns}}
-    # rank by depth robustness, else clean depth, else (pose-only splits) pose robustness; or as asked
+
+
+def _ranked(board: pd.DataFrame, rank_by: str | None) -> tuple[pd.DataFrame, str, str]:
+    """The board sorted by its ranking column with a rank column in front; (board, column, note): by depth
+    robustness, else clean depth, else (pose-only splits) pose robustness, or `rank_by` where it is measured."""
     key = next((k for k in DEFAULT_RANKING if k in board and board[k].notna().any()), "clean RMSE")
     asked = rank_column(board, rank_by) if rank_by else None
     note = f"{rank_by} is not measured here" if rank_by and asked is None else ""
@@ -468,6 +489,34 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, clean: pd.Series,
     board.attrs = attrs
     ranked = board[key].notna() if key in board else pd.Series(False, board.index)
     board.insert(0, "rank", [str(i) for i in range(1, int(ranked.sum()) + 1)] + ["–"] * int((~ranked).sum()))
+    return board, key, note
+
+
+def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, baseline_model: str,
+                rank_by: str | None = None) -> pd.DataFrame:
+    """One row per model run: clean, the aggregates, the adversarial and pose columns, efficiency; ranked
+    (`rank_by`, or µRMSE natural) with the rank bands attach_intervals computes for that column."""
+    agg = robustness_table(full, baseline_model, with_aggregates=True)
+    agg["row"] = row_label(agg)
+    agg = agg.set_index("row")
+    board = pd.DataFrame(index=sorted(set(df["row"])))
+    board.attrs["cells"] = {}
+    for col, metric in (("clean RMSE", "rmse"), ("clean abs rel", "abs_rel"), ("clean a1", "a1")):
+        if metric in df:
+            values, cells = _column_of(df, "clean", metric)
+            _set_column(board, col, values, cells)
+    for col, name in (("µRMSE natural", "mu_rmse_natural"), ("mCE-15", "mce_15"), ("mRR-15", "mrr_15")):
+        _aggregate_column(board, agg, col, name)
+    _copied_columns(board, t)
+    for col, name in (("µRMSE flip H", "mu_rmse_flip_h"), ("µRMSE flip V", "mu_rmse_flip_v")):
+        _aggregate_column(board, agg, col, name)
+    _pose_and_efficiency_columns(board, df, agg)
+    cells, lower = board.attrs["cells"], board.attrs.get("lower_bounds", {})
+    board = board.dropna(axis=1, how="all")
+    board.attrs = {"metrics": {c: m for c, m in LEADERBOARD_METRICS.items() if c in board},
+                   "cells": {k: v for k, v in cells.items() if k[1] in board.columns},
+                   "lower_bounds": {k: v for k, v in lower.items() if k[1] in board.columns}}
+    board, key, note = _ranked(board, rank_by)
     board.attrs["sort_key"] = key + (f" ({note})" if note else "")
     board.attrs["rank_column"] = key
     board.attrs["incomplete"] = {r: v for r, v in agg["incomplete"].items() if v} if "incomplete" in agg else {}
@@ -600,7 +649,8 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
 
 
 def markdown(t: pd.DataFrame) -> str:
-    lines = ["| model | " + " | ".join(md_escape(col_label(c)) for c in t.columns) + " |", "|---" * (len(t.columns) + 1) + "|"]
+    lines = ["| model | " + " | ".join(md_escape(col_label(c)) for c in t.columns) + " |",
+             "|---" * (len(t.columns) + 1) + "|"]
     for idx, row in t.iterrows():
         cells = [md_escape(cell_text(t, idx, c, v)) for c, v in zip(t.columns, row.values, strict=True)]
         lines.append(f"| {md_escape(col_label(idx))} | " + " | ".join(cells) + " |")
@@ -695,8 +745,9 @@ def latex(t: pd.DataFrame) -> str:
 LEADERBOARD_METRICS = {
     "clean RMSE": "rmse", "clean abs rel": "abs_rel", "clean a1": "a1", "µRMSE natural": "mu_rmse_natural",
     "mCE-15": "mce_15", "mRR-15": "mrr_15",
-    **{f"{label}@{eps}": "rmse" for label in WORST_CASE_LABEL.values() for eps in (4, 16)}, "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse",
-    "pgd_gt@16": "rmse", "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
+    **{f"{label}@{eps}": "rmse" for label in WORST_CASE_LABEL.values() for eps in (4, 16)},
+    "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse", "pgd_gt@16": "rmse",
+    "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
     "t_err natural": "t_err_natural", "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1",
     "J/frame depth": "j_per_frame_depth", "params (M)": "params_depth",
     "mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",

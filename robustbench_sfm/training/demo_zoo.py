@@ -58,7 +58,8 @@ class ShippedWeights:
 # byte for byte. Regenerate with `python tools/ship_demo_weights.py NAME...`
 # (trains on this machine if needed, copies, prints the rows).
 SHIPPED: dict[str, ShippedWeights] = {
-    "monodepth2": ShippedWeights("7cb4d6175bac7dc2", "7d4f66e6c611b3fa5650e9da5a0c111921453f55c1d703f90442cd98dd499309"),
+    "monodepth2": ShippedWeights("7cb4d6175bac7dc2",
+                                 "7d4f66e6c611b3fa5650e9da5a0c111921453f55c1d703f90442cd98dd499309"),
     "tc": ShippedWeights("0a7626f77ed2363b", "50d39c4c0ede53522163b7a96a560b7a130468cb6dbacdfee9e6f573b2f3afec"),
     "ct": ShippedWeights("c68880a5854324d6", "0d1152e1be94e1cb7f88d11e2556e1f4ad7b5347a2e04f5074d3002508f40f96"),
     "tt_deit": ShippedWeights("ea8ba6dfd7a698fb", "497f3c51a8d42c96d911195e54b839225755a141a9bbf5d4a993652a367bc0e3"),

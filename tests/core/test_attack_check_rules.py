@@ -31,15 +31,18 @@ def test_a_loss_that_rose_while_depth_did_not_is_a_finding():
     assert c["loss_rose_depth_did_not"]["ok"] is False and "poor proxy" in c["loss_rose_depth_did_not"]["finding"]
     assert failed_checks(c) == ["attack_effect", "beats_uniform_noise", "loss_rose_depth_did_not"]
     # equal to noise counts as beating it (>=); a loss that did not rise is not that finding
-    c = tally(rmse_clean=[3.0], rmse_attacked=[3.0], rmse_noise=[3.0], loss_clean=[0.2], loss_attacked=[0.2]).checks("pgd")
+    c = tally(rmse_clean=[3.0], rmse_attacked=[3.0], rmse_noise=[3.0], loss_clean=[0.2],
+              loss_attacked=[0.2]).checks("pgd")
     assert c["beats_uniform_noise"]["ok"] is True and c["attack_effect"]["ok"] is False
     assert c["loss_rose"]["ok"] is False and "loss_rose_depth_did_not" not in c
 
 
 def test_pgd_gt_has_no_loss_checks_and_flips_judge_the_target():
-    c = tally(rmse_clean=[2.0], rmse_attacked=[3.0], rmse_noise=[2.0], loss_clean=[1.0], loss_attacked=[2.0]).checks("pgd_gt")
+    c = tally(rmse_clean=[2.0], rmse_attacked=[3.0], rmse_noise=[2.0], loss_clean=[1.0],
+              loss_attacked=[2.0]).checks("pgd_gt")
     assert set(c) == {"attack_effect", "beats_uniform_noise"}
-    f = tally(rmse_clean=[2.0], rmse_attacked=[2.5], loss_clean=[0.5], loss_attacked=[0.3], loss_noise=[0.3]).checks("flip_h")
+    f = tally(rmse_clean=[2.0], rmse_attacked=[2.5], loss_clean=[0.5], loss_attacked=[0.3],
+              loss_noise=[0.3]).checks("flip_h")
     assert f["reaches_target"] == {"target_rmse_before": 0.5, "target_rmse_after": 0.3, "ok": True}
     assert f["beats_uniform_noise"] == {"target_rmse_noise": 0.3, "target_rmse_attacked": 0.3, "ok": True}
     f = tally(loss_clean=[0.5], loss_attacked=[0.5], loss_noise=[0.4]).checks("flip_v")

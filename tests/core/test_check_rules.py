@@ -16,7 +16,8 @@ def card(model="m", level=None, metrics=None, sha="a" * 64, version="p:1;suite:1
     kind = "clean" if level is None else "corruption"
     return cards.make_card(model={"name": model, "weights_sha256": sha, "weights": weights},
                        dataset={"name": "synthetic", "split": "test"},
-                       perturbation={"kind": kind, "name": name or ("clean" if level is None else "fog"), "level": level},
+                       perturbation={"kind": kind, "name": name or ("clean" if level is None else "fog"),
+                                     "level": level},
                        protocol={"name": "p", "version": version}, seed=seed,
                        metrics=metrics or {"abs_rel": 0.5, "rmse": 4.0, "a1": 0.5}, n_images=4,
                        suite={"name": "s", "version": "1"})
@@ -173,7 +174,8 @@ def test_aggregates_are_matched_by_checkpoint_under_full_match():
     assert [f.status for f in agg] == ["ok", "ok"] and all(f.current == f.baseline for f in agg)
     found = C.compare(C.make_baseline(flip_cards()), flip_cards() + retrained)
     assert sum(f.status == "new" for f in found) == 3
-    loose = [f for f in C.compare(C.make_baseline(flip_cards()), retrained, match="model") if f.metric == "mu_rmse_flip_h"]
+    loose = [f for f in C.compare(C.make_baseline(flip_cards()), retrained, match="model")
+             if f.metric == "mu_rmse_flip_h"]
     assert [f.status for f in loose] == ["regression"]  # --match model: the retrained run is judged by the old one
 
 
@@ -399,7 +401,8 @@ def test_what_a_baseline_entry_records(tmp_path):
 
     c = card(metrics={"abs_rel": 0.5, "rmse": 4.0, "a1": None, "seconds": 3.0})
     e = C.make_baseline([c])["entries"][0]
-    assert (e["weights"], e["suite"], e["suite_version"], e["protocol_version"]) == ("checkpoint", "s", "1", "p:1;suite:1")
+    assert (e["weights"], e["suite"], e["suite_version"], e["protocol_version"]) == \
+        ("checkpoint", "s", "1", "p:1;suite:1")
     assert e["metrics"] == {"abs_rel": 0.5, "rmse": 4.0}  # only gated metrics, and no nulls
     assert e["weights_sha256"] == "a" * 64 and e["n_images"] == 4
     bare = dict(card())

@@ -202,7 +202,8 @@ def ref_appearance_loss(target, sources, disps, poses, K, automask=True, smooth=
         n = torch.randn((target.shape[0], len(offsets), h, w), generator=noise, dtype=target.dtype) * 1e-5
         ident = [e + n[:, i : i + 1] for i, e in enumerate(ident)]
     for s, disp in enumerate(disps):
-        up = F.interpolate(disp, size=(h, w), mode=upsample, **({} if upsample == "nearest" else {"align_corners": False}))
+        up = F.interpolate(disp, size=(h, w), mode=upsample,
+                           **({} if upsample == "nearest" else {"align_corners": False}))
         depth = 1 / (0.01 + (10 - 0.01) * up)
         errs = [ref_photometric(ref_warp(sources[o], depth, poses[o], K, padding), target, alpha) for o in offsets]
         stacked = torch.cat(errs + ident, 1)
@@ -347,7 +348,8 @@ def test_geometry_keeps_float64_and_any_batch_size():
     assert T.dtype == torch.float64 and T.shape == (3, 4, 4)
     np.testing.assert_allclose(T[:, :3, :3].numpy(), Rotation.from_euler("XYZ", vec[:, 3:].numpy()).as_matrix(),
                                atol=1e-12)
-    K = G.intrinsics_from_predictions(torch.tensor(rng.uniform(0.5, 1, (3, 2))), torch.tensor(rng.uniform(-0.1, 0.1, (3, 2))),
+    K = G.intrinsics_from_predictions(torch.tensor(rng.uniform(0.5, 1, (3, 2))),
+                                      torch.tensor(rng.uniform(-0.1, 0.1, (3, 2))),
                                       height=10, width=30)
     assert K.dtype == torch.float64 and K.shape == (3, 3, 3)
     assert G.translation_matrix(torch.tensor([[1.0, 2, 3]], dtype=torch.float64)).dtype == torch.float64

@@ -199,4 +199,5 @@ def test_the_robodepth_table_scores_as_robodepth_with_intervals(tmp_path):
     assert k.complete and cells[0].startswith(f"{k.mce:.3f} [") and cells[1].startswith(f"{k.mrr:.3f} [")
     assert cells[2].startswith(f"{k.rmce:.3f} [")
     published = md.split("### kitti_c_published")[1]
-    assert "| MonoDepth2 R18, Mono (baseline) | Mono | 640x192 | 100.000 | 84.460 | 100.000 |" in published and "[" not in published.split("###")[0].split("\n![")[0]
+    assert "| MonoDepth2 R18, Mono (baseline) | Mono | 640x192 | 100.000 | 84.460 | 100.000 |" in published
+    assert "[" not in published.split("###")[0].split("\n![")[0]

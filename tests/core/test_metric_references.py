@@ -232,10 +232,12 @@ def test_defaults_a_single_pixel_and_a_zero_median():
     rng = np.random.default_rng(1)
     gt = rng.uniform(1, 50, size=(2, 40, 60))
     pred = gt * rng.uniform(0.5, 2.0, size=gt.shape)
-    assert np.array_equal(D.per_image_depth_errors(gt, pred), D.per_image_depth_errors(gt, pred, crop="garg", scale=1.0))
+    assert np.array_equal(D.per_image_depth_errors(gt, pred),
+                          D.per_image_depth_errors(gt, pred, crop="garg", scale=1.0))
     assert not np.array_equal(D.per_image_depth_errors(gt, pred), D.per_image_depth_errors(gt, pred, crop=None))
     kw = dict(crop=None, median_scaling=False)
-    assert not np.array_equal(D.per_image_depth_errors(gt, pred, **kw), D.per_image_depth_errors(gt, pred, scale=2.0, **kw))
+    assert not np.array_equal(D.per_image_depth_errors(gt, pred, **kw),
+                              D.per_image_depth_errors(gt, pred, scale=2.0, **kw))
     one = np.zeros((1, 3, 3))
     one[0, 1, 1] = 7.0  # one valid pixel: still median-scaled (to the GT), so no error
     assert D.per_image_depth_errors(one, np.full((1, 3, 3), 3.0), crop=None)[0, 0] == 0.0

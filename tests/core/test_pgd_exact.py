@@ -58,7 +58,8 @@ def test_a_random_start_is_the_generators_draw_in_the_ball(x_and_w):
     # eps 0: nothing to draw, the generator is left as it was
     g = torch.Generator().manual_seed(3)
     same = attacks.pgd(x, linear(w), 0.0, iterations=0, random_start=True, generator=g)
-    assert torch.equal(same.x_adv, x) and torch.equal(torch.rand(3, generator=g), torch.rand(3, generator=torch.Generator().manual_seed(3)))
+    assert torch.equal(same.x_adv, x)
+    assert torch.equal(torch.rand(3, generator=g), torch.rand(3, generator=torch.Generator().manual_seed(3)))
 
 
 # ----------------------------------------------------------------- the sanity checks, on cases decided by hand

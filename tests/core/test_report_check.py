@@ -71,7 +71,8 @@ def save(cards, path, *extra):
 def edit_card(results, model, perturbation, level, **metrics):
     for p in R.iter_card_files(results):
         card = R.read_card(p)
-        if (card["model"]["name"], card["perturbation"]["name"], card["perturbation"]["level"]) == (model, perturbation, level):
+        if (card["model"]["name"], card["perturbation"]["name"], card["perturbation"]["level"]) == \
+                (model, perturbation, level):
             card["metrics"].update(metrics)
             R.write_card(card, results)
             return card
@@ -108,7 +109,8 @@ def test_a_regression_beyond_its_tolerance_fails_with_its_row(cards, tmp_path, c
     code, findings = run_check(str(tmp_path / "b.json"), str(cards))
     assert [f.metric for f in findings if f.status == "regression"] == ["rmse"]
     # a looser tolerance for rmse alone lets it pass; the same 3% under 0.05 is fine
-    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--tolerance", "rmse=0.05"]) == 0
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards),
+                 "--tolerance", "rmse=0.05"]) == 0
 
 
 def test_accuracies_regress_when_they_fall_by_an_absolute_margin(cards, tmp_path):
@@ -141,7 +143,8 @@ def test_missing_new_and_stale_cards(cards, tmp_path, capsys):
     assert any(f.status == "missing" and f.metric == "mu_rmse_natural" for f in findings)  # incomplete, not averaged
     write(cards, "newcomer", "clean", None, 3.0, "clean")
     write(cards, "good", "fog", 5.0, 6.0)
-    assert any(f.status == "new" and f.what.startswith("newcomer") for f in run_check(str(tmp_path / "b.json"), str(cards))[1])
+    findings = run_check(str(tmp_path / "b.json"), str(cards))[1]
+    assert any(f.status == "new" and f.what.startswith("newcomer") for f in findings)
     # a protocol / suite version change: stale, never compared
     b = json.loads((tmp_path / "b.json").read_text())
     for e in b["entries"]:
@@ -206,7 +209,8 @@ def test_bad_input_names_the_file_and_entry(cards, tmp_path, capsys):
         assert str(tmp_path / name) in err, (name, err)
     assert "rmsee" in (main(["check", "--baseline", str(tmp_path / "unknown_metric.json"), "--results", str(cards)])
                        and capsys.readouterr().err)
-    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards), "--tolerance", "rmsr=0.1"]) == 2
+    assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(cards),
+                 "--tolerance", "rmsr=0.1"]) == 2
     assert "Did you mean 'rmse'" in capsys.readouterr().err
     assert main(["check", "--baseline", str(tmp_path / "b.json"), "--results", str(tmp_path / "nowhere")]) == 2
     assert "results folder" in capsys.readouterr().err
