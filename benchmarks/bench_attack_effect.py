@@ -18,8 +18,8 @@ import torch
 import robustbench_sfm as rb
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.measure.cards import run_perturbation
-from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.depth_scoring import protocol_of
+from robustbench_sfm.measure.passes import run_perturbation
 from robustbench_sfm.suites import CLEAN, FLIP_PARAMS, PGD_GT_PARAMS, PGD_PARAMS, Perturbation
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 

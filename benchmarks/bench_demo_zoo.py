@@ -17,7 +17,7 @@ import numpy as np
 
 import robustbench_sfm as rb
 from robustbench_sfm.data.spec import open_dataset
-from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.depth_scoring import protocol_of
 from robustbench_sfm.models.zoo import FAMILIES
 from robustbench_sfm.training.demo_zoo import demo_checkpoint, demo_path
 

@@ -26,7 +26,7 @@ import attacks
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.losses import LossConfig
 from robustbench_sfm.measure.attack_losses import attack_loss, gt_error_closure
-from robustbench_sfm.measure.depth import predict_depth, protocol_of, score_depth
+from robustbench_sfm.measure.depth_scoring import predict_depth, protocol_of, score_depth
 from robustbench_sfm.measure.inputs import load_batch
 from robustbench_sfm.measure.worst_case import ensemble
 from robustbench_sfm.metrics import METRIC_NAMES

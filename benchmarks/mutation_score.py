@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = (
     "robustbench_sfm.metrics.depth", "robustbench_sfm.metrics.pose", "robustbench_sfm.metrics.intrinsics",
     "robustbench_sfm.losses", "robustbench_sfm.geometry", "robustbench_sfm.reporting.gate",
-    "robustbench_sfm.measure.depth", "robustbench_sfm.measure.inputs", "robustbench_sfm.measure.cards",
+    "robustbench_sfm.measure.depth_scoring", "robustbench_sfm.measure.inputs", "robustbench_sfm.measure.passes",
     "robustbench_sfm.measure.attack_losses", "robustbench_sfm.measure.attack_effects",
     "attacks.pgd", "attacks.sanity", "attacks.flip",
 )

@@ -15,7 +15,7 @@ from robustbench_sfm.harness import benchmark
 from robustbench_sfm.losses import LossConfig, appearance_loss
 from robustbench_sfm.measure.attack_effects import EffectTally, failed_checks, monotone_check
 from robustbench_sfm.measure.attack_losses import appearance_closure, gt_error_closure, scale_invariant_log_error
-from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.depth_scoring import protocol_of
 from robustbench_sfm.measure.inputs import load_batch
 from robustbench_sfm.suites import CLEAN, FLIP_PARAMS, PGD_GT_PARAMS, PGD_PARAMS, Perturbation, Suite
 

@@ -13,7 +13,7 @@ from robustbench_sfm.cards import job_key
 from robustbench_sfm.errors import InputError
 from robustbench_sfm.harness.runner import benchmark
 from robustbench_sfm.measure.scene_depth import SKY_METRES, nearest_fill, resolve_source
-from robustbench_sfm.reporting.robodepth import BASELINE, scores
+from robustbench_sfm.reporting.kitti_c_scores import BASELINE, scores
 from robustbench_sfm.suites import CLEAN, Perturbation, Suite
 
 RNG = np.random.default_rng(0)

@@ -7,7 +7,7 @@ import pytest
 
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.harness.runner import benchmark
-from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.depth_scoring import protocol_of
 from robustbench_sfm.registry import create_model
 
 pytestmark = pytest.mark.slow

@@ -12,8 +12,8 @@ from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.harness.executors import passes
 from robustbench_sfm.harness.plan import plan_run
 from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.measure.cards import measure_pass
-from robustbench_sfm.measure.depth import protocol_of
+from robustbench_sfm.measure.depth_scoring import protocol_of
+from robustbench_sfm.measure.passes import measure_pass
 from robustbench_sfm.measure.pipeline import prepared
 from robustbench_sfm.suites import CLEAN, PGD_PARAMS, Perturbation, Suite
 

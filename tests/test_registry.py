@@ -173,3 +173,19 @@ def test_help_and_the_listings_never_import_torch():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "HEAVY []" in r.stdout
+
+
+def test_every_bundled_name_is_registered_where_a_search_finds_it_and_no_two_modules_share_a_name():
+    from collections import Counter
+    from pathlib import Path
+
+    from robustbench_sfm.registry import get_spec, list_models
+
+    root = Path(__file__).resolve().parents[1]
+    zoo = (root / "robustbench_sfm" / "models" / "zoo.py").read_text()
+    bundled = [n for n in list_models() if get_spec(n).source == "bundled"]
+    assert len(bundled) == 12
+    assert all(f'_register("{n}")' in zoo for n in bundled), "a bundled model registered in a loop"
+    names = Counter(p.name for d in ("robustbench_sfm", "corruptions", "attacks") for p in (root / d).rglob("*.py")
+                    if p.name != "__init__.py")
+    assert [n for n, k in names.items() if k > 1] == []

@@ -25,8 +25,8 @@ from ..cards import CardError, make_card
 from ..errors import InputError
 from ..files import atomic_path
 from ..measure import efficiency
-from ..measure.cards import measure_pass
 from ..measure.energy import energy_meter
+from ..measure.passes import measure_pass
 from ..results import card_path, read_card, write_card
 from .plan import Context, Job, prepare
 

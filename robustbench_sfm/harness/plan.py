@@ -24,7 +24,7 @@ from ..adapter import ModelAdapter, as_adapter
 from ..cards import make_card
 from ..errors import InputError
 from ..losses import LossConfig
-from ..measure.depth import protocol_of
+from ..measure.depth_scoring import protocol_of
 from ..measure.trajectory import has_trajectories
 from ..options import ExecutionOptions, RunOptions, from_kwargs
 from ..results import ResultsStore

@@ -1,7 +1,7 @@
 """The inputs of a measuring pass, prepared ahead of the model by worker threads.
 
 A pass measures several cards of one run on one walk over the samples
-(measure/cards.py). This module yields, in a fixed order (chunk-major, then card),
+(measure/passes.py). This module yields, in a fixed order (chunk-major, then card),
 what each card's model sees for each chunk of ``batch_size`` samples: the
 chunk's samples are loaded and resized **once** and shared by every card of
 the pass, and each corruption card's images are corrupted, while the model

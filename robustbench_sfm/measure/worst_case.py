@@ -31,7 +31,7 @@ import attacks
 
 from ..metrics import METRIC_NAMES
 from .attack_losses import appearance_closure, gt_error_closure, gt_rmse_closure
-from .depth import predict_depth, score_depth
+from .depth_scoring import predict_depth, score_depth
 from .inputs import batch_generator
 
 COMPONENTS = ("pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")

@@ -60,7 +60,7 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("t_err_natural", "t_err natural", "%", LOWER, "rel", 0.05, True),
     Metric("mrr_15", "mRR-15", "%", HIGHER, "abs", 0.5, True),
     Metric("mce_15", "mCE-15", "%", LOWER, "abs", 0.5, True),
-    # RoboDepth's KITTI-C scores (18 corruptions, against its published Monodepth2-R18; reporting/robodepth.py)
+    # RoboDepth's KITTI-C scores (18 corruptions, against its published Monodepth2-R18; reporting/kitti_c_scores.py)
     Metric("dee2", "DEE2", "", LOWER, "abs", 0.005, True),
     Metric("robodepth_mce", "mCE (RoboDepth)", "%", LOWER, "abs", 0.5, True),
     Metric("robodepth_mrr", "mRR (RoboDepth)", "%", HIGHER, "abs", 0.5, True),

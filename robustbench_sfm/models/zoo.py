@@ -175,10 +175,24 @@ META = {
 TRAINING_DATA = ("released checkpoints: KITTI raw (Eigen-Zhou split), self-supervised monocular video; "
                  "demo weights: the embedded synthetic world (rbsfm's demo recipe)")
 
-for _family in FAMILIES:
-    for _name in (_family, f"{_family}_k"):
-        _paper, _venue, _arch = META[_family]
-        register_model(make_factory(_name), name=_name, aliases=ALIASES.get(_name, ()),
-                       info=_info(_name), source="bundled", paper=_paper, venue=_venue,
-                       architecture=_arch + (" (+ learned intrinsics)" if _name.endswith("_k") else ""),
-                       training_data=TRAINING_DATA)
+def _register(name: str) -> None:
+    """Register one zoo model through the public registry, with its facts from the tables above."""
+    paper, venue, arch = META[name.removesuffix("_k")]
+    arch += " (+ learned intrinsics)" if name.endswith("_k") else ""
+    register_model(make_factory(name), name=name, aliases=ALIASES.get(name, ()), info=_info(name), source="bundled",
+                   paper=paper, venue=venue, architecture=arch, training_data=TRAINING_DATA)
+
+
+# every bundled name, written out (so a search for a model's name finds where it is registered)
+_register("monodepth2")
+_register("monodepth2_k")
+_register("cc")
+_register("cc_k")
+_register("ct")
+_register("ct_k")
+_register("tc")
+_register("tc_k")
+_register("tt_deit")
+_register("tt_deit_k")
+_register("tt_pvt")
+_register("tt_pvt_k")

@@ -267,7 +267,7 @@ def _robodepth_summary(cards_df: pd.DataFrame, ev) -> list[str]:
     from corruptions import EXTRA_NAMES
 
     from .intervals import APPROXIMATE
-    from .robodepth import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
+    from .kitti_c_scores import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
 
     if "perturbation" not in cards_df or not cards_df["perturbation"].isin(EXTRA_NAMES).any():
         return []

@@ -227,7 +227,7 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
     all five severities; CE / RR against RoboDepth's published Monodepth2-R18."""
     from corruptions import EXTRA_NAMES, KITTI_C_NAMES
 
-    from .robodepth import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
+    from .kitti_c_scores import NOT_COMPARABLE, interval_functions, kitti_c, not_comparable
 
     rows, cells, notes = {}, {}, {}
     fns = interval_functions()
@@ -266,7 +266,7 @@ def kitti_c_ce_table(df: pd.DataFrame, which: int) -> pd.DataFrame:
     the 18 CE_i (%) against the baseline's same DEE, each with its interval (unrounded, as for DEE2)."""
     from corruptions import KITTI_C_NAMES
 
-    from .robodepth import BASELINE, dee_of_means, interval_functions, kitti_c, scores
+    from .kitti_c_scores import BASELINE, dee_of_means, interval_functions, kitti_c, scores
 
     rows, cells, fns = {}, {}, interval_functions(which)
     dee_attr = {1: "dee1", 3: "dee3"}[which]
@@ -297,8 +297,8 @@ def kitti_c_published() -> pd.DataFrame:
     as RoboDepth ranks; reported, not reproduced, never ranked with measured rows."""
     from corruptions import KITTI_C_NAMES
 
+    from .kitti_c_scores import scores
     from .report import load_published
-    from .robodepth import scores
 
     published = load_published()
     rows = {}

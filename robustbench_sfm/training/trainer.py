@@ -25,7 +25,7 @@ from ..data.sample import collate_samples, resize_sample
 from ..errors import InputError
 from ..files import atomic_path
 from ..losses import appearance_loss
-from ..measure.depth import evaluate_depth
+from ..measure.depth_scoring import evaluate_depth
 from ..models.checkpoints import CheckpointError, safe_torch_load
 from ..models.sfm import SfMModel
 from .augment import color_jitter

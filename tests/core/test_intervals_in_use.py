@@ -178,10 +178,10 @@ def test_a_697_image_card_stays_well_under_200_kB():
 
 def test_the_robodepth_table_scores_as_robodepth_with_intervals(tmp_path):
     """KITTI-C's 18 x 5 severities: the report's RoboDepth table has mCE / mRR /
-    RmCE as reporting/robodepth.py computes them from the cards, each with an
+    RmCE as reporting/kitti_c_scores.py computes them from the cards, each with an
     interval, and RoboDepth's published rows beside it, without intervals."""
     from corruptions import KITTI_C_NAMES
-    from robustbench_sfm.reporting.robodepth import kitti_c
+    from robustbench_sfm.reporting.kitti_c_scores import kitti_c
     from robustbench_sfm.reporting.tables import row_label
 
     res = tmp_path / "kc"

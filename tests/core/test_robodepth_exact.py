@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from corruptions import KITTI_C_NAMES
-from robustbench_sfm.reporting.robodepth import kitti_c
+from robustbench_sfm.reporting.kitti_c_scores import kitti_c
 
 DATA = json.loads((Path(__file__).parents[1] / "data" / "robodepth" / "kitti_c_per_level.json").read_text())
 MODELS = [m for m in DATA if not m.startswith("_")]
@@ -56,8 +56,8 @@ def test_the_published_dee2_of_every_corruption_comes_out():
 def test_robodepths_whole_table_is_there_and_agrees_with_itself_but_for_two_noted_rows():
     """All 37 KITTI-C rows of RoboDepth's table, with modality and resolution; its arithmetic on each row's
     listed DEE2 gives the listed mCE / mRR to the printed digit, except where the notes say it does not."""
+    from robustbench_sfm.reporting.kitti_c_scores import scores
     from robustbench_sfm.reporting.report import load_published
-    from robustbench_sfm.reporting.robodepth import scores
 
     published = load_published()
     rows, notes = published["robodepth_kitti_c"], published["robodepth_kitti_c_notes"]

@@ -40,7 +40,7 @@ from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..suites import Perturbation
 from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss, gt_rmse_closure
-from .depth import mean_metrics, predict_depth, score_depth
+from .depth_scoring import mean_metrics, predict_depth, score_depth
 from .inputs import Batch, batch_generator, card_inputs, load_batch, uniform_noise
 from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
