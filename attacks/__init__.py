@@ -4,9 +4,10 @@ and attack sanity checks. Knows nothing of depth or datasets:
 the harness hands it loss closures."""
 from .apgd import APGDRecord, APGDResult, apgd, still_improving
 from .flip import flip_horizontal, flip_target_loss, flip_vertical, rmse_per_sample
-from .pgd import PGDRecord, PGDResult, eval_mode, kurakin_iterations, pgd, project
+from .pgd import PGDRecord, PGDResult, eval_mode, kurakin_iterations, pgd
 from .sanity import check_beats_random_noise, check_deterministic, check_nonzero_gradients
 from .square import SquareRecord, SquareResult, square_search
+from .starts import project
 
 __all__ = [
     "kurakin_iterations", "pgd", "PGDResult", "PGDRecord", "project", "eval_mode",

@@ -31,8 +31,8 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from .pgd import _check_input, eval_mode, per_sample_loss, project
-from .starts import BestOfRuns, autoattack_start
+from .pgd import _check_input, eval_mode, per_sample_loss
+from .starts import BestOfRuns, autoattack_start, project
 
 MOMENTUM = 0.75
 RHO = 0.75

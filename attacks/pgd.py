@@ -17,7 +17,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from .starts import BestOfRuns, uniform_start
+from .starts import BestOfRuns, project, uniform_start
 
 
 def kurakin_iterations(eps: float) -> int:
@@ -67,11 +67,6 @@ def eval_mode(models: Iterable[nn.Module]):
     finally:
         for m, mode in zip(models, modes, strict=True):
             m.train(mode)
-
-
-def project(x_adv: torch.Tensor, x: torch.Tensor, radius: float) -> torch.Tensor:
-    """Onto the L-inf ball of `radius` (in [0, 1] units) around x, then onto [0, 1]."""
-    return torch.minimum(torch.maximum(x_adv, x - radius), x + radius).clamp_(0.0, 1.0)
 
 
 def _check_input(x: torch.Tensor) -> None:

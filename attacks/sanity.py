@@ -10,7 +10,8 @@ from collections.abc import Callable
 
 import torch
 
-from .pgd import per_sample_loss, project
+from .pgd import per_sample_loss
+from .starts import project
 
 
 def check_nonzero_gradients(

@@ -21,7 +21,8 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from .pgd import _check_input, eval_mode, per_sample_loss, project
+from .pgd import _check_input, eval_mode, per_sample_loss
+from .starts import project
 
 P_INIT = 0.8  # AutoAttack's p_init for L-inf
 MARKS = (10, 50, 200, 500, 1000, 2000, 4000, 6000, 8000)  # of 10,000 queries

@@ -1,4 +1,6 @@
-"""Where an attack starts and which of its runs it keeps: shared by `pgd` and `apgd`.
+"""Where an attack starts, the ball it stays in, and which of its runs it keeps: shared by `pgd` and `apgd`.
+
+- `project`: onto the L-inf ball around x, then onto [0, 1];
 
 - `uniform_start`: x + U(-eps, eps) per pixel (the random start of Madry
   et al.'s PGD), projected onto [0, 1];
@@ -17,9 +19,12 @@ def _noise(x: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
     return torch.rand(x.shape, generator=generator, dtype=x.dtype, device="cpu").to(x.device)
 
 
-def uniform_start(x: torch.Tensor, radius: float, generator: torch.Generator | None) -> torch.Tensor:
-    from .pgd import project
+def project(x_adv: torch.Tensor, x: torch.Tensor, radius: float) -> torch.Tensor:
+    """Onto the L-inf ball of `radius` (in [0, 1] units) around x, then onto [0, 1]."""
+    return torch.minimum(torch.maximum(x_adv, x - radius), x + radius).clamp_(0.0, 1.0)
 
+
+def uniform_start(x: torch.Tensor, radius: float, generator: torch.Generator | None) -> torch.Tensor:
     return project(x + (2 * _noise(x, generator) - 1) * radius, x, radius)
 
 

@@ -10,7 +10,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .core import check_name, check_severity, corrupt
+from .checks import check_severity
+from .core import check_name, corrupt
 
 
 def image_rng(seed: int, index: int) -> np.random.Generator:

@@ -8,9 +8,8 @@ import numpy as np
 
 from . import blur, digital, noise, robodepth, weather
 from ._rng import RngLike, as_rng
-from .names import EXTRA_NAMES, GROUPS, KITTI_C_NAMES, NAMES, RANDOM, SEVERITIES  # noqa: F401 - also read from here
-
-MIN_SIZE = 32  # imagecorruptions' minimum height and width
+from .checks import MIN_SIZE, check_image, check_severity  # noqa: F401 - also read from here
+from .names import DEPTH_NAMES, EXTRA_NAMES, GROUPS, KITTI_C_NAMES, NAMES, RANDOM, SEVERITIES  # noqa: F401
 
 _FUNCS: dict[str, Callable] = {
     "gaussian_noise": noise.gaussian_noise,
@@ -37,8 +36,6 @@ assert tuple(_FUNCS) == NAMES + EXTRA_NAMES and sorted(KITTI_C_NAMES) == sorted(
 
 def check_name(name) -> str:
     if name not in _FUNCS:
-        from .depth_aware import DEPTH_NAMES
-
         if name in DEPTH_NAMES:
             raise ValueError(f"name: {name!r} needs the image's depth: corruptions.depth_aware.corrupt_depth_aware")
         allowed = NAMES + EXTRA_NAMES
@@ -48,26 +45,6 @@ def check_name(name) -> str:
     return name
 
 
-def check_severity(severity) -> int:
-    if isinstance(severity, bool) or not isinstance(severity, (int, np.integer)) or severity not in SEVERITIES:
-        raise ValueError(f"severity: expected an integer in 1..5, got {severity!r}")
-    return int(severity)
-
-
-def check_image(image) -> np.ndarray:
-    if not isinstance(image, np.ndarray):
-        raise ValueError(f"image: expected a numpy.ndarray (uint8, HxWx3 RGB), got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise ValueError(f"image: expected dtype uint8 (values 0-255), got {image.dtype}")
-    if image.size == 0:
-        raise ValueError(f"image: empty array of shape {image.shape}")
-    if image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(f"image: expected shape HxWx3 (RGB, channels last), got {image.shape}")
-    if image.shape[0] < MIN_SIZE or image.shape[1] < MIN_SIZE:
-        raise ValueError(
-            f"image: height and width must be at least {MIN_SIZE} pixels, got {image.shape[0]}x{image.shape[1]}"
-        )
-    return np.ascontiguousarray(image)
 
 
 def corrupt(image: np.ndarray, name: str, severity: int = 5, rng: RngLike = None) -> np.ndarray:

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from ._rng import RngLike, as_rng, integers
+from .checks import check_image, check_severity
 from .names import COUNTERPART, DEPTH_NAMES  # noqa: F401 - also read from here
 
 RANDOM_3D = frozenset({"xy_motion_blur_layered"})
@@ -264,8 +265,6 @@ assert tuple(_FUNCS) == DEPTH_NAMES
 def corrupt_depth_aware(image: np.ndarray, depth: np.ndarray, name: str, severity: int = 5,
                         rng: RngLike = None) -> np.ndarray:
     """Corrupt a uint8 HxWx3 RGB image with its dense HxW depth in metres; uint8 out."""
-    from .core import check_image, check_severity
-
     image = check_image(image)
     if name not in _FUNCS:
         raise ValueError(f"name: unknown depth-aware corruption {name!r}. Allowed: {', '.join(DEPTH_NAMES)}")

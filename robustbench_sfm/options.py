@@ -16,6 +16,9 @@ from typing import Any
 
 from .errors import InputError
 
+EXECUTORS = ("local", "ray")  # where the jobs of a run can execute (harness/executors.py)
+RAY_INSTALL = "pip install 'robustbench-sfm[ray]'"
+
 
 def option(default: Any = MISSING, help: str = "", *, flag: bool = True, type: Any = None,  # noqa: A002
            choices: tuple | None = None, sweep: str | None = "top", sweep_key: str | None = None,
@@ -147,7 +150,7 @@ class ExecutionOptions:
     """Where a run's jobs (one per card, grouped into passes) run."""
 
     executor: str = option("local", "local (default: this machine) or ray (a Ray cluster; needs the [ray] extra)",
-                           choices=("local", "ray"), sweep="executor", sweep_key="kind")
+                           choices=EXECUTORS, sweep="executor", sweep_key="kind")
     jobs: int = option(1, "local: worker processes (one GPU each where several exist; default 1: in-process)",
                        type=int, sweep="executor", check=at_least(1))
     threads: int | None = option(None, "torch threads per job (default: cores / jobs)", type=int, check=at_least(1))
@@ -164,10 +167,37 @@ class ExecutionOptions:
         check_options(self)
 
     def validate(self) -> ExecutionOptions:
-        from .harness.executors import validate_executor
-
         validate_executor(self.executor, self.jobs, self.address, self.gpus_per_job, self.cpus_per_job)
         return self
+
+
+# where the jobs run: checked here with the other options (harness/executors.py runs them)
+def validate_executor(executor: str, jobs: int = 1, address: str | None = None, gpus_per_job: float = 0.0,
+                      cpus_per_job: float = 1.0) -> None:
+    """Refuse impossible settings before anything is planned or trained."""
+    if executor not in EXECUTORS:
+        raise InputError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"--jobs {jobs}: need at least 1")
+    if executor == "ray":
+        if jobs != 1:
+            raise InputError("--jobs is for the local executor; Ray places jobs by --cpus-per-job / --gpus-per-job")
+        if gpus_per_job < 0 or cpus_per_job < 0:
+            raise InputError(f"--gpus-per-job {gpus_per_job} / --cpus-per-job {cpus_per_job}: must not be negative")
+        import_ray()
+    else:
+        for flag, value, default in (("--address", address, None), ("--gpus-per-job", gpus_per_job, 0.0),
+                                     ("--cpus-per-job", cpus_per_job, 1.0)):
+            if value != default:
+                raise InputError(f"{flag} needs --executor ray")
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise InputError(f"--executor ray needs Ray, which is an optional extra: {RAY_INSTALL}") from None
+    return ray
 
 
 OPTION_CLASSES = (RunOptions, ExecutionOptions)

@@ -19,13 +19,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..errors import InputError, JobFailedError
-from ..options import ExecutionOptions
+from ..options import ExecutionOptions, import_ray, validate_executor
 from .job import run_jobs
 from .plan import Job
-
-EXECUTORS = ("local", "ray")
-
-RAY_INSTALL = "pip install 'robustbench-sfm[ray]'"
 
 Work = Sequence[tuple[Job, Any]]  # (job, the adapter object of a run given one, else None)
 OnResult = Callable[[Job, dict], None]
@@ -82,26 +78,6 @@ def execute(work: Work, execution: ExecutionOptions | None = None, *, on_result:
     return run_in_processes(work, on_result, jobs)
 
 
-def validate_executor(executor: str, jobs: int = 1, address: str | None = None, gpus_per_job: float = 0.0,
-                      cpus_per_job: float = 1.0) -> None:
-    """Refuse impossible settings before anything is planned or trained."""
-    if executor not in EXECUTORS:
-        raise InputError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
-    if not isinstance(jobs, int) or jobs < 1:
-        raise InputError(f"--jobs {jobs}: need at least 1")
-    if executor == "ray":
-        if jobs != 1:
-            raise InputError("--jobs is for the local executor; Ray places jobs by --cpus-per-job / --gpus-per-job")
-        if gpus_per_job < 0 or cpus_per_job < 0:
-            raise InputError(f"--gpus-per-job {gpus_per_job} / --cpus-per-job {cpus_per_job}: must not be negative")
-        import_ray()
-    else:
-        for flag, value, default in (("--address", address, None), ("--gpus-per-job", gpus_per_job, 0.0),
-                                     ("--cpus-per-job", cpus_per_job, 1.0)):
-            if value != default:
-                raise InputError(f"{flag} needs --executor ray")
-
-
 # ----------------------------------------------------------------- worker processes
 def _init_worker(devices, threads: int) -> None:
     """Runs first in each worker process: one GPU each (before torch touches
@@ -150,14 +126,6 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
 
 
 # ----------------------------------------------------------------- Ray
-def import_ray():
-    try:
-        import ray
-    except ImportError:
-        raise InputError(f"--executor ray needs Ray, which is an optional extra: {RAY_INSTALL}") from None
-    return ray
-
-
 def _cancel(ray, pending) -> None:
     for ref in pending:
         ray.cancel(ref)

@@ -26,6 +26,7 @@ from corruptions import NAMES as CORRUPTIONS
 
 from ..cards import RUN_IDENTITY
 from ..suites import FLIP_EPSILONS, PGD_EPSILONS
+from .kitti_c_scores import dee2
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
 GROUP = RUN_IDENTITY
@@ -88,11 +89,6 @@ def mu_rmse_flip(cards: pd.DataFrame, direction: str, metric: str = "rmse") -> A
     name = f"flip_{direction}"
     value, missing, sources = _mean_of(cards, [(name, float(e)) for e in FLIP_EPSILONS], metric)
     return Aggregate(f"mu_rmse_{name}", value, len(FLIP_EPSILONS), missing, sources, _mean)
-
-
-def dee2(abs_rel: float, a1: float) -> float:
-    """RoboDepth's DEE2 from (severity-averaged) abs rel and delta < 1.25."""
-    return (abs_rel - a1 + 1.0) / 2.0
 
 
 def dee2_of_means(*means):

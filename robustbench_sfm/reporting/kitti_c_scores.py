@@ -25,8 +25,6 @@ import pandas as pd
 
 from corruptions import KITTI_C_NAMES
 
-from .aggregates import dee2
-
 SEVERITIES = (1.0, 2.0, 3.0, 4.0, 5.0)
 #: RoboDepth zoo/CADepth/utils_kittic.py get_scores_monodepth2_mono: (DES1, DES2, DES3), severity-averaged
 BASELINE = {
@@ -43,6 +41,11 @@ BASELINE_NAME = "MonoDepth2 R18 mono 640x192 (RoboDepth's published values)"
 
 
 DIGITS = 3  # RoboDepth's round(x, 3) of every mean metric and every DEE
+
+
+def dee2(abs_rel: float, a1: float) -> float:
+    """RoboDepth's DEE2 from (severity-averaged) abs rel and delta < 1.25 (also this project's mCE-15 / mRR-15)."""
+    return (abs_rel - a1 + 1.0) / 2.0
 
 
 def dee(abs_rel: float, a1: float) -> tuple[float, float, float]:

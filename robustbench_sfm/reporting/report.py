@@ -19,6 +19,7 @@ from ..results import load_cards_list
 from . import figures
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
+from .published import load_published
 from .tables import (
     NO_INTERVAL,
     NOT_CONVERGED,
@@ -168,12 +169,6 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
             made.append((f"{model}: trajectories (top view)",
                          figures.trajectories(tracks, gt, f"{model}: {title}", out / f"trajectory_{tag}")))
     return made
-
-
-def load_published() -> dict:
-    import json
-
-    return json.loads((Path(__file__).with_name("published.json")).read_text())
 
 
 def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2",

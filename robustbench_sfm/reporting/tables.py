@@ -298,7 +298,7 @@ def kitti_c_published() -> pd.DataFrame:
     from corruptions import KITTI_C_NAMES
 
     from .kitti_c_scores import scores
-    from .report import load_published
+    from .published import load_published
 
     published = load_published()
     rows = {}

@@ -57,7 +57,7 @@ def test_robodepths_whole_table_is_there_and_agrees_with_itself_but_for_two_note
     """All 37 KITTI-C rows of RoboDepth's table, with modality and resolution; its arithmetic on each row's
     listed DEE2 gives the listed mCE / mRR to the printed digit, except where the notes say it does not."""
     from robustbench_sfm.reporting.kitti_c_scores import scores
-    from robustbench_sfm.reporting.report import load_published
+    from robustbench_sfm.reporting.published import load_published
 
     published = load_published()
     rows, notes = published["robodepth_kitti_c"], published["robodepth_kitti_c_notes"]
