@@ -23,6 +23,10 @@ class Metric:
     tolerance_mode: str | None = None  # the gate's default rule: rel (x |baseline|) | abs; None: not gated
     tolerance: float | None = None
     aggregate: bool = False  # an aggregate over cards (reporting/aggregates.py), not a card metric
+    made_of: str | None = None  # an aggregate's perturbation kind (corruption | attack): the gate scopes rules by it
+    #: an aggregate a baseline holds (absolute robustness). mRR (relative to the model's own clean score: a
+    #: better clean card lowers it) and the mCEs (relative to another model) are reported, not held.
+    in_baseline: bool = False
 
     @property
     def gated(self) -> bool:
@@ -53,13 +57,13 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     *(Metric(f"{k}_err", f"{k} error", "%", CLOSER_TO_ZERO, "abs", 0.5) for k in _K_LABEL),
     *(Metric(f"{k}_abs_err", f"|{k}| error", "%", LOWER, "abs", 0.5) for k in _K_LABEL),
     # aggregates over a model run's cards
-    Metric("mu_rmse_natural", "µRMSE natural", "m", LOWER, "rel", 0.02, True),
-    Metric("mu_rmse_flip_h", "µRMSE flip H", "m", LOWER, "rel", 0.02, True),
-    Metric("mu_rmse_flip_v", "µRMSE flip V", "m", LOWER, "rel", 0.02, True),
-    Metric("pgd_auc", "PGD AUC", "m·eps", LOWER, "rel", 0.02, True),
-    Metric("t_err_natural", "t_err natural", "%", LOWER, "rel", 0.05, True),
-    Metric("mrr_15", "mRR-15", "%", HIGHER, "abs", 0.5, True),
-    Metric("mce_15", "mCE-15", "%", LOWER, "abs", 0.5, True),
+    Metric("mu_rmse_natural", "µRMSE natural", "m", LOWER, "rel", 0.02, True, "corruption", True),
+    Metric("mu_rmse_flip_h", "µRMSE flip H", "m", LOWER, "rel", 0.02, True, "attack", True),
+    Metric("mu_rmse_flip_v", "µRMSE flip V", "m", LOWER, "rel", 0.02, True, "attack", True),
+    Metric("pgd_auc", "PGD AUC", "m·eps", LOWER, "rel", 0.02, True, "attack", True),
+    Metric("t_err_natural", "t_err natural", "%", LOWER, "rel", 0.05, True, "corruption", True),
+    Metric("mrr_15", "mRR-15", "%", HIGHER, "abs", 0.5, True, "corruption"),
+    Metric("mce_15", "mCE-15", "%", LOWER, "abs", 0.5, True, "corruption"),
     # RoboDepth's KITTI-C scores (18 corruptions, against its published Monodepth2-R18; reporting/kitti_c_scores.py)
     Metric("dee2", "DEE2", "", LOWER, "abs", 0.005, True),
     Metric("robodepth_mce", "mCE (RoboDepth)", "%", LOWER, "abs", 0.5, True),
@@ -87,6 +91,16 @@ def label(key: str) -> str:
     """How a column named by a metric or figure key is shown (the key itself when neither knows it)."""
     m = METRICS.get(key)
     return m.label if m else FIGURE_LABELS.get(key, key)
+
+
+def aggregate_kinds() -> dict[str, str]:
+    """aggregate -> the perturbation kind it is made of."""
+    return {n: m.made_of for n, m in METRICS.items() if m.aggregate and m.made_of}
+
+
+def baseline_aggregates() -> tuple[str, ...]:
+    """The aggregates a CI baseline holds and the gate compares."""
+    return tuple(n for n, m in METRICS.items() if m.in_baseline)
 
 
 def gated() -> dict[str, Metric]:

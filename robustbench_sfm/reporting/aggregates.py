@@ -25,15 +25,14 @@ import pandas as pd
 from corruptions import NAMES as CORRUPTIONS
 
 from ..cards import RUN_IDENTITY
+from ..metrics.table import aggregate_kinds
 from ..suites import FLIP_EPSILONS, PGD_EPSILONS
 from .kitti_c_scores import dee2
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
 GROUP = RUN_IDENTITY
-#: the perturbation kind each aggregate is made of (the gate scopes tolerances by it)
-AGGREGATE_KIND = {"mu_rmse_natural": "corruption", "mrr_15": "corruption", "mce_15": "corruption",
-                  "t_err_natural": "corruption", "mu_rmse_flip_h": "attack", "mu_rmse_flip_v": "attack",
-                  "pgd_auc": "attack"}
+#: the perturbation kind each aggregate is made of (the gate scopes tolerances by it): from the metric table
+AGGREGATE_KIND = aggregate_kinds()
 
 
 @dataclass

@@ -39,7 +39,7 @@ from ..cards import IDENTITY as CARD_IDENTITY
 from ..cards import OPTIONAL_IDENTITY, CardError, identity
 from ..errors import EXIT_FAIL, EXIT_OK, EXIT_STALE, InputError
 from ..files import write_atomic
-from ..metrics.table import gated
+from ..metrics.table import baseline_aggregates, gated
 from ..results import load_cards_list
 from ..suites import perturbation_kind
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
@@ -186,9 +186,8 @@ def _entry(card: dict) -> dict:
     return entry
 
 
-#: the aggregates a baseline holds: absolute robustness. mRR (relative to the model's own clean score:
-#: a better clean card lowers it) and mCE (relative to another model) are reported, not gated.
-GATED_AGGREGATES = ("mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v", "pgd_auc", "t_err_natural")
+#: the aggregates a baseline holds (absolute robustness; metrics/table.py says which and why)
+GATED_AGGREGATES = baseline_aggregates()
 
 
 def _aggregate_rows(entries: list[dict]) -> list[dict]:

@@ -19,7 +19,7 @@ import pandas as pd
 
 from corruptions import NAMES as CORRUPTIONS
 
-from ..metrics.table import CLOSER_TO_ZERO, HIGHER, LOWER, NEITHER, better
+from ..metrics.table import CLOSER_TO_ZERO, HIGHER, LOWER, METRICS, NEITHER, better
 from ..suites import FLIP_EPSILONS
 from .aggregates import dee2_of_means, robustness_table
 from .intervals import APPROXIMATE
@@ -743,12 +743,11 @@ def latex(t: pd.DataFrame) -> str:
 
 #: the metric each leaderboard column shows (for its best value and its title)
 LEADERBOARD_METRICS = {
-    "clean RMSE": "rmse", "clean abs rel": "abs_rel", "clean a1": "a1", "µRMSE natural": "mu_rmse_natural",
-    "mCE-15": "mce_15", "mRR-15": "mrr_15",
+    "clean RMSE": "rmse", "clean abs rel": "abs_rel", "clean a1": "a1",
+    # an aggregate's column is named by its label in the metric table (µRMSE natural, mCE-15, ...)
+    **{m.label: m.name for m in METRICS.values() if m.aggregate},
     **{f"{label}@{eps}": "rmse" for label in WORST_CASE_LABEL.values() for eps in (4, 16)},
-    "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse", "pgd_gt@16": "rmse",
-    "µRMSE flip H": "mu_rmse_flip_h", "µRMSE flip V": "mu_rmse_flip_v", "t_err clean": "t_err",
-    "t_err natural": "t_err_natural", "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1",
-    "J/frame depth": "j_per_frame_depth", "params (M)": "params_depth",
-    "mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
+    "pgd@4": "rmse", "pgd@16": "rmse", "pgd_gt@4": "rmse", "pgd_gt@16": "rmse", "t_err clean": "t_err",
+    "|fx| err % clean": "fx_abs_err", "fps depth": "fps_depth_b1", "J/frame depth": "j_per_frame_depth",
+    "params (M)": "params_depth",
 }

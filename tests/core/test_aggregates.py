@@ -75,3 +75,19 @@ def test_robustness_table_with_a_baseline_and_without():
     assert t.loc["other", "mrr_15"] == pytest.approx(100 * (1 - 0.225) / (1 - 0.1))
     alone = A.robustness_table(cards("other")).set_index("model")
     assert alone.loc["other", "mce_15"] is None and "baseline" in alone.loc["other", "incomplete"]["mce_15"][0]
+
+
+def test_each_aggregates_kind_direction_tolerance_and_place_in_the_baseline_are_declared_once():
+    """The metric table is the one declaration: the gate's aggregate list, the kinds its rules are scoped by and
+    the leaderboard's aggregate columns all read it."""
+    from robustbench_sfm.metrics.table import METRICS
+    from robustbench_sfm.reporting import gate
+    from robustbench_sfm.reporting.tables import LEADERBOARD_METRICS
+
+    aggs = {n: m for n, m in METRICS.items() if m.aggregate}
+    assert set(gate.GATED_AGGREGATES) == {n for n, m in aggs.items() if m.in_baseline}
+    assert set(gate.GATED_AGGREGATES) == {"mu_rmse_natural", "mu_rmse_flip_h", "mu_rmse_flip_v", "pgd_auc",
+                                          "t_err_natural"}  # what the committed baseline holds
+    assert A.AGGREGATE_KIND == {n: m.made_of for n, m in aggs.items() if m.made_of}
+    assert all(m.tolerance is not None and m.better in ("lower", "higher") for m in aggs.values())
+    assert all(LEADERBOARD_METRICS[m.label] == n for n, m in aggs.items())
