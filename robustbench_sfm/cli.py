@@ -146,22 +146,21 @@ def _add_export(sub) -> None:
     p = _parser(sub, "export-corrupted", "write the corrupted images the benchmark scores (KITTI-C layout)",
                 "Write the corrupted images exactly as `rbsfm run` scores them (same resize, same draws), as a "
                 "<corruption>/<severity>/ tree other tools can evaluate on; an interrupted export resumes.")
-    p.add_argument("--data", default="synthetic", help="dataset spec")
-    p.add_argument("--split", default=None, help="dataset split (default: the dataset's test split)")
-    p.add_argument("--split-file", default=None, metavar="FILE",
-                   help="Monodepth2-format split file (kitti: e.g. splits/eigen/test_files.txt, RoboDepth's list)")
-    p.add_argument("--limit", type=int, default=None, help="only the first N samples")
+    from .options import RunOptions, add_arguments
+
+    # the flags a run also has are declared once, with the run's (options.py): data, split, split file, limit,
+    # corruptions, seed
+    add_arguments(p, RunOptions, only=("data", "split", "split_file", "limit", "corruptions", "seed"))
     p.add_argument("--out", required=True, help="export folder (<corruption>/<severity>/<sample>.png + manifest.json)")
-    p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (default 1-5)")
-    p.add_argument("--corruptions", default=None, help="comma-separated names (default: all 15; with --suite kitti-c "
-                                                       "RoboDepth's 18)")
+    p.add_argument("--severities", default="1-5", help="e.g. 5, 1,3,5 or 1-5 (an export writes all five by default)")
     p.add_argument("--suite", default=None, choices=["kitti-c"],
                    help="kitti-c: RoboDepth's 18 corruptions in its KITTI-C layout "
                         "(kitti_data/<date>/<drive>/image_02/data/<frame>.png for KITTI samples)")
     p.add_argument("--size", default=None, help="HxW the images are resized to before corrupting "
                                                 "(default 192x640; synthetic: 96x320, the demo models' size)")
-    p.add_argument("--seed", type=int, default=0, help="seeds every draw, with the sample id (as rbsfm run)")
-    p.add_argument("--workers", type=int, default=0, help="processes for corrupting")
+    p.add_argument("--processes", "--workers", dest="processes", type=int, default=0, metavar="N",
+                   help="worker processes for corrupting (0: in this process); `run --workers` counts threads, "
+                        "hence the name (--workers is still accepted)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_export)
 
@@ -173,7 +172,7 @@ def _cmd_export(args) -> int:
     kind, _ = parse_spec(args.data)
     size = parse_size(args.size) if args.size else ((96, 320) if kind == "synthetic" else (192, 640))
     res = export_corrupted(args.data, args.out, split=args.split, limit=args.limit, severities=args.severities,
-                           size=size, seed=args.seed, workers=args.workers,
+                           size=size, seed=args.seed, workers=args.processes,
                            names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet,
                            layout="kitti-c" if args.suite == "kitti-c" else "rbsfm", split_file=args.split_file)
     print(f"exported {res['written']} images ({res['skipped']} already there) of {res['n_images']} samples to "
@@ -185,9 +184,10 @@ def _add_train(sub) -> None:
     p = _parser(sub, "train", "self-supervised training of a zoo model",
                 "Train a bundled model self-supervised (photometric reprojection loss) with a preset recipe; the "
                 "checkpoint records the recipe and the architecture.")
+    from .options import RunOptions, add_arguments
+
     p.add_argument("--model", required=True, help="a bundled model name (see `rbsfm models`)")
-    p.add_argument("--data", default="synthetic", help="dataset spec to train on")
-    p.add_argument("--split-file", default=None, help="Monodepth2-format split file (kitti)")
+    add_arguments(p, RunOptions, only=("data", "split_file"))  # declared once, with the run's
     p.add_argument("--preset", default="demo", choices=["demo", "paper"],
                    help="demo: the CPU-friendly recipe at 96x320; paper: the published one")
     p.add_argument("--out", default=None, help="checkpoint path (default: the demo zoo cache)")

@@ -232,12 +232,15 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def add_arguments(parser_or_group, cls, *, skip: tuple[str, ...] = (), defaults: bool = True) -> None:
-    """One flag per option of ``cls`` (``defaults`` False: every default None,
-    so a sweep file's value is only overridden by a flag actually given)."""
+def add_arguments(parser_or_group, cls, *, skip: tuple[str, ...] = (), only: tuple[str, ...] | None = None,
+                  defaults: bool = True) -> None:
+    """One flag per option of ``cls`` (``only``: just these, for a command
+    that shares some of them, e.g. export-corrupted; ``defaults`` False:
+    every default None, so a sweep file's value is only overridden by a flag
+    actually given)."""
     for f in fields(cls):
         meta = f.metadata
-        if f.name in skip or not meta.get("flag"):
+        if f.name in skip or not meta.get("flag") or (only is not None and f.name not in only):
             continue
         default = f.default if defaults else None
         kw: dict = {"help": meta["help"], "default": default}
