@@ -20,7 +20,8 @@ import pandas as pd
 
 from ..metrics.table import label, metric
 from .intervals import APPROXIMATE, SMALL_SAMPLE
-from .tables import NOT_CONVERGED, best_marks, col_label, column_metric, row_label
+from .table_cells import row_label
+from .table_formats import NOT_CONVERGED, best_marks, col_label, column_metric
 
 TEMPLATES = Path(__file__).with_name("templates")
 

@@ -20,19 +20,17 @@ from . import figures
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 from .published import load_published
-from .tables import (
+from .table_formats import (
     NO_INTERVAL,
     NOT_CONVERGED,
-    attach_intervals,
     latex,
     markdown,
     md_escape,
     row_caveats,
-    tables,
-    versus,
     why_no_interval,
     with_interval_columns,
 )
+from .tables import attach_intervals, tables, versus
 
 INTERVALS_NOTE = ("BCa bootstrap over the images, or the 100 m stretches of path for pose, resampled jointly "
                   "across the cards of a split, {resamples} resamples")
@@ -179,8 +177,8 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
     robodepth_mce, mrr_15, worst_case) the ranks and rank bands are of;
     default µRMSE natural."""
     from ..errors import InputError
+    from .leaderboard import check_rank_by
     from .page import render_page
-    from .tables import check_rank_by
 
     if rank_by is not None:
         check_rank_by(rank_by)

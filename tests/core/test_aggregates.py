@@ -82,7 +82,7 @@ def test_each_aggregates_kind_direction_tolerance_and_place_in_the_baseline_are_
     the leaderboard's aggregate columns all read it."""
     from robustbench_sfm.metrics.table import METRICS
     from robustbench_sfm.reporting import gate
-    from robustbench_sfm.reporting.tables import LEADERBOARD_METRICS
+    from robustbench_sfm.reporting.leaderboard import LEADERBOARD_METRICS
 
     aggs = {n: m for n, m in METRICS.items() if m.aggregate}
     assert set(gate.GATED_AGGREGATES) == {n for n, m in aggs.items() if m.in_baseline}

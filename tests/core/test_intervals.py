@@ -141,7 +141,7 @@ def test_intervals_on_fewer_than_30_units_are_approximate_and_never_resolved():
 
     import pandas as pd
 
-    from robustbench_sfm.reporting.tables import cell_text
+    from robustbench_sfm.reporting.table_formats import cell_text
 
     t = pd.DataFrame({"x": [5.05]}, index=["m"])
     t.attrs["intervals"] = {("m", "x"): small}

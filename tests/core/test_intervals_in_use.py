@@ -182,7 +182,7 @@ def test_the_robodepth_table_scores_as_robodepth_with_intervals(tmp_path):
     interval, and RoboDepth's published rows beside it, without intervals."""
     from corruptions import KITTI_C_NAMES
     from robustbench_sfm.reporting.kitti_c_scores import kitti_c
-    from robustbench_sfm.reporting.tables import row_label
+    from robustbench_sfm.reporting.table_cells import row_label
 
     res = tmp_path / "kc"
     R.write_card(card("m", "clean", None, 0.0), res)

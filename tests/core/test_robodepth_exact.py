@@ -73,7 +73,7 @@ def test_robodepths_whole_table_is_there_and_agrees_with_itself_but_for_two_note
 
 
 def test_dee1_and_dee3_ce_tables_stand_beside_dee2():
-    from robustbench_sfm.reporting.tables import kitti_c_ce_table
+    from robustbench_sfm.reporting.kitti_c_tables import kitti_c_ce_table
 
     cards = as_cards(DATA["MonoViT_mono_640x192"]["levels"]).assign(row="monovit")
     for which, published in ((1, 0.7932), (3, 0.7353)):  # its page: mCE_1, mCE_3

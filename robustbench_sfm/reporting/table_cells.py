@@ -1,0 +1,82 @@
+"""What every table is made of: a row per model run, a cell per (row, column) and where each cell's value
+comes from (`Cell`: the card means it is a function of), so `tables.attach_intervals` can give every number its
+interval. Shared by the table builders (tables.py), the leaderboard and RoboDepth's tables."""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+METRIC = "rmse"
+
+
+def single(*means):
+    return means[0]
+
+
+def mean_of(*means):
+    return sum(means) / len(means)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Where a table cell's number comes from: f of the means of its sources,
+    each a (card key, metric); its interval resamples those (evidence.py)."""
+
+    sources: tuple
+    f: Callable = single
+
+
+def row_label(df: pd.DataFrame) -> pd.Series:
+    short = df["weights_sha256"].fillna("").astype(str).str[:8]
+    return df["model"].astype(str) + np.where(short != "", " (" + short + ")", "")
+
+
+def most_images(df: pd.DataFrame) -> pd.DataFrame:
+    """One card per (row, perturbation, level): the one measured on the most images."""
+    order = df.sort_values("n_images", ascending=False, kind="stable")
+    return order.drop_duplicates(["row", "perturbation", "level"], keep="first").sort_index()
+
+
+def card_table(df: pd.DataFrame, index, columns, metric: str) -> pd.DataFrame:
+    """A pivot of one metric of cards (one card per cell), its cells' sources in attrs."""
+    part = df[df[metric].notna()] if metric in df else df.iloc[0:0]
+    if part.empty:
+        return pd.DataFrame()
+    t = part.pivot_table(index=index, columns=columns, values=metric, aggfunc="first")
+    keys = part.pivot_table(index=index, columns=columns, values="key", aggfunc="first")
+    cells = {}
+    for r in keys.index:
+        for c in keys.columns:
+            k = keys.at[r, c]
+            if isinstance(k, str):
+                cells[(r, c)] = Cell(((k, metric),))
+    t.attrs = {"metric": metric, "cells": cells}
+    return t
+
+
+def set_column(t: pd.DataFrame, col, values: pd.Series, cells: dict) -> None:
+    t[col] = values.reindex(t.index)
+    t.attrs.setdefault("cells", {}).update({(r, col): cell for r, cell in cells.items() if r in t.index})
+
+
+def column_of(df: pd.DataFrame, name: str, metric: str, level=None, images=None) -> tuple[pd.Series, dict]:
+    """One card per row of (perturbation, level): its metric and cell
+    (``images``: prefer the cards on that set of images)."""
+    at = df["level"].isna() if level is None else df["level"] == level
+    part = df[(df["perturbation"] == name) & at]
+    if metric not in part:
+        return pd.Series(dtype=float), {}
+    part = part[part[metric].notna()]
+    if images is not None and "images" in part:
+        same = part["images"].fillna("") == (images or "")
+        part = pd.concat([part[same], part[~same]])
+    part = part.drop_duplicates("row", keep="first")
+    return part.set_index("row")[metric], {r: Cell(((k, metric),)) for r, k in zip(part["row"], part["key"],
+                                                                                    strict=True)}
+
+
+def minus(a, b):
+    return a - b
