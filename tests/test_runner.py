@@ -159,3 +159,21 @@ def test_the_card_bars_eta_leaves_out_the_first_cards_set_up():
     assert bar.format_dict["rate"] == 1.0
     assert "<00:08" in str(bar), str(bar)  # 8 cards left at 1 card/s, not 8 x 101 / 2 s
     bar.close()
+
+
+def test_a_worker_opens_what_the_plan_resolved_and_never_trains(tmp_path, monkeypatch):
+    """Only planning may train a missing demo checkpoint; a worker (prepare as job.py calls it, and the
+    depth-aware corruptions' reference model) is refused, naming what to do, and the trainer never runs."""
+    from robustbench_sfm.errors import InputError
+    from robustbench_sfm.harness.plan import RunSetup, prepare
+    from robustbench_sfm.measure import scene_depth
+    from robustbench_sfm.options import ExecutionOptions, RunOptions
+    from robustbench_sfm.training import trainer
+
+    monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "empty-cache"))
+    monkeypatch.setattr(trainer, "train", lambda *a, **k: pytest.fail("a worker started training"))
+    setup = RunSetup.of(RunOptions(model="cc", data="synthetic", results=str(tmp_path / "r")), ExecutionOptions())
+    with pytest.raises(InputError, match="a worker never trains: plan the run where it is"):
+        prepare(setup)
+    with pytest.raises(InputError, match="a worker never trains"):
+        scene_depth.reference_model("cc", None)

@@ -43,7 +43,7 @@ def uses_demo_checkpoint(spec, checkpoint: str | None, data_kind: str, random_we
 
 
 def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, progress: bool,
-                  random_weights: bool = False, seed: int = 0, release: str | None = None
+                  random_weights: bool = False, seed: int = 0, release: str | None = None, train: bool = True
                   ) -> tuple[ModelAdapter, str]:
     """An adapter from a name or an object, and where its weights come from:
     'checkpoint' (a file the user named), 'release' (release weights by
@@ -55,7 +55,8 @@ def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, pr
     A bundled model on real data needs its weights named: without them its
     numbers would come from random initialisation, so that is an input error.
     Random weights are drawn from ``seed`` (the run's): the same seed, the same
-    weights (and so the same weights digest), another seed, other weights."""
+    weights (and so the same weights digest), another seed, other weights.
+    ``train`` False (a worker): a demo checkpoint missing here is an error, never trained."""
     weights = "checkpoint"
     if release is not None:
         if not isinstance(model, str):
@@ -80,7 +81,7 @@ def resolve_model(model, checkpoint: str | None, data_kind: str, device: str, pr
                 raise InputError(f"--checkpoint demo: {spec.name} is not a bundled model, it has no demo checkpoint")
             from ..training.demo_zoo import demo_checkpoint
 
-            checkpoint, weights = str(demo_checkpoint(spec.name, progress=progress)), "demo"
+            checkpoint, weights = str(demo_checkpoint(spec.name, progress=progress, train=train)), "demo"
         elif checkpoint is None and bundled and not random_weights:
             raise InputError(
                 f"{spec.name} is a bundled model and no --checkpoint was given: on {data_kind} data its weights "
@@ -312,9 +313,11 @@ def _fresh(ctx: Context, model: Any, progress: bool) -> Context:
     return fresh
 
 
-def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Context:
+def prepare(setup: RunSetup, model: Any = None, progress: bool = False, *, train: bool = False) -> Context:
     """The run's shared parts, built once per process (``model``: an adapter
-    object used instead of ``setup.model``; only the local executor has one)."""
+    object used instead of ``setup.model``; only the local executor has one).
+    Only planning trains (``train``, a demo checkpoint missing from the cache);
+    a worker opens what the plan resolved and is refused rather than train."""
     from ..data.spec import open_dataset, parse_spec
 
     cache_key = (setup, id(model) if model is not None else None, _file_signature(setup.checkpoint))
@@ -325,7 +328,7 @@ def prepare(setup: RunSetup, model: Any = None, progress: bool = False) -> Conte
     if setup.device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError("--device cuda: no CUDA device is available (torch.cuda.is_available() is False)")
     adapter, weights = resolve_model(model if model is not None else setup.model, setup.checkpoint, kind,
-                                     setup.device, progress, setup.random_weights, setup.seed, setup.weights)
+                                     setup.device, progress, setup.random_weights, setup.seed, setup.weights, train)
     weights = setup.weights_from or weights
     kw = {"size": tuple(adapter.input_size)} if kind == "synthetic" else {}
     if setup.split_file:
@@ -454,7 +457,7 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     obj = None if isinstance(run.model, str) else run.model
     setup = RunSetup.of(run, execution)
     device = setup.device
-    ctx = prepare(replace(setup, device=plan_device or device), obj, progress)
+    ctx = prepare(replace(setup, device=plan_device or device), obj, progress, train=True)
     # the jobs carry the resolved weights: a real path, and where it came from (a release by its name: each
     # machine fetches it into its own cache)
     path = None if ctx.weights == "release" else getattr(ctx.adapter, "checkpoint_path", None)

@@ -70,9 +70,10 @@ def parse_model_source(spec: str) -> tuple[str, str | None]:
     return name, checkpoint or None
 
 
-def reference_model(name: str, checkpoint: str | None):
+def reference_model(name: str, checkpoint: str | None, *, train: bool = False):
     """The reference depth model (built once per process; threads share it);
-    ``checkpoint`` None: its demo checkpoint."""
+    ``checkpoint`` None: its demo checkpoint, trained here only when ``train``
+    (planning, resolve_source); a worker finds it or is refused."""
     with _LOCK:
         key = (name, checkpoint)
         if key not in _MODELS:
@@ -82,7 +83,7 @@ def reference_model(name: str, checkpoint: str | None):
             if path is None:
                 from ..training.demo_zoo import demo_checkpoint
 
-                path = str(demo_checkpoint(name, progress=False))
+                path = str(demo_checkpoint(name, progress=False, train=train))
             _MODELS[key] = create_model(name, checkpoint=path).eval()
         return _MODELS[key]
 
@@ -135,7 +136,7 @@ def resolve_source(spec: str, model_card: dict, dataset, first: int = 0) -> dict
     from ..digests import weights_sha256
 
     # built here, before any job: a checkpoint that does not load fails now; identified by its weights
-    ref = reference_model(name, checkpoint)
+    ref = reference_model(name, checkpoint, train=True)
     sha, _ = weights_sha256(ref.modules(), getattr(ref, "fingerprint", None))
     if sha is None:
         raise InputError(f"--corruption-depth {spec}: {name} has no tensors to identify it by")

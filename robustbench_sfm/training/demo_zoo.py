@@ -145,15 +145,21 @@ def demo_available(name: str, seed: int = 0) -> bool:
     return shipped_weights(name, seed) is not None or demo_path(name, seed).exists()
 
 
-def demo_checkpoint(name: str, *, seed: int = 0, progress: bool = True) -> Path:
+def demo_checkpoint(name: str, *, seed: int = 0, progress: bool = True, train: bool = True) -> Path:
     """The demo checkpoint of a zoo model: the shipped file, else the cached
-    one, trained now if missing."""
+    one, trained now if missing — unless ``train`` is False (a worker: only
+    the planner trains, before any job is handed out), then a missing one is
+    an InputError that says what to do."""
     from ..registry import get_spec
 
     name = get_spec(name).name
     entry = shipped_weights(name, seed)
     if entry is not None:
         return _verified_path(name, entry)
+    if not train and not demo_path(name, seed).exists():
+        raise InputError(f"the demo checkpoint of {name} is not in this machine's cache ({demo_path(name, seed)}), "
+                         "and a worker never trains: plan the run where it is (planning trains it once), share "
+                         "$RBSFM_CACHE with the workers, or pass --checkpoint PATH")
     return trained_demo_checkpoint(name, seed=seed, progress=progress)
 
 
