@@ -3,6 +3,8 @@
 Public API (docs/ARCHITECTURE.md): register_model, create_model, list_models, benchmark, report, compare,
 CallableAdapter, and the submodules metrics, data, results (load_cards), options.
 """
+from .options import options_signature  # light: dataclasses and argparse, no torch
+
 __version__ = "0.1.0"
 
 # the adapter (torch) loads on first use: `rbsfm --help` and the listings never import torch
@@ -35,13 +37,14 @@ def compare(a: str, b: str, results: str = "results", metric: str = "rmse", **kw
     return compare_models(results, a, b, metric, **kwargs)
 
 
-def benchmark(model, suite="clean", data="synthetic", **kwargs):
+@options_signature  # every RunOptions / ExecutionOptions field shown as a keyword (options.py: no torch)
+def benchmark(model, suite="clean", data="synthetic", *, progress=True, **kwargs):
     """Run a suite on a model over a dataset; one result card per perturbation.
     Returns a pandas DataFrame of the cards (see robustbench_sfm.harness.runner;
     the keyword options are RunOptions / ExecutionOptions fields, options.py)."""
     from .harness.runner import benchmark as _benchmark
 
-    return _benchmark(model, suite, data, **kwargs)
+    return _benchmark(model, suite, data, progress=progress, **kwargs)
 
 
 __all__ = [

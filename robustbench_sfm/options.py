@@ -227,6 +227,22 @@ def from_kwargs(model, suite, data, kwargs: dict, allowed: tuple[str, ...] = ())
     return RunOptions(model=model, suite=suite, data=data, **run), ExecutionOptions(**execution), rest
 
 
+def options_signature(fn: Callable) -> Callable:
+    """``fn(model, suite, data, *, ..., **options)`` with its signature spelled
+    out from the option classes (each RunOptions / ExecutionOptions field a
+    keyword with its default), so help(), IDEs and `inspect` show what
+    benchmark() takes; the options stay declared once, here."""
+    import inspect
+
+    sig = inspect.signature(fn)
+    own = [p for p in sig.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    taken = {p.name for p in own}
+    extra = [inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=f.type)
+             for cls in (RunOptions, ExecutionOptions) for f in fields(cls) if f.name not in taken]
+    fn.__signature__ = sig.replace(parameters=own + extra)
+    return fn
+
+
 # ----------------------------------------------------------------- command line
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")

@@ -177,3 +177,20 @@ def test_a_worker_opens_what_the_plan_resolved_and_never_trains(tmp_path, monkey
         prepare(setup)
     with pytest.raises(InputError, match="a worker never trains"):
         scene_depth.reference_model("cc", None)
+
+
+def test_benchmarks_signature_is_the_option_classes():
+    """benchmark() shows every option it takes (help(), IDEs), generated from RunOptions / ExecutionOptions."""
+    import inspect
+    from dataclasses import fields
+
+    import robustbench_sfm as rb
+    from robustbench_sfm.harness.runner import benchmark
+    from robustbench_sfm.options import ExecutionOptions, RunOptions
+
+    assert inspect.signature(rb.benchmark).parameters.keys() == inspect.signature(benchmark).parameters.keys()
+    params = inspect.signature(benchmark).parameters
+    expected = {f.name: f.default for cls in (RunOptions, ExecutionOptions) for f in fields(cls)}
+    assert set(params) == {"model", "suite", "data", "progress"} | set(expected)
+    assert all(params[n].default == d for n, d in expected.items() if n not in ("model", "suite", "data"))
+    assert params["suite"].default == "clean" and params["weights"].kind is inspect.Parameter.KEYWORD_ONLY

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from ..cards import flatten_card
 from ..measure.attack_effects import failed_checks, monotone_check
-from ..options import ExecutionOptions, from_kwargs
+from ..options import ExecutionOptions, from_kwargs, options_signature
 from ..results import ResultsStore
 from ..suites import Suite
 from .executors import execute
@@ -144,6 +144,7 @@ def with_intervals(df: pd.DataFrame, cards: list[dict]) -> pd.DataFrame:
     return df
 
 
+@options_signature
 def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, progress: bool = True, **options):
     """Run ``suite`` on ``model`` (a name, an adapter, or any object with
     ``depth``) over ``data``; returns a DataFrame of the suite's cards.
