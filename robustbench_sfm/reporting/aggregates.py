@@ -27,7 +27,7 @@ from corruptions import NAMES as CORRUPTIONS
 from ..cards import RUN_IDENTITY
 from ..metrics.table import aggregate_kinds
 from ..suites import FLIP_EPSILONS, PGD_EPSILONS
-from .kitti_c_scores import dee2
+from .kitti_c_scores import dee2, dee_of_means
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
 GROUP = RUN_IDENTITY
@@ -90,12 +90,6 @@ def mu_rmse_flip(cards: pd.DataFrame, direction: str, metric: str = "rmse") -> A
     return Aggregate(f"mu_rmse_{name}", value, len(FLIP_EPSILONS), missing, sources, _mean)
 
 
-def dee2_of_means(*means):
-    """DEE2 from the (abs_rel, a1) means of one corruption's severities,
-    interleaved (vectorised over bootstrap values: any of them may be arrays)."""
-    n = len(means) // 2
-    return dee2(sum(means[0::2]) / n, sum(means[1::2]) / n)
-
 
 @dataclass
 class DEE:
@@ -140,7 +134,7 @@ def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None
 
 def _dee_values(means, n_sev: int, n_corr: int):
     """DEE2 of each corruption and of clean from the means in DEE.sources order."""
-    dees = [dee2_of_means(*means[2 * n_sev * c : 2 * n_sev * (c + 1)]) for c in range(n_corr)]
+    dees = [dee_of_means(*means[2 * n_sev * c : 2 * n_sev * (c + 1)]) for c in range(n_corr)]
     return dees, dee2(means[-2], means[-1])
 
 

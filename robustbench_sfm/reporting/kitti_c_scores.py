@@ -105,7 +105,8 @@ DEE_OF = {1: lambda a, b: a - b + 1.0, 2: dee2, 3: lambda a, b: a / b}
 
 
 def dee_of_means(*means, which: int = 2):
-    """A DEE from the (abs_rel, a1) means of one corruption's severities, interleaved."""
+    """A DEE (DEE2 by default) from the (abs_rel, a1) means of one corruption's severities, interleaved
+    (vectorised over bootstrap values: any of them may be arrays). Also this project's mCE-15 / mRR-15."""
     n = len(means) // 2
     return DEE_OF[which](sum(means[0::2]) / n, sum(means[1::2]) / n)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .aggregates import dee2_of_means
+from .kitti_c_scores import dee_of_means
 from .table_cells import Cell
 
 
@@ -29,11 +29,11 @@ def kitti_c_table(df: pd.DataFrame) -> pd.DataFrame:
         row.update({c: k.dee2.get(c) for c in KITTI_C_NAMES})
         rows[r] = row
         if k.clean is not None:
-            cells[(r, "clean")] = Cell(tuple(k.sources[:2]), dee2_of_means)
+            cells[(r, "clean")] = Cell(tuple(k.sources[:2]), dee_of_means)
         at = 2
         for c in KITTI_C_NAMES:
             if c in k.dee2:
-                cells[(r, c)] = Cell(tuple(k.sources[at : at + 10]), dee2_of_means)
+                cells[(r, c)] = Cell(tuple(k.sources[at : at + 10]), dee_of_means)
                 at += 10
         if k.complete:
             cells[(r, "mCE (RoboDepth)")] = Cell(tuple(k.sources), fns["robodepth_mce"])
@@ -53,7 +53,7 @@ def kitti_c_ce_table(df: pd.DataFrame, which: int) -> pd.DataFrame:
     the 18 CE_i (%) against the baseline's same DEE, each with its interval (unrounded, as for DEE2)."""
     from corruptions import KITTI_C_NAMES
 
-    from .kitti_c_scores import BASELINE, dee_of_means, interval_functions, kitti_c, scores
+    from .kitti_c_scores import BASELINE, interval_functions, kitti_c, scores
 
     rows, cells, fns = {}, {}, interval_functions(which)
     dee_attr = {1: "dee1", 3: "dee3"}[which]
