@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from .errors import EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, InputError, JobFailedError
+from .vocabulary import Executor
 
 #: real command lines per subcommand (the README's tour), shown under `rbsfm CMD --help`; a test parses each
 EXAMPLES = {
@@ -313,8 +314,8 @@ def _cmd_weights(args) -> int:
 
 def _cmd_run(args) -> int:
     from .data.spec import parse_spec
-    from .harness import benchmark
     from .harness.plan import run_suite
+    from .harness.runner import run_benchmark
     from .options import ExecutionOptions, RunOptions, from_args
     from .registry import get_spec
 
@@ -324,8 +325,7 @@ def _cmd_run(args) -> int:
     run_suite(run)
     parse_spec(run.data)
     execution.validate()
-    df = benchmark(run.model, run.suite, run.data, progress=not args.quiet,
-                   **{k: v for k, v in vars(run).items() if k not in ("model", "suite", "data")}, **vars(execution))
+    df = run_benchmark(run, execution, progress=not args.quiet)
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
                         "fps_depth_b1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
@@ -375,7 +375,7 @@ def _cmd_sweep(args) -> int:
         print(f"{total} jobs in {len(sweep.runs)} runs: {done} done, {total - done} to run "
               f"(results in {sweep.results}; executor {execution.executor})")
         return EXIT_OK
-    local = execution.executor == "local" and execution.jobs == 1
+    local = execution.executor == Executor.LOCAL and execution.jobs == 1
     plans = [plan(run, execution, progress=not args.quiet, plan_device=None if local else "cpu", store=store(run))
              for run in sweep.runs]
     frames = run_plans(plans, execution, progress=not args.quiet)

@@ -15,8 +15,9 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any
 
 from .errors import InputError
+from .vocabulary import Budget, Executor
 
-EXECUTORS = ("local", "ray")  # where the jobs of a run can execute (harness/executors.py)
+EXECUTORS = tuple(Executor)  # where the jobs of a run can execute (harness/executors.py)
 RAY_INSTALL = "pip install 'robustbench-sfm[ray]'"
 
 
@@ -132,7 +133,7 @@ class RunOptions:
                                         "drawing them", metavar="DIR")
     budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 50 iterations x 2 restarts, "
                          "300 queries) or fast (10 x 1, 50: CI slices; its cards are named worst_case_fast)",
-                         choices=("standard", "fast"))
+                         choices=tuple(Budget))
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))
     batch_size: int = option(4, "images per forward pass", type=int, check=at_least(1))
@@ -179,7 +180,7 @@ def validate_executor(executor: str, jobs: int = 1, address: str | None = None, 
         raise InputError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     if not isinstance(jobs, int) or jobs < 1:
         raise InputError(f"--jobs {jobs}: need at least 1")
-    if executor == "ray":
+    if executor == Executor.RAY:
         if jobs != 1:
             raise InputError("--jobs is for the local executor; Ray places jobs by --cpus-per-job / --gpus-per-job")
         if gpus_per_job < 0 or cpus_per_job < 0:

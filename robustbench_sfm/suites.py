@@ -13,6 +13,7 @@ from corruptions import COUNTERPART, DEPTH_NAMES, KITTI_C_NAMES
 from corruptions import NAMES as CORRUPTION_NAMES
 
 from .errors import unknown_name
+from .vocabulary import Budget, Kind
 
 PGD_EPSILONS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 FLIP_EPSILONS = (1.0, 2.0, 4.0)
@@ -22,7 +23,7 @@ FLIP_EPSILONS = (1.0, 2.0, 4.0)
 class Perturbation:
     """One column of a leaderboard: a corruption at a severity, an attack at an eps."""
 
-    kind: str  # clean | corruption | attack | efficiency
+    kind: Kind  # clean | corruption | attack | efficiency (a plain string compares equal)
     name: str  # clean, gaussian_noise, ..., pgd, flip_h, flip_v
     level: float | None = None  # severity (corruption) or eps in 0-255 units (attack)
     params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
@@ -35,8 +36,8 @@ class Perturbation:
         return {"kind": self.kind, "name": self.name, "level": self.level, "params": dict(self.params)}
 
 
-CLEAN = Perturbation("clean", "clean")
-EFFICIENCY = Perturbation("efficiency", "efficiency", None, {"throughput_batch": 8, "min_seconds": 1.0})
+CLEAN = Perturbation(Kind.CLEAN, "clean")
+EFFICIENCY = Perturbation(Kind.EFFICIENCY, "efficiency", None, {"throughput_batch": 8, "min_seconds": 1.0})
 
 # attack settings the seed paper leaves open, recorded on every card (docs/PROTOCOLS.md §8.1)
 PGD_PARAMS = {
@@ -55,14 +56,15 @@ PGD_GT_PARAMS = {
 # the worst-case ensemble (measure/worst_case.py): budgets fixed per suite version; `--budget fast` for CI slices
 WORST_CASE_EPSILONS = (1.0, 4.0, 16.0)
 BUDGETS = {
-    "standard": {"apgd_iterations": 50, "restarts": 2, "square_queries": 300},
-    "fast": {"apgd_iterations": 10, "restarts": 1, "square_queries": 50},
+    Budget.STANDARD: {"apgd_iterations": 50, "restarts": 2, "square_queries": 300},
+    Budget.FAST: {"apgd_iterations": 10, "restarts": 1, "square_queries": 50},
 }
 
 
-def worst_case_perturbation(eps: float, budget: str = "standard") -> Perturbation:
+def worst_case_perturbation(eps: float, budget: Budget = Budget.STANDARD) -> Perturbation:
     """`worst_case` (standard budget) or `worst_case_fast`: the name says which budget ran."""
-    return Perturbation("attack", "worst_case" if budget == "standard" else f"worst_case_{budget}", float(eps), {
+    name = "worst_case" if budget == Budget.STANDARD else f"worst_case_{budget}"
+    return Perturbation(Kind.ATTACK, name, float(eps), {
         "budget": budget, **BUDGETS[budget], "step": 1.0,
         "components": ["pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse"],
         "apgd": "AutoAttack's schedule; restarts from random points of the ball + one from the clean image",
@@ -86,27 +88,27 @@ class Suite:
 
 def _corruptions(*severities: int) -> tuple[Perturbation, ...]:
     """The 15 corruptions at each severity (default 5), corruption-major."""
-    return tuple(Perturbation("corruption", n, float(s)) for n in CORRUPTION_NAMES for s in (severities or (5,)))
+    return tuple(Perturbation(Kind.CORRUPTION, n, float(s)) for n in CORRUPTION_NAMES for s in (severities or (5,)))
 
 
 def _kitti_c() -> tuple[Perturbation, ...]:
     """RoboDepth's 18 (KITTI-C order) at all five severities."""
-    return tuple(Perturbation("corruption", n, float(s)) for n in KITTI_C_NAMES for s in range(1, 6))
+    return tuple(Perturbation(Kind.CORRUPTION, n, float(s)) for n in KITTI_C_NAMES for s in range(1, 6))
 
 
 def _corruptions_3d() -> tuple[Perturbation, ...]:
     """Each depth-aware corruption after its 2D counterpart, severity 5."""
     names = list(dict.fromkeys(n for d in DEPTH_NAMES for n in (COUNTERPART[d], d)))
-    return tuple(Perturbation("corruption", n, 5.0) for n in names)
+    return tuple(Perturbation(Kind.CORRUPTION, n, 5.0) for n in names)
 
 
 def _pgd(name: str = "pgd", params: dict = PGD_PARAMS) -> tuple[Perturbation, ...]:
-    return tuple(Perturbation("attack", name, e, params) for e in PGD_EPSILONS)
+    return tuple(Perturbation(Kind.ATTACK, name, e, params) for e in PGD_EPSILONS)
 
 
 def _flip() -> tuple[Perturbation, ...]:
     return tuple(
-        Perturbation("attack", name, e, FLIP_PARAMS) for name in ("flip_h", "flip_v") for e in FLIP_EPSILONS
+        Perturbation(Kind.ATTACK, name, e, FLIP_PARAMS) for name in ("flip_h", "flip_v") for e in FLIP_EPSILONS
     )
 
 
@@ -204,7 +206,7 @@ def with_corruptions(suite: Suite, names: str | None = None) -> Suite:
     if names is None:
         return suite
     wanted = [n.strip() for n in str(names).split(",") if n.strip()]
-    have = list(dict.fromkeys(p.name for p in suite.perturbations if p.kind == "corruption"))
+    have = list(dict.fromkeys(p.name for p in suite.perturbations if p.kind == Kind.CORRUPTION))
     if not have:
         raise InputError(f"--corruptions: suite {suite.name!r} has no corruptions")
     if not wanted:
@@ -213,7 +215,7 @@ def with_corruptions(suite: Suite, names: str | None = None) -> Suite:
         if name not in have:
             raise InputError(f"--corruptions (suite {suite.name}): {unknown_name('corruption', name, have)}")
     return Suite(suite.name, suite.version, suite.description,
-                 tuple(p for p in suite.perturbations if p.kind != "corruption" or p.name in wanted))
+                 tuple(p for p in suite.perturbations if p.kind != Kind.CORRUPTION or p.name in wanted))
 
 
 ALL_CORRUPTIONS = frozenset(KITTI_C_NAMES) | frozenset(DEPTH_NAMES)

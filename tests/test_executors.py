@@ -57,7 +57,7 @@ def test_jobs_are_plain_picklable_data(checkpoints, tmp_path):
     for job in plan.jobs:
         assert pickle.loads(pickle.dumps(job)) == job
         json.dumps(job.as_dict())  # nothing but plain values
-        assert job.setup.checkpoint == checkpoints["monodepth2"] and job.setup.weights_from == "checkpoint"
+        assert job.setup.run.checkpoint == checkpoints["monodepth2"] and job.setup.weights_from == "checkpoint"
 
 
 def test_two_worker_processes_write_the_cards_one_process_writes(checkpoints, tmp_path):

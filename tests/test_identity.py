@@ -128,7 +128,7 @@ def test_two_random_weight_seeds_give_two_cards_and_one_seed_one(tmp_path):
 
 
 def test_a_committed_card_names_shipped_weights_relative_to_the_package(tmp_path):
-    from robustbench_sfm.harness.plan import portable_path
+    from robustbench_sfm.harness.weights import portable_path
     from robustbench_sfm.training import demo_zoo
 
     df = run("monodepth2", tmp_path)

@@ -162,10 +162,10 @@ def test_the_card_bars_eta_leaves_out_the_first_cards_set_up():
 
 
 def test_a_worker_opens_what_the_plan_resolved_and_never_trains(tmp_path, monkeypatch):
-    """Only planning may train a missing demo checkpoint; a worker (prepare as job.py calls it, and the
+    """Only planning may train a missing demo checkpoint; a worker (open_context as job.py calls it, and the
     depth-aware corruptions' reference model) is refused, naming what to do, and the trainer never runs."""
     from robustbench_sfm.errors import InputError
-    from robustbench_sfm.harness.plan import RunSetup, prepare
+    from robustbench_sfm.harness.context import RunSetup, open_context
     from robustbench_sfm.measure import scene_depth
     from robustbench_sfm.options import ExecutionOptions, RunOptions
     from robustbench_sfm.training import trainer
@@ -173,8 +173,11 @@ def test_a_worker_opens_what_the_plan_resolved_and_never_trains(tmp_path, monkey
     monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "empty-cache"))
     monkeypatch.setattr(trainer, "train", lambda *a, **k: pytest.fail("a worker started training"))
     setup = RunSetup.of(RunOptions(model="cc", data="synthetic", results=str(tmp_path / "r")), ExecutionOptions())
-    with pytest.raises(InputError, match="a worker never trains: plan the run where it is"):
-        prepare(setup)
+    with pytest.raises(InputError, match="was not planned .* a worker opens what plan\\(\\) resolved and never trains"):
+        open_context(setup)  # a setup no plan resolved
+    planned = setup.resolved(str(tmp_path / "empty-cache" / "demo" / "cc.pt"), "demo")  # resolved elsewhere
+    with pytest.raises(InputError, match="is not on this machine, and a worker never trains"):
+        open_context(planned)
     with pytest.raises(InputError, match="a worker never trains"):
         scene_depth.reference_model("cc", None)
 

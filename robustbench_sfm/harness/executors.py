@@ -20,6 +20,7 @@ from typing import Any
 
 from ..errors import InputError, JobFailedError
 from ..options import ExecutionOptions, import_ray, validate_executor
+from ..vocabulary import Executor, Kind
 from .job import run_jobs
 from .plan import Job
 
@@ -30,7 +31,7 @@ RAY_CARDS_PER_PASS = 4  # a Ray task measures at most this many cards: a lost no
 
 def shares_a_pass(job: Job) -> bool:
     """Cards whose cost is mostly loading and corrupting share a pass."""
-    return job.perturbation["kind"] in ("clean", "corruption")
+    return job.perturbation["kind"] in (Kind.CLEAN, Kind.CORRUPTION)
 
 
 def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[list[tuple[Job, Any]]]:
@@ -42,7 +43,7 @@ def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[lis
     singles = []
     for job, model in work:
         if shares_a_pass(job):
-            groups.setdefault((job.setup, id(model)), []).append((job, model))
+            groups.setdefault((job.setup.opens, id(model)), []).append((job, model))
         else:
             singles.append([(job, model)])
     out = []
@@ -67,7 +68,7 @@ def execute(work: Work, execution: ExecutionOptions | None = None, *, on_result:
     ex = execution or ExecutionOptions()
     validate_executor(ex.executor, ex.jobs, ex.address, ex.gpus_per_job, ex.cpus_per_job)
     jobs = ex.jobs
-    if ex.executor == "ray":
+    if ex.executor == Executor.RAY:
         return run_on_ray(work, on_result, address=ex.address, gpus_per_job=ex.gpus_per_job,
                           cpus_per_job=ex.cpus_per_job, max_retries=ex.max_retries)
     if jobs == 1:
@@ -103,7 +104,7 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
     ctx = mp.get_context("spawn")
     devices = ctx.Queue()
     gpus = 0
-    if any(job.setup.device.startswith("cuda") for job, _ in work):
+    if any(job.setup.run.device.startswith("cuda") for job, _ in work):
         import torch
 
         gpus = torch.cuda.device_count()
@@ -167,7 +168,7 @@ def run_on_ray(work: Work, on_result: OnResult, *, address: str | None, gpus_per
                     raise
                 except ray.exceptions.RayError as exc:
                     _cancel(ray, pending)
-                    raise JobFailedError(f"job {job.label} of {job.setup.model} failed on Ray after "
+                    raise JobFailedError(f"job {job.label} of {job.setup.run.model} failed on Ray after "
                                          f"{max_retries} retries: {type(exc).__name__}: {exc}") from exc
                 for (done, _), result in zip(items, results, strict=True):
                     on_result(done, result)

@@ -28,7 +28,9 @@ from ..measure import efficiency
 from ..measure.energy import energy_meter
 from ..measure.passes import measure_pass
 from ..results import card_path, read_card, write_card
-from .plan import Context, Job, prepare
+from ..vocabulary import Kind
+from .context import Context, open_context
+from .plan import Job
 
 
 def write_preview(card_file, arrays: dict) -> str:
@@ -48,7 +50,7 @@ def write_preview(card_file, arrays: dict) -> str:
 
 def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
     """The card of ``job`` from its measurements (not yet written)."""
-    setup = ctx.setup
+    run = ctx.setup.run
     p = job.as_perturbation()
     extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency", "per_image", "per_segment")
              if k in out}
@@ -57,20 +59,20 @@ def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
         pert["params"] = {**pert["params"], **{k: v for k, v in out["attack"].items() if k != "worst_case"}}
     n = len(ctx.indices)
     timings = {"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(n, 1),
-               "device": str(setup.device), "threads": torch.get_num_threads()}
+               "device": str(run.device), "threads": torch.get_num_threads()}
     if "stages" in out:
         timings["stages"] = out["stages"]
     if "pass" in out:
         timings["pass"] = out["pass"]
     card = make_card(
         model=ctx.model_card, dataset={**ctx.ident, "name": ctx.ident["key"], "kind": ctx.ident["name"]},
-        perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=setup.seed, metrics=out["metrics"],
+        perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=run.seed, metrics=out["metrics"],
         n_images=out["n_images"], suite={"name": job.suite[0], "version": job.suite[1]},
         timings=timings, energy={**energy, "n_frames": n}, extra=extra,
     )
-    card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == "corruption" else None
+    card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == Kind.CORRUPTION else None
     if out.get("preview"):  # written first: a card never names a missing preview
-        card["preview"] = write_preview(card_path(setup.results, card), out["preview"])
+        card["preview"] = write_preview(card_path(run.results, card), out["preview"])
     return card
 
 
@@ -78,18 +80,18 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
     """The cards of ``jobs`` (all of ``ctx``'s run; not yet written): an
     efficiency card on its own, every other card in one pass over the data.
     The energy of a pass is shared equally by its cards."""
-    setup, adapter = ctx.setup, ctx.adapter
+    run, adapter = ctx.setup.run, ctx.adapter
     cards: dict[int, dict] = {}
     data_jobs = []
     for i, job in enumerate(jobs):
         p = job.as_perturbation()
-        if p.kind != "efficiency":
+        if p.kind != Kind.EFFICIENCY:
             data_jobs.append((i, job))
             continue
-        meter = energy_meter(setup.device)
+        meter = energy_meter(run.device)
         meter.start()
         t0 = time.perf_counter()
-        metrics, details = efficiency.measure(adapter, setup.device, batch=p.params["throughput_batch"],
+        metrics, details = efficiency.measure(adapter, run.device, batch=p.params["throughput_batch"],
                                               min_seconds=p.params["min_seconds"])
         out = {"metrics": metrics, "n_images": 0, "seconds": time.perf_counter() - t0, "efficiency": details}
         cards[i] = _card(ctx, job, out, meter.stop())
@@ -97,12 +99,12 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
         perts = [job.as_perturbation() for _, job in data_jobs]
         quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
         desc = perts[0].label if len(perts) == 1 else f"{len(perts)} cards"
-        meter = energy_meter(setup.device)
+        meter = energy_meter(run.device)
         meter.start()
         with tqdm(total=len(ctx.indices) * len(perts), desc=desc, unit="img", leave=False, disable=quiet) as bar:
             outs = measure_pass(adapter, ctx.dataset, ctx.indices, perts, protocol=ctx.proto,
-                                batch_size=setup.batch_size, seed=setup.seed, device=setup.device,
-                                workers=setup.workers, loss_config=ctx.loss_config, trajectory=ctx.trajectory,
+                                batch_size=run.batch_size, seed=run.seed, device=run.device,
+                                workers=run.workers, loss_config=ctx.loss_config, trajectory=ctx.trajectory,
                                 bar=bar)
         energy = meter.stop()
         if energy.get("joules") is not None:
@@ -131,7 +133,7 @@ def summary_line(job: Job, card: dict) -> str:
 
 def finished_card(job: Job, stub: dict) -> dict | None:
     """The job's card if a complete one is already on disk (a damaged one counts as missing)."""
-    path = card_path(job.setup.results, stub)
+    path = card_path(job.setup.run.results, stub)
     if not path.exists():
         return None
     try:
@@ -149,26 +151,27 @@ def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list
     setup = jobs[0].setup
     if any(j.setup != setup for j in jobs):
         raise ValueError("run_jobs: the jobs of one pass must share their setup")
-    if setup.threads:
-        torch.set_num_threads(int(setup.threads))
-    ctx = prepare(setup, model, progress)
+    if setup.execution.threads:
+        torch.set_num_threads(int(setup.execution.threads))
+    ctx = open_context(setup, model, progress)
+    results_dir = setup.run.results
     results: dict[int, dict] = {}
     todo = []
     for i, job in enumerate(jobs):
         stub = ctx.stub(job.suite, job.as_perturbation())
         if stub["key"] != job.key:  # e.g. a node whose checkpoint file or data differ from the planner's
-            raise InputError(f"job {job.label} of {job.setup.model}: this worker computes card key {stub['key']}, "
+            raise InputError(f"job {job.label} of {setup.run.model}: this worker computes card key {stub['key']}, "
                              f"the plan said {job.key}; the checkpoint ({ctx.model_card['checkpoint']}) or the data "
-                             f"({job.setup.data}) differ between the planning machine and this one")
+                             f"({setup.run.data}) differ between the planning machine and this one")
         done = finished_card(job, stub) if ctx.verified else None  # an unverified model is always measured
         if done is not None:
-            results[i] = {"key": job.key, "path": str(card_path(setup.results, done)), "line": None,
+            results[i] = {"key": job.key, "path": str(card_path(results_dir, done)), "line": None,
                           "flags": done.get("flags", []), "skipped": True, "pid": os.getpid()}
         else:
             todo.append((i, job))
     if todo:
         for (i, job), card in zip(todo, measure_cards(ctx, [j for _, j in todo], progress), strict=True):
-            path = write_card(card, setup.results)
+            path = write_card(card, results_dir)
             results[i] = {"key": job.key, "path": str(path), "line": summary_line(job, card),
                           "flags": card.get("flags", []), "skipped": False, "pid": os.getpid()}
     return [results[i] for i in range(len(jobs))]

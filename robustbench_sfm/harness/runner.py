@@ -20,13 +20,14 @@ from tqdm import tqdm
 
 from ..cards import flatten_card
 from ..measure.attack_effects import failed_checks, monotone_check
-from ..options import ExecutionOptions, from_kwargs, options_signature
+from ..options import ExecutionOptions, RunOptions, from_kwargs, options_signature
 from ..results import ResultsStore
 from ..suites import Suite
+from ..vocabulary import Executor, Kind
 from .executors import execute
 from .plan import HARNESS_VERSION, Plan, plan
 
-__all__ = ["benchmark", "run_plans", "add_monotone_checks", "HARNESS_VERSION"]
+__all__ = ["benchmark", "run_benchmark", "run_plans", "add_monotone_checks", "HARNESS_VERSION"]
 
 
 def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
@@ -34,11 +35,11 @@ def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
     as eps 0)? Recorded on every attack card of that attack (rewritten
     atomically); returns the suite's cards."""
     cards = [c for c in map(store.lookup, stubs) if c is not None]
-    clean = [c for c in cards if c["perturbation"]["kind"] == "clean"]
+    clean = [c for c in cards if c["perturbation"]["kind"] == Kind.CLEAN]
     clean_rmse = clean[0]["metrics"].get("rmse") if clean else None
     by_attack: dict[str, list[dict]] = {}
     for c in cards:
-        if c["perturbation"]["kind"] == "attack":
+        if c["perturbation"]["kind"] == Kind.ATTACK:
             by_attack.setdefault(c["perturbation"]["name"], []).append(c)
     for group in by_attack.values():
         points = [(c["perturbation"]["level"], c["metrics"].get("rmse")) for c in group]
@@ -107,7 +108,7 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
                 queued.add(job.key)
                 work.append((job, planned.model))
     quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
-    name = plans[0].jobs[0].setup.model if len(plans) == 1 and plans[0].jobs else "sweep"
+    name = plans[0].jobs[0].setup.run.model if len(plans) == 1 and plans[0].jobs else "sweep"
     with CardBar(total=len(work), desc=name, unit="card", disable=quiet) as bar:
         def on_result(_job, result):
             bar.update(1)
@@ -117,7 +118,7 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
         execute(work, execution, on_result=on_result, progress=progress)
     frames = []
     for planned in plans:
-        store = planned.store or ResultsStore(planned.jobs[0].setup.results) if planned.jobs else None
+        store = planned.store or ResultsStore(planned.jobs[0].setup.run.results) if planned.jobs else None
         if store is not None:
             store.drop_replaced_damaged()  # a damaged copy under another name, now measured again
         cards = add_monotone_checks(store, planned.stubs) if store is not None else []
@@ -168,7 +169,14 @@ def benchmark(model, suite: str | Suite = "clean", data: str = "synthetic", *, p
     Where it runs: ``executor`` 'local' (``jobs`` > 1: that many worker
     processes) or 'ray'; a Ray or multi-process run needs a model *name*."""
     run, execution, _ = from_kwargs(model, suite, data, options)
-    execution.validate()
-    local = execution.executor == "local" and execution.jobs == 1
+    return run_benchmark(run, execution, progress=progress)
+
+
+def run_benchmark(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True
+                  ) -> pd.DataFrame:
+    """`benchmark` on option objects (the CLI's door: its flags are already a
+    RunOptions and an ExecutionOptions): plan the run, execute what is missing."""
+    execution = (execution or ExecutionOptions()).validate()
+    local = execution.executor == Executor.LOCAL and execution.jobs == 1
     p = plan(run, execution, progress=progress, plan_device=run.device if local else "cpu")
     return run_plans([p], execution, progress=progress)[0]

@@ -204,7 +204,7 @@ def describe_pending(run: RunOptions) -> str | None:
     from ..data.spec import parse_spec
     from ..registry import get_spec
     from ..training.demo_zoo import demo_available
-    from .plan import uses_demo_checkpoint
+    from .weights import uses_demo_checkpoint
 
     spec = get_spec(run.model)
     kind, _ = parse_spec(run.data)

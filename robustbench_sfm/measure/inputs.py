@@ -21,6 +21,7 @@ import corruptions
 
 from ..data.sample import Sample, resize_sample
 from ..suites import Perturbation
+from ..vocabulary import Kind
 
 
 def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.random.Generator:
@@ -113,7 +114,7 @@ def card_inputs(batch: Batch, p: Perturbation, seed: int, with_source: bool) -> 
     targets (clean, or corrupted) and, for a model that predicts K, the
     neighbour K comes from (a corruption corrupts it too, with a draw
     derived from the target's id; clean and attacks keep it clean)."""
-    corrupted = p.kind == "corruption"
+    corrupted = p.kind == Kind.CORRUPTION
     x = corrupt_images(batch, p, seed) if corrupted else batch.images
     source = None
     if with_source and batch.offsets:

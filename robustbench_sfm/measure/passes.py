@@ -38,6 +38,7 @@ from ..cards import ENCODING, encode, ids_sha256
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..suites import Perturbation
+from ..vocabulary import Kind
 from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss, gt_rmse_closure
 from .depth_scoring import mean_metrics, predict_depth, score_depth
@@ -118,7 +119,7 @@ class CardTally:
         """Measure one batch (``inputs``: card_inputs of it)."""
         model, p = self.model, self.p
         t = time.perf_counter()
-        if p.kind == "attack":
+        if p.kind == Kind.ATTACK:
             x, rec, preds = attack_images(model, batch, p, self.device, self.loss_config, self.protocol, self.seed,
                                           self.checks, self.effect)
             self.iterations.append(rec["iterations"])
@@ -260,7 +261,7 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
         return load_batch(dataset, indices[start:stop], model.input_size, first=start)
 
     def prepare_card(c: int, batches: list[Batch]) -> list[dict]:
-        stage = "corrupt" if perturbations[c].kind == "corruption" else "inputs"
+        stage = "corrupt" if perturbations[c].kind == Kind.CORRUPTION else "inputs"
         return tallies[c].clock.timed(stage, lambda: [card_inputs(b, perturbations[c], seed, with_source)
                                                       for b in batches])
 

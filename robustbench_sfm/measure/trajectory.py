@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from ..metrics import chain_relative_poses, five_frame_ate, pooled_odometry_errors
+from ..vocabulary import Kind
 from .attack_losses import call_pose
 
 ALIGNMENTS = ("scale", "7dof")
@@ -106,7 +107,7 @@ class TrajectoryTally:
         for s, x, c in zip(samples, perturbed, clean, strict=True):
             track = self.open.get(s.sequence)
             if track is not None and s.frame == track.frame + 1:
-                source = c if self.kind == "attack" else x  # an attack's neighbour stays clean
+                source = c if self.kind == Kind.ATTACK else x  # an attack's neighbour stays clean
                 pairs.append((track, track.perturbed, source))
             else:
                 if track is not None:
@@ -137,8 +138,8 @@ class TrajectoryTally:
                "ate_std": float(np.average([a["ate_std"] for a in ates], weights=weights))}
         info = {"alignment": self.alignment, "segments": odo["segments"], "pairs": int(weights.sum()),
                 "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (docs/PROTOCOLS.md §6.2)",
-                "perturbation_applies_to": "every frame (corruption)" if self.kind == "corruption" else
-                "the target of each pair, neighbour clean (attack)" if self.kind == "attack" else "none"}
+                "perturbation_applies_to": "every frame (corruption)" if self.kind == Kind.CORRUPTION else
+                "the target of each pair, neighbour clean (attack)" if self.kind == Kind.ATTACK else "none"}
         return {"metrics": out, "info": info, "per_segment": per_segment(trajs, odo["per_segment"], ates)}
 
     def preview(self, max_points: int = 2000) -> dict | None:

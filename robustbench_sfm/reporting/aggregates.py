@@ -27,6 +27,7 @@ from corruptions import NAMES as CORRUPTIONS
 from ..cards import RUN_IDENTITY
 from ..metrics.table import aggregate_kinds
 from ..suites import FLIP_EPSILONS, PGD_EPSILONS
+from ..vocabulary import Kind
 from .kitti_c_scores import dee2, dee_of_means
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
@@ -104,7 +105,7 @@ class DEE:
 
 
 def corruption_dee(cards: pd.DataFrame) -> DEE:
-    corr = cards[cards["kind"] == "corruption"] if "kind" in cards else cards.iloc[0:0]
+    corr = cards[cards["kind"] == Kind.CORRUPTION] if "kind" in cards else cards.iloc[0:0]
     if not {"abs_rel", "a1"} <= set(cards.columns):
         return DEE({}, None, [], [])
     sev = {n: set(g["level"]) for n, g in corr.groupby("perturbation")}
@@ -229,7 +230,7 @@ def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
     if cards_df.empty:
         return []
     ev, lines = Evidence(cards), []
-    perturbed = cards_df[cards_df["kind"] != "clean"]
+    perturbed = cards_df[cards_df["kind"] != Kind.CLEAN]
     names_of = dict(zip(perturbed["key"], perturbed["perturbation"], strict=True))
     for agg in aggregates_of(cards_df):
         parts = {m.split("@")[0] for m in agg.missing} | {names_of.get(k) for k, _ in agg.sources}
@@ -303,7 +304,7 @@ def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", wi
     runs: dict = {}
     # an aggregate is incomplete (and said so) only once one of its own perturbations was measured: a clean
     # card alone (a part of pgd_auc, mRR) does not start the PGD curve
-    perturbed = set(cards.loc[cards["kind"] != "clean", "key"]) if "key" in cards and "kind" in cards else set()
+    perturbed = set(cards.loc[cards["kind"] != Kind.CLEAN, "key"]) if "key" in cards and "kind" in cards else set()
     for ident, images, part in _images_groups(cards):
         key = tuple(ident.items())
         run = runs.setdefault(key, {"ident": ident, "candidates": {}, "severities": [], "has_dees": False,

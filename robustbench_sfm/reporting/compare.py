@@ -18,6 +18,7 @@ from ..cards import IDENTITY, identity
 from ..errors import InputError
 from ..metrics.table import HIGHER, better, metric
 from ..results import load_cards_list
+from ..vocabulary import Kind, Weights
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 
@@ -33,7 +34,7 @@ def _pick(cards: list[dict], name: str) -> list[dict]:
     if len(shas) > 1:
         raise InputError(f"model {name!r} has cards of {len(shas)} sets of weights ({', '.join(shas)}): name one as "
                          f"{model}@SHA")
-    return [c for c in mine if c["model"].get("weights") != "random"]
+    return [c for c in mine if c["model"].get("weights") != Weights.RANDOM]
 
 
 #: what a card of A and one of B must share to be compared: the whole identity but the model's
@@ -54,7 +55,7 @@ def _suite_position(c: dict) -> tuple:
     name = c["perturbation"]["name"]
     suite = SUITES.get((c.get("suite") or {}).get("name"))
     order = list(dict.fromkeys(p.name for p in suite.perturbations)) if suite else []
-    return (c["perturbation"]["kind"] != "clean", order.index(name) if name in order else len(order), name)
+    return (c["perturbation"]["kind"] != Kind.CLEAN, order.index(name) if name in order else len(order), name)
 
 
 def _suite(c: dict) -> str:
@@ -95,7 +96,7 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
         clean = {_where(c, BASE): c for c in mine if c["perturbation"]["name"] == "clean"}
         for c in mine:
             base = clean.get(_where(c, BASE))
-            if c["perturbation"]["kind"] == "clean" or base is None or c["metrics"].get(metric_name) is None:
+            if c["perturbation"]["kind"] == Kind.CLEAN or base is None or c["metrics"].get(metric_name) is None:
                 continue
             drops.append({"model": name, "perturbation": c["perturbation"]["name"],
                           "level": c["perturbation"].get("level"),

@@ -42,6 +42,7 @@ from ..files import write_atomic
 from ..metrics.table import baseline_aggregates, gated
 from ..results import load_cards_list
 from ..suites import perturbation_kind
+from ..vocabulary import Weights
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
 
 BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 2  # 2: entries keep their cards' per-image values
@@ -205,10 +206,10 @@ def _aggregate_rows(entries: list[dict]) -> list[dict]:
 
 def make_baseline(cards: list[dict], tolerances: dict | None = None) -> dict:
     """A baseline from cards; cards of random weights are excluded (listed with the reason)."""
-    kept = [c for c in cards if c["model"].get("weights") != "random"]
+    kept = [c for c in cards if c["model"].get("weights") != Weights.RANDOM]
     excluded = [{"key": c["key"], "model": c["model"].get("name"), "perturbation": c["perturbation"].get("name"),
                  "level": c["perturbation"].get("level"), "reason": "random weights (--random-weights)"}
-                for c in cards if c["model"].get("weights") == "random"]
+                for c in cards if c["model"].get("weights") == Weights.RANDOM]
     entries = sorted((_entry(c) for c in kept), key=lambda e: (e["model"], e["dataset"], e["split"],
                                                                e["perturbation"], e["level"] or -1.0, e["key"]))
     return {"format": BASELINE_FORMAT, "schema_version": BASELINE_SCHEMA,
@@ -403,7 +404,7 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, 
     if rule not in RULES:
         raise InputError(f"--rule: expected one of {', '.join(RULES)}, got {rule!r}")
     rule_of = rules(baseline.get("tolerances", {}), parse_tolerance(tolerance))
-    current = [_entry(c) for c in cards if c["model"].get("weights") != "random"]
+    current = [_entry(c) for c in cards if c["model"].get("weights") != Weights.RANDOM]
     index = CardIndex(current, match)
     entries = baseline.get("entries", [])
     findings, used = [], set()

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.table import HIGHER, METRICS, better
+from ..vocabulary import Kind
 from .aggregates import robustness_table
 from .table_cells import Cell, column_of, row_label, set_column
 from .table_formats import WORST_CASE_LABEL
@@ -99,7 +100,7 @@ def _pose_and_efficiency_columns(board: pd.DataFrame, df: pd.DataFrame, agg: pd.
     if "fx_abs_err" in df:
         values, cells = column_of(df, "clean", "fx_abs_err")
         set_column(board, "|fx| err % clean", values, cells)
-    eff = df[df["kind"] == "efficiency"]
+    eff = df[df["kind"] == Kind.EFFICIENCY]
     for col, metric in (("fps depth", "fps_depth_b1"), ("J/frame depth", "j_per_frame_depth")):
         if metric in eff:
             board[col] = eff.groupby("row")[metric].mean()

@@ -16,6 +16,7 @@ import pandas as pd
 
 from ..cards import flatten_card
 from ..results import load_cards_list
+from ..vocabulary import Weights
 from . import figures
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
@@ -192,7 +193,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         raise InputError(f"no result cards under {results}/{damaged} (run `rbsfm run` first)")
     df = pd.DataFrame([flatten_card(c) for c in cards])
     # cards of randomly initialised bundled models are listed, never ranked
-    unranked = df[df["weights"] == "random"]
+    unranked = df[df["weights"] == Weights.RANDOM]
     ranked = df.drop(unranked.index)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)

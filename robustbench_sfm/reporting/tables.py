@@ -15,6 +15,7 @@ from corruptions import NAMES as CORRUPTIONS
 
 from ..metrics.table import HIGHER, LOWER, better
 from ..suites import FLIP_EPSILONS
+from ..vocabulary import Kind
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
 from .leaderboard import leaderboard, rank_band_of, table9
 from .table_cells import METRIC, Cell, card_table, column_of, mean_of, minus, most_images, row_label, set_column, single
@@ -55,7 +56,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
 
 def corruptions_table(df: pd.DataFrame, metric: str, clean: pd.Series, clean_cells: dict) -> pd.DataFrame | None:
     """Models x the 15 corruptions at severity 5, with clean and the mean of the 15 (when all exist)."""
-    corr = df[(df["kind"] == "corruption") & (df["level"] == 5.0) & df["perturbation"].isin(CORRUPTIONS)]
+    corr = df[(df["kind"] == Kind.CORRUPTION) & (df["level"] == 5.0) & df["perturbation"].isin(CORRUPTIONS)]
     if not len(corr) or metric not in corr:
         return None
     t = card_table(corr, "row", "perturbation", metric)
@@ -114,7 +115,7 @@ def flip_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
 
 def severities_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
     """(model, corruption) x severity, where more than one severity was run."""
-    sev = df[df["kind"] == "corruption"]
+    sev = df[df["kind"] == Kind.CORRUPTION]
     if not len(sev) or sev["level"].nunique() <= 1 or metric not in sev:
         return None
     return card_table(sev, ["row", "perturbation"], "level", metric)
@@ -125,7 +126,7 @@ def pose_table(df: pd.DataFrame) -> pd.DataFrame | None:
     if "t_err" not in df or not df["t_err"].notna().any():
         return None
     pose = df[df["kind"].isin(["clean", "corruption"]) & df["t_err"].notna()]
-    pose = pose[(pose["kind"] == "clean") | (pose["level"] == 5.0)]
+    pose = pose[(pose["kind"] == Kind.CLEAN) | (pose["level"] == 5.0)]
     t = card_table(pose, "row", "perturbation", "t_err")
     cells = t.attrs["cells"]
     t = t.reindex(columns=[c for c in ["clean", *CORRUPTIONS] if c in t.columns])
