@@ -289,7 +289,9 @@ def decode(text: str, dtype: str = "<f8"):
 
     import numpy as np
 
-    return np.frombuffer(base64.b64decode(text), dtype=dtype).astype(np.float64 if dtype.endswith("f8") else np.int64)
+    # validate: a character outside base64's alphabet is damage, not something to skip silently
+    raw = base64.b64decode(text, validate=True)
+    return np.frombuffer(raw, dtype=dtype).astype(np.float64 if dtype.endswith("f8") else np.int64)
 
 
 def ids_sha256(ids) -> str:

@@ -97,7 +97,7 @@ class Context:
 
     def stub(self, suite: tuple[str, str], p: Perturbation) -> dict:
         """The card without outcomes: what identifies it (its key)."""
-        dataset = {"name": self.ident["key"], "split": self.setup.run.split}
+        dataset = {"name": self.ident["name"], "split": self.setup.run.split}
         if self.ident.get("images"):
             dataset["images"] = self.ident["images"]
         return make_card(model=self.model_card, dataset=dataset,
@@ -279,5 +279,5 @@ def dataset_identity(dataset, data: str, split: str, split_file: str | None, pro
             print(f"rbsfm: data identity: hashed {cache.hashed - before} of {len(files)} files of {data} split "
                   f"{split!r} ({time.perf_counter() - t0:.1f} s; remembered for the next run)", file=sys.stderr)
         key += "@" + ident["files_sha256"][:12]
-    ident["key"] = key
+    ident.update(name=key, key=key, kind=kind)  # the card's dataset: its name is the key, its kind the spec's
     return ident

@@ -65,7 +65,7 @@ def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
     if "pass" in out:
         timings["pass"] = out["pass"]
     card = make_card(
-        model=ctx.model_card, dataset={**ctx.ident, "name": ctx.ident["key"], "kind": ctx.ident["name"]},
+        model=ctx.model_card, dataset=dict(ctx.ident),
         perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=run.seed, metrics=out["metrics"],
         n_images=out["n_images"], suite={"name": job.suite[0], "version": job.suite[1]},
         timings=timings, energy={**energy, "n_frames": n}, extra=extra,
