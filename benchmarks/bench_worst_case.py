@@ -8,6 +8,11 @@ abs rel, with forward + backward passes per image and seconds per image.
     python benchmarks/bench_worst_case.py [--models monodepth2,tc,tt_deit,tt_pvt] [--limit 16] [--budget fast]
                                           [--threads N]
 
+``--components pgd,pgd_gt,...,apgd_far,apgd_near`` runs the ensemble with
+those components (default: the suite's) and prints how many images each one
+won: whether an optional component (the targeted far / near directions) is
+worth its cost.
+
 With ``--convergence 10,20,50,100,200,500`` it instead runs APGD on the
 protocol's RMSE (the component that wins most images) from the clean image
 at each iteration count and prints the RMSE per image and how many images
@@ -46,13 +51,15 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--convergence", default=None, help="iteration counts, e.g. 10,20,50,100,200,500")
+    ap.add_argument("--components", default=None, help="the ensemble's components (default: the suite's), "
+                    "e.g. pgd,pgd_gt,apgd_silog,apgd_rmse,apgd_appearance,square_rmse,apgd_far,apgd_near")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     if a.convergence:
         return convergence(a)
-    rows = []
+    rows, wins = [], {}
     for name in a.models.split(","):
         model, proto, batches = demo_batches(name, a.limit, a.batch_size)
         for eps in (float(e) for e in a.eps.split(",")):
@@ -67,6 +74,8 @@ def main() -> None:
                 d["passes"] += passes * len(batch.samples)
 
             p = worst_case_perturbation(eps, a.budget)
+            params = {**p.params, **({"components": a.components.split(",")} if a.components else {})}
+            won = wins.setdefault((name, eps), dict.fromkeys(params["components"], 0))
             for b in batches:
                 x = b.images
                 with torch.no_grad():
@@ -89,7 +98,9 @@ def main() -> None:
                     add("apgd_silog", predict_depth(model, res.x_adv), b, time.perf_counter() - t,
                         2 * res.record.gradient_evaluations)
                 t = time.perf_counter()
-                _, pred, rec, _ = ensemble(model, b, eps, p.params, "cpu", LossConfig(), proto, seed=0)
+                _, pred, rec, _ = ensemble(model, b, eps, params, "cpu", LossConfig(), proto, seed=0)
+                for w in rec["winners"]:
+                    won[w] += 1
                 add("ensemble", pred, b, time.perf_counter() - t, rec["passes"]["forward"] + rec["passes"]["backward"])
             n = len(acc["clean"]["rmse"])
             for key, d in acc.items():
@@ -110,6 +121,9 @@ def main() -> None:
             g, ap_, en = by[(name, eps, "pgd_gt")], by[(name, eps, "apgd_silog")], by[(name, eps, "ensemble")]
             print(f"  {name} eps {eps:g}: APGD {'>=' if ap_[3] >= g[3] else '<'} PGD ({ap_[3]:.3f} vs {g[3]:.3f}); "
                   f"ensemble - pgd_gt = {en[3] - g[3]:+.3f} m ({100 * (en[3] / g[3] - 1):+.1f} %)")
+    print("\nimages won per component (ties go to the earlier component):")
+    for (name, eps), won in wins.items():
+        print(f"  {name} eps {eps:g}: " + ", ".join(f"{k} {v}" for k, v in won.items()))
 
 
 def demo_batches(name: str, limit: int, batch_size: int):

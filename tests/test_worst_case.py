@@ -51,6 +51,24 @@ def test_the_ensemble_is_never_below_pgd_gt_on_the_same_images(model, tmp_path):
     assert "worst_case" not in wc["perturbation"]["params"] and wc["perturbation"]["params"]["iterations"] >= 1
 
 
+def test_the_targeted_directions_are_optional_components_and_a_misspelt_one_is_refused():
+    from robustbench_sfm.data.spec import open_dataset
+    from robustbench_sfm.losses import LossConfig
+    from robustbench_sfm.measure.depth_scoring import protocol_of
+    from robustbench_sfm.measure.inputs import load_batch
+    from robustbench_sfm.measure.worst_case import COMPONENTS, TARGETED, ensemble
+
+    assert not set(TARGETED) & set(COMPONENTS)  # measured: they win no demo image (bench_worst_case --components)
+    model = rb.create_model("monodepth2", checkpoint=str(demo_checkpoint("monodepth2", progress=False))).eval()
+    data = open_dataset("synthetic", "test", size=tuple(model.input_size))
+    (b,) = load_batch(data, [0, 1], model.input_size)
+    params = {**worst_case_perturbation(4.0, "fast").params, "components": ["pgd_gt", *TARGETED]}
+    _, _, rec, _ = ensemble(model, b, 4.0, params, "cpu", LossConfig(), protocol_of(data), seed=0)
+    assert set(rec["component_rmse"]) == {"pgd_gt", *TARGETED} and rec["passes"]["backward"] > 0
+    with pytest.raises(ValueError, match="unknown worst-case component 'apgd_rmes'"):
+        ensemble(model, b, 4.0, {**params, "components": ["apgd_rmes"]}, "cpu", LossConfig(), protocol_of(data), 0)
+
+
 class Recorder(torch.nn.Module):
     """Depth from a dropout layer that notes whether it ran in train mode."""
 

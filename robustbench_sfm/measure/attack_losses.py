@@ -140,6 +140,24 @@ def gt_rmse_closure(model: ModelAdapter, batch, device, protocol: DepthProtocol
     return loss_fn
 
 
+DIRECTIONS = {"far": 1.0, "near": -1.0}
+
+
+def depth_direction_closure(model: ModelAdapter, direction: str) -> Callable[[torch.Tensor], torch.Tensor]:
+    """loss_fn(x) for the ensemble's targeted components, the depth analogue of
+    APGD-T's target classes: per sample, the mean log depth of model.depth(x)
+    over every pixel, pushed towards far (ascended) or near (its negative
+    ascended). Label-free: no GT is read."""
+    if direction not in DIRECTIONS:
+        raise InputError(f"depth direction: expected one of {', '.join(DIRECTIONS)}, got {direction!r}")
+    sign = DIRECTIONS[direction]
+
+    def loss_fn(x):
+        return sign * torch.log(model.depth(x).clamp(min=1e-3)).flatten(1).mean(dim=1)
+
+    return loss_fn
+
+
 def attack_loss(model: ModelAdapter, batch, name: str, params: dict, device, loss_config: LossConfig,
                 protocol: DepthProtocol) -> tuple[Callable[[torch.Tensor], torch.Tensor], bool]:
     """(loss_fn, targeted) of an attack perturbation, by name."""

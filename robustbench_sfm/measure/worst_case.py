@@ -11,6 +11,11 @@ Components, each within the same L-inf ball:
 - `apgd_appearance`: APGD on the paper's appearance loss (needs neighbours);
 - `square_rmse`: a gradient-free square search on the RMSE to GT, for models
   whose gradients are zero, masked or non-finite.
+Optional (`TARGETED`, named in a perturbation's `components`): `apgd_far` /
+`apgd_near`, APGD pushing the mean log depth towards far or near, the depth
+analogue of APGD-T's targets. Not in the default ensemble: measured on the
+demo models they win no image (benchmarks/bench_worst_case.py --components;
+median scaling cancels most of a global push).
 APGD runs as AutoAttack runs it (attacks/apgd.py): its restarts from random
 points of the ball, plus one from the clean image. Every component's
 perturbation is scored with the card's protocol; each image keeps the one
@@ -30,11 +35,12 @@ import torch
 import attacks
 
 from ..metrics import METRIC_NAMES
-from .attack_losses import appearance_closure, gt_error_closure, gt_rmse_closure
+from .attack_losses import appearance_closure, depth_direction_closure, gt_error_closure, gt_rmse_closure
 from .depth_scoring import predict_depth, score_depth
 from .inputs import batch_generator
 
 COMPONENTS = ("pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")
+TARGETED = ("apgd_far", "apgd_near")  # optional components (see above)
 RMSE = METRIC_NAMES.index("rmse")
 
 
@@ -71,12 +77,14 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
             passes["forward"] += res.record.iterations
             passes["backward"] += res.record.iterations
             improving[name] = [attacks.still_improving(c) for c in _best_curves(res.record.loss)]
-        elif name.startswith("apgd_"):
+        elif name in ("apgd_silog", "apgd_rmse", "apgd_appearance", *TARGETED):
             if name == "apgd_appearance":
                 if not batch.offsets:
                     skipped[name] = "no neighbouring frames"
                     continue
                 loss = appearance_closure(model, batch, device, loss_config)
+            elif name in TARGETED:
+                loss = depth_direction_closure(model, name.removeprefix("apgd_"))
             else:
                 loss = silog if name == "apgd_silog" else rmse
             res = attacks.apgd(x, loss, eps, iterations=its, restarts=restarts, clean_start=True, generator=gen,
