@@ -4,7 +4,7 @@ pyproject.toml [tool.mutmut]: which files are mutated, which tests run).
     python benchmarks/mutation_score.py                      # every configured module
     python benchmarks/mutation_score.py robustbench_sfm.losses robustbench_sfm.metrics.depth
     python benchmarks/mutation_score.py --report-only        # the table of the last run
-    python benchmarks/mutation_score.py --survivors          # re-test only the survivors (after adding tests)
+    python benchmarks/mutation_score.py --survivors          # re-test the survivors and unchecked (after adding tests)
 
 Runs `mutmut run` on the modules' mutants (it resumes: mutants already
 tested against unchanged code are not run again), then prints, per module:
@@ -66,7 +66,8 @@ def main() -> int:
         # one torch thread per mutant process: forked OpenMP pools can hang, and the children run in parallel
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         if args.survivors:
-            targets = [n for n, st in results().items() if st in ("survived", "no tests") and module_of(n) in modules]
+            retest = ("survived", "no tests", "not checked")
+            targets = [n for n, st in results().items() if st in retest and module_of(n) in modules]
             # mutmut maps tests to functions once (its stats); drop them so that new tests are seen
             (ROOT / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
         else:

@@ -88,6 +88,11 @@ def test_the_rmse_closure_is_the_card_s_rmse_per_image():
     # a half-resolution prediction is resized to GT size first (a constant stays constant)
     low = gt_rmse_closure(Fixed(12.0), batch([10.0]), "cpu", NO_SCALING)(torch.rand(1, 3, H // 2, W // 2))
     assert float(low[0]) == pytest.approx(2.0)
+    first_empty = batch([0.0, 10.0])  # an image without valid GT does not end the batch
+    assert gt_rmse_closure(Fixed(12.0), first_empty, "cpu", NO_SCALING)(first_empty.images).tolist() == \
+        pytest.approx([0.0, 2.0])
+    floor = NO_SCALING.with_(min_depth=5.0)  # predictions are clamped below too, at the protocol's min depth
+    assert float(gt_rmse_closure(Fixed(1.0), b, "cpu", floor)(b.images)[0]) == pytest.approx(5.0)
 
 
 def test_the_rmse_closure_scales_by_the_median_ratio_on_valid_pixels():
@@ -118,10 +123,10 @@ def test_call_pose_passes_the_frame_offset_only_to_models_that_take_it():
         pose_uses_offset = True
 
         def pose(self, t, s, offset):
-            return ("offset", offset)
+            return ("offset", t, s, offset)
 
     assert call_pose(Plain(), 1, 2, -1) == ("plain", 1, 2)
-    assert call_pose(WithOffset(), 1, 2, -1) == ("offset", -1)
+    assert call_pose(WithOffset(), 1, 2, -1) == ("offset", 1, 2, -1)
 
 
 def test_the_paper_s_loss_compares_clean_frames_so_an_input_blind_model_gives_no_gradient():
@@ -158,9 +163,126 @@ def test_each_attack_name_gets_its_closure():
                                    ("pgd_gt", {}, False), ("flip_h", {}, True), ("flip_v", {}, True)):
         fn, is_targeted = attack_loss(model, b, name, params, "cpu", LossConfig(), NO_SCALING)
         assert is_targeted is targeted and torch.isfinite(fn(b.images)).all(), name
-    pgd, _ = attack_loss(model, b, "pgd", {"loss_images": "perturbed"}, "cpu", LossConfig(), NO_SCALING)
-    x = b.images.clone().requires_grad_(True)
-    pgd(x).sum().backward()
-    assert float(x.grad.abs().max()) > 0  # the params' loss_images reached the closure
+    for name, params, moves in (("pgd", {"loss_images": "perturbed"}, True), ("pgd_perturbed_target", {}, True),
+                                ("pgd", {}, False)):
+        fn, _ = attack_loss(model, b, name, params, "cpu", LossConfig(), NO_SCALING)
+        x = b.images.clone().requires_grad_(True)
+        fn(x).sum().backward()
+        # an input-blind model: only a perturbed photometric target gives the loss a gradient
+        assert (float(x.grad.abs().max()) > 0) is moves, (name, params)
     with pytest.raises(InputError, match="unknown attack 'pgd_typo'"):
         attack_loss(model, b, "pgd_typo", {}, "cpu", LossConfig(), NO_SCALING)
+
+
+def test_the_depth_directions_push_the_mean_log_depth_without_reading_gt():
+    from robustbench_sfm.measure.attack_losses import depth_direction_closure
+
+    model = Fixed(torch.tensor([1.0, math.e]).view(2, 1, 1, 1))
+    x = torch.rand(2, 3, H, W)
+    assert depth_direction_closure(model, "far")(x).tolist() == pytest.approx([0.0, 1.0])
+    assert depth_direction_closure(model, "near")(x).tolist() == pytest.approx([0.0, -1.0])
+    assert float(depth_direction_closure(Fixed(0.0), "far")(x)[0]) == pytest.approx(math.log(1e-3))  # floored
+    follows = Fixed(10.0, follows_input=True)
+    x.requires_grad_(True)
+    depth_direction_closure(follows, "far")(x).sum().backward()
+    assert float(x.grad.min()) > 0  # brighter pixels give larger depth here: 'far' climbs by brightening
+    with pytest.raises(InputError, match="depth direction: expected one of far, near, got 'up'"):
+        depth_direction_closure(model, "up")
+
+
+class Full:
+    """A model with pose, intrinsics and multi-scale disparities, each a function of its inputs."""
+
+    capabilities = frozenset({"depth", "pose", "intrinsics"})
+
+    def __init__(self):
+        self.pose_calls, self.k_calls = [], []
+
+    def disparities(self, x):
+        d = 0.05 + 0.1 * x.mean(1, keepdim=True)
+        return [d, torch.nn.functional.avg_pool2d(d, 2)]
+
+    def depth(self, x):
+        return 1 / self.disparities(x)[0]
+
+    def pose(self, target, source):
+        self.pose_calls.append((target, source))
+        T = torch.eye(4).repeat(target.shape[0], 1, 1)
+        T[:, 0, 3] = 0.05 + (target - source).mean(dim=(1, 2, 3))
+        return T
+
+    def intrinsics(self, target, source):
+        self.k_calls.append((target, source))
+        K = torch.tensor([[10.0, 0, W / 2], [0, 10.0, H / 2], [0, 0, 1]]).repeat(target.shape[0], 1, 1)
+        return K * (1 + 0.1 * (target + source).mean(dim=(1, 2, 3))).view(-1, 1, 1)
+
+
+def test_the_paper_s_loss_is_the_appearance_loss_of_the_model_s_own_pose_k_and_disparities():
+    """Monodepth2's objective with everything predicted from x: the clean target, the clean neighbours,
+    the pose net on (x, neighbour), K on (x, the last neighbour), every scale of the disparities."""
+    from robustbench_sfm.losses import appearance_loss
+
+    b = batch([10.0, 10.0], with_context=True)
+    b.samples[0].context_pose_gt = {}  # a model with pose never needs the dataset's
+    model, x, cfg = Full(), torch.rand(2, 3, H, W), LossConfig(smoothness_weight=0.01)
+    sources = {1: torch.stack([s.context[1] for s in b.samples])}
+    expected, _ = appearance_loss(b.images, sources, model.disparities(x), {1: model.pose(x, sources[1])},
+                                  model.intrinsics(x, sources[1]), config=cfg)
+    model.pose_calls.clear()
+    model.k_calls.clear()
+    loss_fn = appearance_closure(model, b, "cpu", cfg)
+    got = loss_fn(x)
+    assert not loss_fn.gt_poses and torch.allclose(got, expected)
+    (pt, ps), (kt, ks) = model.pose_calls[0], model.k_calls[0]
+    assert pt is x and torch.equal(ps, sources[1]) and kt is x and torch.equal(ks, sources[1])
+    # each input matters: another K, pose or smoothness weight gives another loss
+    assert not torch.allclose(appearance_closure(model, b, "cpu", LossConfig(smoothness_weight=0.5))(x), expected)
+    model.capabilities = frozenset({"depth", "pose"})  # no K net: the dataset's K
+    dataset_k, _ = appearance_loss(b.images, sources, model.disparities(x), {1: model.pose(x, sources[1])},
+                                   torch.stack([s.K for s in b.samples]), config=cfg)
+    assert torch.allclose(appearance_closure(model, b, "cpu", cfg)(x), dataset_k)
+    assert not torch.allclose(dataset_k, expected)
+
+
+def test_a_pose_net_that_takes_the_frame_offset_gets_it():
+    class OffsetPose(Full):
+        pose_uses_offset = True
+
+        def pose(self, target, source, offset):
+            self.offsets = [*getattr(self, "offsets", []), offset]
+            return Full.pose(self, target, source)
+
+    b = batch([10.0], with_context=True)
+    model = OffsetPose()
+    appearance_closure(model, b, "cpu", LossConfig())(b.images)
+    assert model.offsets == [1]
+
+
+def test_the_single_scale_path_uses_the_depth_and_the_loss_config():
+    from robustbench_sfm.losses import appearance_loss
+
+    b = batch([10.0], with_context=True)
+    model, x = Fixed(10.0, follows_input=True), torch.rand(1, 3, H, W)
+    sources = {1: b.samples[0].context[1][None]}
+    from robustbench_sfm.data.sample import relative_pose
+
+    poses = {1: relative_pose(b.samples[0].context_pose_gt[1], b.samples[0].pose_gt).float()[None]}
+    for cfg in (LossConfig(), LossConfig(smoothness_weight=0.5, upsample="nearest")):
+        expected, _ = appearance_loss(b.images, sources, None, poses, b.samples[0].K[None],
+                                      depths=[model.depth(x)], config=cfg)
+        assert torch.allclose(appearance_closure(model, b, "cpu", cfg)(x), expected)
+
+
+def test_the_gt_closures_resize_by_the_protocol_s_rule():
+    from robustbench_sfm.metrics import resize_depth
+
+    ramp = torch.linspace(5.0, 40.0, (W // 2)).view(1, 1, 1, W // 2).expand(1, 1, H // 2, W // 2).clone()
+    b = batch([10.0])
+    for rule in ("disp_bilinear", "depth_bilinear_ac"):
+        proto = NO_SCALING.with_(resize=rule)
+        pred = resize_depth(ramp, (H, W), rule)[0, 0]
+        rmse = float(gt_rmse_closure(Fixed(ramp), b, "cpu", proto)(torch.rand(1, 3, H // 2, W // 2))[0])
+        assert rmse == pytest.approx(float(torch.sqrt(((pred.clamp(0, 200) - 10.0) ** 2).mean())), rel=1e-5), rule
+        silog = float(gt_error_closure(Fixed(ramp), b, "cpu", proto)(torch.rand(1, 3, H // 2, W // 2))[0])
+        e = torch.log(pred) - math.log(10.0)
+        assert silog == pytest.approx(float(((e - e.mean()) ** 2).mean()), rel=1e-5), rule

@@ -157,3 +157,61 @@ def test_the_flat_row_starts_with_the_key_and_the_identity():
     assert row["dataset_size"] == "96x320" and row["device"] == "cpu" and row["flags"] == "a,b"
     bare = cards.flatten_card(card(model={"name": "m"}, timings={}, flags=[]))
     assert bare["release"] is None and bare["model_input_size"] is None and bare["flags"] == ""
+
+
+def test_a_card_without_energy_says_it_was_not_measured_and_when_it_was_written():
+    import re
+
+    c = cards.make_card(model={"name": "m"}, dataset={"name": "d", "split": "s"},
+                        perturbation={"kind": "clean", "name": "clean", "level": None},
+                        protocol={"name": "p", "version": "v"}, seed=1, metrics={}, n_images=0)
+    assert c["energy"] == {"joules": None, "source": "unavailable", "reason": "not measured"}
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d[+-]\d{4}", c["created"]), c["created"]
+    assert c["suite"] == {} and c["timings"] == {}
+    measured = card()
+    measured_energy = cards.make_card(**{k: measured[k] for k in ("model", "dataset", "perturbation", "protocol",
+                                                                   "seed", "metrics", "n_images")},
+                                      energy={"joules": 2.0, "source": "rapl"})
+    assert measured_energy["energy"] == {"joules": 2.0, "source": "rapl"}
+
+
+def test_required_fields_and_their_top_level_types():
+    assert cards.REQUIRED == {"schema_version": int, "key": str, "model": dict, "dataset": dict,
+                              "perturbation": dict, "protocol": dict, "seed": int, "metrics": dict, "n_images": int}
+    assert cards._top_type(cards.ModelInfo) is dict and cards._top_type(dict[str, float]) is dict
+    assert cards._top_type(int) is int and cards._top_type(float | None) is object
+    assert cards._top_type(list[str]) is object  # only the required fields' types matter
+
+
+def test_every_metric_is_checked_not_only_until_the_first_without_a_headline():
+    values = {"other": cards.encode([5.0]), "none": cards.encode([float("nan")]), "rmse": cards.encode([1.0, 3.0])}
+    for head in ({"none": None, "rmse": 2.5}, {"rmse": 2.5}):
+        with pytest.raises(cards.CardError, match="metric rmse is 2.5"):
+            cards.check_consistency(card(metrics=head, per_image={"n": None, "metrics": values}))
+
+
+def test_tiny_values_get_a_tolerance_relative_to_their_size():
+    tiny = [1e-12, 3e-12]
+    cards.check_consistency(with_per_image(tiny, 2e-12))
+    with pytest.raises(cards.CardError):
+        cards.check_consistency(with_per_image(tiny, 2e-12 * (1 + 1e-6)))  # 1 ppm off: an edit, at any size
+    cards.check_consistency(with_per_image([0.0, 0.0], 0.0))  # all zero: the mean itself
+
+
+def test_validation_names_the_file_of_an_inconsistent_card():
+    with pytest.raises(cards.CardError, match=r"^f\.json: metric rmse is 2\.1"):
+        cards.validate_card(with_per_image([1.0, 2.0, 3.0], 2.1), "f.json")
+
+
+def test_the_flat_row_carries_the_suite_the_evidence_and_the_provenance():
+    c = card(suite={"name": "corruptions", "version": "3"}, preview="x.preview.npz",
+             attack={"worst_case": {"images_still_improving": 2}}, energy={"joules": 4.0, "source": "rapl"})
+    row = cards.flatten_card(c)
+    assert row["suite"] == "corruptions" and row["suite_version"] == "3" and row["n_images"] == 4
+    assert row["images_still_improving"] == 2 and row["preview"] == "x.preview.npz"
+    assert row["created"] == c["created"] and row["rbsfm_version"] == c["versions"]["robustbench_sfm"]
+    assert row["energy_j"] == 4.0 and row["energy_source"] == "rapl"
+    bare = {k: v for k, v in card().items() if k not in ("suite", "timings", "energy", "versions")}
+    row = cards.flatten_card({**bare, "model": {"name": "m", "config": {"input_size": []}}})
+    assert row["suite"] is None and row["suite_version"] is None and row["energy_j"] is None
+    assert row["rbsfm_version"] is None and row["images_still_improving"] is None and row["model_input_size"] is None

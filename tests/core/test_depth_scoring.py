@@ -130,3 +130,16 @@ def test_evaluate_depth_restores_the_modes_even_when_the_model_fails():
     with pytest.raises(RuntimeError, match="boom"):
         evaluate_depth(model, Dataset([sample(0, 10.0)]))
     assert model.training
+
+
+def test_one_prediction_per_sample_and_the_protocol_s_resize_rule():
+    with pytest.raises(ValueError):  # a model that returns fewer predictions than samples is not scored short
+        score_depth(torch.full((2, 1, 4, 8), 12.0), [sample(0, 10.0)], NO_SCALING)
+    from robustbench_sfm.metrics import resize_depth
+
+    ramp = torch.linspace(5.0, 40.0, 4).view(1, 1, 1, 4).expand(1, 1, 2, 4).clone()
+    for rule in ("disp_bilinear", "depth_bilinear_ac"):
+        proto = NO_SCALING.with_(resize=rule)
+        full = resize_depth(ramp, (4, 8), rule)[0, 0]
+        rmse = score_depth(ramp, [sample(0, 10.0)], proto)[0, METRIC_NAMES.index("rmse")]
+        assert rmse == pytest.approx(float(torch.sqrt(((full - 10.0) ** 2).mean())), rel=1e-5), rule
