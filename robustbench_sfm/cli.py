@@ -203,6 +203,17 @@ def _add_train(sub) -> None:
                    help="learned needs a model with the intrinsics head (the _k models)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
     p.add_argument("--seed", type=int, default=0, help="seeds initialisation and data order")
+    robust = p.add_argument_group("robust training (recorded in the checkpoint; training/robust.py)")
+    robust.add_argument("--augment", default=None, metavar="FAMILY|NAMES",
+                        help="corrupt the networks' inputs (never the loss's frames): a family (noise, blur, "
+                             "weather, digital) or comma-separated corruption names")
+    robust.add_argument("--augment-p", type=float, default=0.5, help="probability per sample (default 0.5)")
+    robust.add_argument("--augment-severities", default="1-5", metavar="LO-HI",
+                        help="severities drawn uniformly, inclusive (default 1-5)")
+    robust.add_argument("--augmix", action="store_true", help="AugMix's mix of corruption chains instead of one")
+    robust.add_argument("--adversarial-eps", type=float, default=None, metavar="EPS",
+                        help="adversarial training: PGD on the self-supervised loss within eps (0-255 units)")
+    robust.add_argument("--adversarial-steps", type=int, default=2, help="PGD steps per training step (default 2)")
     p.set_defaults(func=_cmd_train)
 
 
@@ -423,6 +434,25 @@ def _cmd_check(args) -> int:
     return code
 
 
+def robust_options(args) -> dict:
+    """train()'s augment / adversarial from `rbsfm train`'s flags (InputError naming the bad one)."""
+    from .training.recipes import AdversarialTraining, corruption_augment
+
+    out = {}
+    if args.augment:
+        lo, sep, hi = args.augment_severities.partition("-")
+        try:
+            severities = (int(lo), int(hi if sep else lo))
+        except ValueError:
+            raise InputError(f"--augment-severities: expected LO-HI, e.g. 1-5, got {args.augment_severities!r}") \
+                from None
+        out["augment"] = corruption_augment(args.augment, p=args.augment_p, severities=severities,
+                                            augmix=args.augmix)
+    if args.adversarial_eps is not None:
+        out["adversarial"] = AdversarialTraining(args.adversarial_eps, args.adversarial_steps)
+    return out
+
+
 def _cmd_train(args) -> int:
     from .registry import get_spec
     from .training import train
@@ -432,12 +462,13 @@ def _cmd_train(args) -> int:
     out = args.out
     if out is None:
         default_run = args.preset == "demo" and args.data == "synthetic" and args.steps is None \
-            and args.epochs is None and args.batch_size is None
+            and args.epochs is None and args.batch_size is None and not args.augment and args.adversarial_eps is None
         # the default demo run fills the cache `rbsfm run` reads its checkpoints from
         out = str(demo_path(name, args.seed)) if default_run else f"checkpoints/{name}-{args.preset}.safetensors"
     result = train(name, data=args.data, preset=args.preset, out=out, epochs=args.epochs, steps=args.steps,
                    batch_size=args.batch_size, resume=args.resume, init=args.init, pretrained=args.pretrained or (),
-                   intrinsics=args.intrinsics, split_file=args.split_file, device=args.device, seed=args.seed)
+                   intrinsics=args.intrinsics, split_file=args.split_file, device=args.device, seed=args.seed,
+                   **robust_options(args))
     val = result.validation
     summary = f", val abs_rel {val['abs_rel']:.4f}, rmse {val['rmse']:.3f}" if val else ""
     print(f"trained {name}: {result.steps} steps in {result.seconds:.0f} s "

@@ -61,10 +61,32 @@ def count_parameters(config: dict) -> dict[str, int]:
 MIM_KEYS = ("encoder.encoder.mask_token",)
 
 
+class GaussianPrefilter(nn.Module):
+    """A fixed Gaussian blur of every image before the networks read it (a
+    known answer: it removes most pixel noise, so the model behind it must be
+    seen to resist noise). The kernel is a buffer: it is part of the model's
+    weights digest, so its cards are not the unfiltered model's."""
+
+    def __init__(self, sigma: float):
+        super().__init__()
+        radius = max(1, math.ceil(3 * sigma))
+        t = torch.arange(-radius, radius + 1, dtype=torch.float32)
+        k = torch.exp(-(t**2) / (2 * sigma**2))
+        self.register_buffer("kernel", (k / k.sum()).view(1, 1, 1, -1))
+        self.radius = radius
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        c, k = x.shape[1], self.kernel.to(x.dtype)
+        pad = torch.nn.functional.pad(x, (self.radius,) * 4, mode="replicate")
+        rows = torch.nn.functional.conv2d(pad, k.expand(c, 1, 1, -1), groups=c)
+        return torch.nn.functional.conv2d(rows, k.transpose(-1, -2).expand(c, 1, -1, 1), groups=c)
+
+
 class SfMModel(ModelAdapter):
     """A bundled model: depth in metres from the depth net's full-resolution
     sigmoid output (disp_to_depth with 0.1..100 m), pose T_src<-tgt from the
-    pose net (with its own frame-order convention), K when it learns intrinsics."""
+    pose net (with its own frame-order convention), K when it learns intrinsics.
+    With config ``input_filter`` ({"gaussian_sigma": s}) every image is blurred first."""
 
     pose_uses_offset = True  # pose(target, source, offset=...) accepts the frame offset
 
@@ -75,30 +97,35 @@ class SfMModel(ModelAdapter):
         self.learn_intrinsics = bool(config.get("learn_intrinsics", False))
         self.depth_net = build_depth_net(config["depth"], self.input_size)
         self.pose_net = build_pose_net(config["pose"], self.input_size, self.learn_intrinsics)
+        sigma = (config.get("input_filter") or {}).get("gaussian_sigma")
+        self.input_filter = GaussianPrefilter(float(sigma)) if sigma else None
         self.checkpoint_sha256: str | None = None
         self.checkpoint_path: str | None = None
 
     # ------------------------------------------------------------ adapter
+    def _in(self, images: torch.Tensor) -> torch.Tensor:
+        return images if self.input_filter is None else self.input_filter(images)
+
     def disparities(self, images: torch.Tensor) -> list[torch.Tensor]:
         """Sigmoid disparities at H, H/2, H/4, H/8."""
-        return self.depth_net(images)
+        return self.depth_net(self._in(images))
 
     def depth(self, images: torch.Tensor) -> torch.Tensor:
-        return geometry.disp_to_depth(self.depth_net(images)[0])[1]
+        return geometry.disp_to_depth(self.disparities(images)[0])[1]
 
     def depth_scales(self, images: torch.Tensor) -> list[torch.Tensor]:
-        return [geometry.disp_to_depth(d)[1] for d in self.depth_net(images)]
+        return [geometry.disp_to_depth(d)[1] for d in self.disparities(images)]
 
     def pose_outputs(self, target: torch.Tensor, source: torch.Tensor, offset: int = 1) -> dict:
-        return self.pose_net(target, source, offset)
+        return self.pose_net(self._in(target), self._in(source), offset)
 
     def pose(self, target: torch.Tensor, source: torch.Tensor, offset: int = 1) -> torch.Tensor:
-        return self.pose_net(target, source, offset)["T"]
+        return self.pose_outputs(target, source, offset)["T"]
 
     def intrinsics(self, target: torch.Tensor, source: torch.Tensor) -> torch.Tensor:
         if not self.learn_intrinsics:
             return super().intrinsics(target, source)
-        return self.pose_net(target, source, 1)["K"]
+        return self.pose_outputs(target, source, 1)["K"]
 
     def start_pose_at_forward_motion(self, metres: float) -> None:
         """Bias the untrained pose net towards the camera moving forward
@@ -140,7 +167,7 @@ class SfMModel(ModelAdapter):
         return frozenset({"depth", "pose"} | ({"intrinsics"} if self.learn_intrinsics else set()))
 
     def modules(self) -> list[nn.Module]:
-        return [self.depth_net, self.pose_net]
+        return [self.depth_net, self.pose_net] + ([self.input_filter] if self.input_filter is not None else [])
 
     def config(self) -> dict[str, Any]:
         return copy.deepcopy(self._config)
@@ -176,6 +203,8 @@ class SfMModel(ModelAdapter):
                         f"size {cfg.get('size')}): its {key!r} differs from {self.name}'s"
                     )
             self.load_state_dict(data["tensors"], str(path), dry_run)
+            if cfg.get("training"):  # a robust-training recipe (training/robust.py): on the card's model config
+                self._config["training"] = copy.deepcopy(cfg["training"])
         elif fmt == "monodepth2":
             self._load_monodepth2(path, data, dry_run)
         else:

@@ -63,12 +63,30 @@ FAMILIES = {
     "tt_pvt": (PVT_DEPTH, PVT_POSE, "T,T: MT-SfMLearner PVT-v2-b4 depth + pose"),
 }
 ALIASES = {"tt_deit": ("tt",), "tt_deit_k": ("tt_k",)}
+#: models with known answers (reporting/validity.py): the demo monodepth2 architecture trained with a robust
+#: recipe (training/recipes.py KNOWN_ANSWER_RECIPES), or built around its weights; name -> (its untrained twin:
+#: same architecture, data, steps and seed; what it was built to resist: a corruption family or 'attacks'; how)
+KNOWN_ANSWERS = {
+    "monodepth2_noise_aug": ("monodepth2", "noise", "trained with noise augmentation (gaussian, shot, impulse; "
+                             "p 0.5, severity 1-5)"),
+    "monodepth2_blur_aug": ("monodepth2", "blur", "trained with blur augmentation (defocus, glass, motion, zoom; "
+                            "p 0.5, severity 1-5)"),
+    "monodepth2_adv4": ("monodepth2", "attacks", "adversarial training (PGD, 1 step from a random start at eps "
+                        "4, on the self-supervised loss)"),
+    # constructed, not trained: the demo monodepth2's own weights behind a fixed Gaussian blur
+    "monodepth2_prefilter": ("monodepth2", "noise", "a fixed Gaussian blur (sigma 1 px) in front of the demo "
+                             "monodepth2; no training"),
+}
+#: the constructed known answers' input filters (models/sfm.py GaussianPrefilter) and whose weights they use
+PREFILTERS = {"monodepth2_prefilter": {"gaussian_sigma": 1.0}}
+WEIGHTS_OF = {"monodepth2_prefilter": "monodepth2"}
 SIZES = ("paper", "demo")
 
 
 def zoo_config(name: str, size: str = "demo") -> dict:
     """The architecture config of a zoo model at a size."""
     base, learn_k = (name[:-2], True) if name.endswith("_k") else (name, False)
+    base = "monodepth2" if base in KNOWN_ANSWERS else base
     if base not in FAMILIES:
         raise KeyError(name)
     if size not in SIZES:
@@ -81,6 +99,7 @@ def zoo_config(name: str, size: str = "demo") -> dict:
         "input_size": list(PAPER_SIZE if size == "paper" else DEMO_SIZE),
         "learn_intrinsics": learn_k,
         "depth": copy.deepcopy(depth[size]), "pose": copy.deepcopy(pose[size]),
+        **({"input_filter": dict(PREFILTERS[name])} if name in PREFILTERS else {}),
     }
 
 
@@ -137,7 +156,9 @@ def make_factory(name: str):
         return model.eval()
 
     factory.__name__ = name
-    factory.__doc__ = FAMILIES[name.removesuffix("_k")][2] + (" (+ learned intrinsics)" if name.endswith("_k") else "")
+    family = zoo_config(name)["family"]
+    factory.__doc__ = FAMILIES[family][2] + (" (+ learned intrinsics)" if name.endswith("_k") else "") + (
+        f"; built to resist {KNOWN_ANSWERS[name][1]}: {KNOWN_ANSWERS[name][2]}" if name in KNOWN_ANSWERS else "")
     return factory
 
 
@@ -151,6 +172,7 @@ PARAMS = {
     "tt_deit": {"paper": 278602448, "demo": 3163168}, "tt_deit_k": {"paper": 278603476, "demo": 3164196},
     "tt_pvt": {"paper": 128799136, "demo": 2690672}, "tt_pvt_k": {"paper": 128800164, "demo": 2691700},
 }
+PARAMS.update({name: PARAMS["monodepth2"] for name in KNOWN_ANSWERS})  # the same architecture
 
 
 def _info(name: str) -> dict:
@@ -177,10 +199,15 @@ TRAINING_DATA = ("released checkpoints: KITTI raw (Eigen-Zhou split), self-super
 
 def _register(name: str) -> None:
     """Register one zoo model through the public registry, with its facts from the tables above."""
-    paper, venue, arch = META[name.removesuffix("_k")]
+    paper, venue, arch = META[zoo_config(name)["family"]]
     arch += " (+ learned intrinsics)" if name.endswith("_k") else ""
+    training = TRAINING_DATA
+    if name in KNOWN_ANSWERS:
+        _twin, resists, how = KNOWN_ANSWERS[name]
+        training = (f"demo weights only: the embedded synthetic world, rbsfm's demo recipe; built to resist "
+                    f"{resists}: {how}")
     register_model(make_factory(name), name=name, aliases=ALIASES.get(name, ()), info=_info(name), source="bundled",
-                   paper=paper, venue=venue, architecture=arch, training_data=TRAINING_DATA)
+                   paper=paper, venue=venue, architecture=arch, training_data=training)
 
 
 # every bundled name, written out (so a search for a model's name finds where it is registered)
@@ -196,3 +223,7 @@ _register("tt_deit")
 _register("tt_deit_k")
 _register("tt_pvt")
 _register("tt_pvt_k")
+_register("monodepth2_noise_aug")  # the known answers (KNOWN_ANSWERS)
+_register("monodepth2_blur_aug")
+_register("monodepth2_adv4")
+_register("monodepth2_prefilter")

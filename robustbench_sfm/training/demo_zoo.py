@@ -25,7 +25,7 @@ import hashlib
 import json
 import os
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from filelock import FileLock
@@ -52,8 +52,12 @@ class ShippedWeights:
 
 
 # The five models of the demo leaderboard (reports/make_demo.sh); monodepth2
-# and tt_deit are also the gate's and the README main job's. float32 as
-# trained (61 MB of the 64 MB budget): float16 would halve that, but every
+# and tt_deit are also the gate's and the README main job's; and the three
+# trained models with known answers (models/zoo.py KNOWN_ANSWERS), which the
+# committed demo's validity table compares with monodepth2 (a fresh machine
+# would otherwise train each for minutes before its first card; the fourth,
+# monodepth2_prefilter, uses monodepth2's file). float32 as trained
+# (98 MB of the 100 MB budget): float16 would halve that, but every
 # card key and number would move and a retrain could no longer be checked
 # byte for byte. Regenerate with `python tools/ship_demo_weights.py NAME...`
 # (trains on this machine if needed, copies, prints the rows).
@@ -108,7 +112,8 @@ def _demo_recipe(name: str):
 def demo_key(name: str, seed: int = 0) -> str:
     config, recipe = _demo_recipe(name)
     payload = {"config": config, "synthetic": f"v{world.GENERATOR_VERSION}-{SyntheticConfig().key()}",
-               "recipe": RECIPE_VERSION, "recipe_fields": json.dumps(asdict(recipe), sort_keys=True, default=str),
+               "recipe": RECIPE_VERSION,
+               "recipe_fields": json.dumps(recipe.fields_for_key(), sort_keys=True, default=str),
                "seed": int(seed)}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -140,8 +145,17 @@ def _verified_path(name: str, entry: ShippedWeights) -> Path:
     return path
 
 
+def weights_of(name: str) -> str:
+    """Whose demo weights a model uses: its own, or (a constructed known answer,
+    models/zoo.py WEIGHTS_OF) the model it is built around."""
+    from ..models.zoo import WEIGHTS_OF
+
+    return WEIGHTS_OF.get(name, name)
+
+
 def demo_available(name: str, seed: int = 0) -> bool:
     """Whether `demo_checkpoint` would return without training."""
+    name = weights_of(name)
     return shipped_weights(name, seed) is not None or demo_path(name, seed).exists()
 
 
@@ -152,7 +166,7 @@ def demo_checkpoint(name: str, *, seed: int = 0, progress: bool = True, train: b
     an InputError that says what to do."""
     from ..registry import get_spec
 
-    name = get_spec(name).name
+    name = weights_of(get_spec(name).name)
     entry = shipped_weights(name, seed)
     if entry is not None:
         return _verified_path(name, entry)

@@ -12,6 +12,11 @@ paper: Monodepth2 (bilinear upsampling, tie-break noise) or MT-SfMLearner
 demo: the demo-size models at 96x320 on `synthetic`, a fixed number of steps
 sized to finish in a few minutes on two CPU cores, with larger learning rates
 (no ImageNet initialisation is available offline).
+
+Robust training (either preset; training/robust.py applies them): a
+`CorruptionAugment` corrupts the networks' inputs (never the frames the
+photometric loss compares), an `AdversarialTraining` trains on a PGD
+perturbation of the target frame that raises the self-supervised loss.
 """
 from __future__ import annotations
 
@@ -34,6 +39,64 @@ class Optim:
     lr: float
     betas: tuple[float, float] = (0.9, 0.999)
     weight_decay: float = 0.0
+
+
+@dataclass(frozen=True)
+class CorruptionAugment:
+    """Training-time corruption of the network inputs: per sample, with
+    probability ``p``, one of ``names`` at a severity drawn from ``severities``
+    (inclusive), the same draw for all of a sample's frames (as the benchmark
+    corrupts them); with ``augmix``, AugMix's mix instead (Hendrycks et al.
+    2020): a Dirichlet-weighted sum of ``width`` chains of 1-3 corruptions,
+    blended with the clean input by a Beta(1, 1) weight."""
+
+    names: tuple[str, ...]
+    p: float = 0.5
+    severities: tuple[int, int] = (1, 5)
+    augmix: bool = False
+    width: int = 3
+
+    def __post_init__(self):
+        import corruptions
+
+        unknown = [n for n in self.names if n not in (*corruptions.NAMES, *corruptions.EXTRA_NAMES)]
+        if not self.names or unknown:
+            raise InputError(f"--augment: unknown corruption {unknown[0] if unknown else '(none given)'!r}; "
+                             f"valid: a family ({', '.join(AUGMENT_FAMILIES)}) or names from `rbsfm suites`")
+        lo, hi = self.severities
+        if not (1 <= lo <= hi <= 5) or not (0 < self.p <= 1) or self.width < 1:
+            raise InputError(f"--augment: severities {lo}-{hi} must lie in 1-5, p {self.p} in (0, 1], "
+                             f"width {self.width} >= 1")
+
+
+@dataclass(frozen=True)
+class AdversarialTraining:
+    """Train on adversarial inputs: ``steps`` sign-gradient steps of size
+    2.5 eps / steps (Madry et al.'s rule) from a random start in the L-inf
+    ball of ``eps`` (0-255 units) around the target frame, ascending the
+    self-supervised loss of the current networks (the paper's PGD objective:
+    the loss compares the clean frames); the networks then train on it."""
+
+    eps: float
+    steps: int = 2
+
+    def __post_init__(self):
+        if not (0 < self.eps <= 255) or self.steps < 1:
+            raise InputError(f"--adversarial-eps {self.eps} must lie in (0, 255] and --adversarial-steps "
+                             f"{self.steps} be >= 1")
+
+
+#: the corruption families a user names with --augment (docs/PROTOCOLS.md §6)
+AUGMENT_FAMILIES = ("noise", "blur", "weather", "digital")
+
+
+def corruption_augment(spec: str, **kw) -> CorruptionAugment:
+    """--augment SPEC: a family (noise, blur, weather, digital) or comma-separated corruption names."""
+    import corruptions
+
+    names = tuple(n for part in spec.split(",") if part.strip()
+                  for n in (corruptions.GROUPS.get(part.strip()) or (part.strip(),)))
+    return CorruptionAugment(names, **kw)
 
 
 @dataclass(frozen=True)
@@ -65,17 +128,50 @@ class Recipe:
     val_limit: int | None = 100
     save_every: int = 500
     workers: int = 0
+    augment: CorruptionAugment | None = None  # robust training (None: as the papers train)
+    adversarial: AdversarialTraining | None = None
+
 
     def with_(self, **kw) -> Recipe:
         return replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+    def fields_for_key(self) -> dict:
+        """The recipe as a key sees it: the robust-training fields only when set,
+        so that every plain recipe keeps the key (and the shipped weights) it had."""
+        from dataclasses import asdict
+
+        return {k: v for k, v in asdict(self).items() if k not in OPTIONAL_FIELDS or v is not None}
+
+
+OPTIONAL_FIELDS = ("augment", "adversarial")
 
 
 def _is_transformer(net_cfg: dict) -> bool:
     return net_cfg["type"] == "mt"
 
 
+#: the known-answer models' robust recipes (models/zoo.py KNOWN_ANSWERS): name -> what its recipe adds; as plain
+#: values, so importing this module imports no corruption code (the listings stay light)
+KNOWN_ANSWER_RECIPES = {
+    "monodepth2_noise_aug": {"augment": "noise"},
+    "monodepth2_blur_aug": {"augment": "blur"},
+    # one PGD step from a random start (Wong et al. 2020's fast adversarial training): twice plain training's cost,
+    # where 2 steps would triple it on the CPU that trains the shipped weights
+    "monodepth2_adv4": {"adversarial": 4.0, "adversarial_steps": 1},
+}
+
+
 def recipe_for(config: dict, preset: str) -> Recipe:
-    """The recipe of a model config (see models/sfm.py) for a preset."""
+    """The recipe of a model config (see models/sfm.py) for a preset; a
+    known-answer model's adds its robust training (KNOWN_ANSWER_RECIPES)."""
+    recipe = _base_recipe(config, preset)
+    robust = KNOWN_ANSWER_RECIPES.get(config.get("name"), {})
+    return recipe.with_(augment=corruption_augment(robust["augment"]) if "augment" in robust else None,
+                        adversarial=AdversarialTraining(robust["adversarial"], robust.get("adversarial_steps", 2))
+                        if "adversarial" in robust else None)
+
+
+def _base_recipe(config: dict, preset: str) -> Recipe:
     t_depth, t_pose = _is_transformer(config["depth"]), _is_transformer(config["pose"])
     pvt = "pvt" in (config["depth"].get("backbone"), config["pose"].get("backbone"))
     loss = LossConfig(upsample="nearest" if t_depth else "bilinear")

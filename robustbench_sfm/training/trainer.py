@@ -29,7 +29,8 @@ from ..measure.depth_scoring import evaluate_depth
 from ..models.checkpoints import CheckpointError, safe_torch_load
 from ..models.sfm import SfMModel
 from .augment import color_jitter
-from .recipes import RECIPE_VERSION, Optim, Recipe, recipe_for
+from .recipes import RECIPE_VERSION, AdversarialTraining, CorruptionAugment, Optim, Recipe, recipe_for
+from .robust import adversarial_input, corrupt_inputs, numpy_rng
 
 
 @dataclass
@@ -90,26 +91,56 @@ def _epoch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
     return torch.randperm(n, generator=torch.Generator().manual_seed(seed * 100003 + epoch))
 
 
-def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Generator, learn_intrinsics: bool):
-    """Forward pass of one batch; returns the per-sample loss and diagnostics."""
+def network_inputs(batch: dict, recipe: Recipe, generator: torch.Generator) -> tuple[torch.Tensor, dict]:
+    """(target, {offset: neighbour}) as the networks read them: colour-jittered
+    and, with a robust recipe, corrupted (training/robust.py); the loss keeps
+    the batch's own frames."""
     target, sources = batch["image"], batch["context"]
     offsets = sorted(sources)
-    jittered = color_jitter([target] + [sources[o] for o in offsets], generator, p=recipe.jitter_p,
-                            brightness=recipe.jitter[0], contrast=recipe.jitter[1], saturation=recipe.jitter[2],
-                            hue=recipe.jitter[3])
-    j_target, j_sources = jittered[0], dict(zip(offsets, jittered[1:], strict=False))
-    flip = (torch.rand(target.shape[0], generator=generator) < recipe.flip_p).view(-1, 1, 1, 1)
-    depth_in = torch.where(flip, j_target.flip(-1), j_target)
-    disps = [torch.where(flip, d.flip(-1), d) for d in model.disparities(depth_in)]
+    frames = color_jitter([target] + [sources[o] for o in offsets], generator, p=recipe.jitter_p,
+                          brightness=recipe.jitter[0], contrast=recipe.jitter[1], saturation=recipe.jitter[2],
+                          hue=recipe.jitter[3])
+    if recipe.augment is not None:
+        frames = corrupt_inputs(frames, recipe.augment, numpy_rng(generator))
+    return frames[0], dict(zip(offsets, frames[1:], strict=True))
+
+
+def ssl_loss(model: SfMModel, batch: dict, net_target: torch.Tensor, net_sources: dict, recipe: Recipe,
+             learn_intrinsics: bool, flip: torch.Tensor | None = None, noise: torch.Generator | None = None):
+    """The self-supervised loss (per sample) of the networks reading
+    ``net_target`` / ``net_sources``, against the batch's clean frames; the
+    depth net reads the target mirrored where ``flip`` says (output mirrored back)."""
+    offsets = sorted(net_sources)
+    depth_in = net_target if flip is None else torch.where(flip, net_target.flip(-1), net_target)
+    disps = model.disparities(depth_in)
+    if flip is not None:
+        disps = [torch.where(flip, d.flip(-1), d) for d in disps]
     poses, K = {}, batch["K"]
     for o in offsets:
-        out = model.pose_outputs(j_target, j_sources[o], o)
+        out = model.pose_outputs(net_target, net_sources[o], o)
         poses[o] = out["T"]
         if learn_intrinsics and (o == max(offsets)):
             K = out["K"]  # MT-SfMLearner: K from the (target, next) pair
+    return appearance_loss(batch["image"], batch["context"], disps, poses, K, config=recipe.loss,
+                           identity_noise=noise)
+
+
+def train_step(model: SfMModel, batch: dict, recipe: Recipe, generator: torch.Generator, learn_intrinsics: bool):
+    """Forward pass of one batch; returns the per-sample loss and diagnostics.
+    With adversarial training the target the networks read is first moved by
+    PGD (in eval mode: the attack leaves batch-norm statistics alone) to raise this loss."""
+    net_target, net_sources = network_inputs(batch, recipe, generator)
+    flip = (torch.rand(net_target.shape[0], generator=generator) < recipe.flip_p).view(-1, 1, 1, 1)
+    if recipe.adversarial is not None:
+        model.eval()
+        try:
+            net_target = adversarial_input(
+                net_target, lambda x: ssl_loss(model, batch, x, net_sources, recipe, learn_intrinsics)[0],
+                recipe.adversarial, generator)
+        finally:
+            model.train()
     noise = generator if recipe.tie_break_noise else None
-    loss, info = appearance_loss(target, sources, disps, poses, K, config=recipe.loss, identity_noise=noise)
-    return loss, info
+    return ssl_loss(model, batch, net_target, net_sources, recipe, learn_intrinsics, flip, noise)
 
 
 @dataclass
@@ -226,11 +257,15 @@ def train(
     val_dataset=None,
     progress: bool = True,
     on_step: Callable[[int, float], None] | None = None,
+    augment: CorruptionAugment | None = None,
+    adversarial: AdversarialTraining | None = None,
 ) -> TrainResult:
     """Train a zoo model; writes ``out`` (safetensors) and ``out.train.pt``
     (optimiser state, for ``resume``). Everything that can be wrong with the
-    input is checked before the first step."""
+    input is checked before the first step. ``augment`` / ``adversarial``:
+    robust training (training/robust.py), recorded in the checkpoint."""
     name, recipe, config, learn_k = resolve_recipe(model_name, preset, batch_size, intrinsics)
+    recipe = recipe.with_(augment=augment, adversarial=adversarial)
     model = build_model(config, recipe, seed=seed, pretrained=pretrained, init=init)
     train_set, val_dataset = training_data(config, recipe, data, split_file, dataset, val_dataset)
     out_path = Path(out or Path("checkpoints") / f"{name}-{recipe.preset}.safetensors")
@@ -308,8 +343,15 @@ def _set_lr(optims, recipe: Recipe, factor: float, hold_k: bool = False) -> None
             group["lr"] = 0.0 if hold_k and group.get("intrinsics_head") else o.lr * factor
 
 
+def robust_recipe(recipe: Recipe) -> dict:
+    """The robust-training part of a recipe, as the checkpoint records it (empty for plain training,
+    so a plain checkpoint's bytes stay what they were)."""
+    return {k: asdict(getattr(recipe, k)) for k in ("augment", "adversarial") if getattr(recipe, k) is not None}
+
+
 def _save(model, out_path: Path, state_path: Path, optims, step, history, name, recipe: Recipe, seed) -> None:
-    model.save(out_path, extra_config={})
+    robust = robust_recipe(recipe)
+    model.save(out_path, extra_config={"training": robust} if robust else {})
     state = {"model": name, "recipe_version": RECIPE_VERSION, "step": step, "seed": seed,
              "recipe": json.dumps(asdict(recipe), default=str), "optimizers": [o.state_dict() for o in optims],
              "history": history[-2000:]}
