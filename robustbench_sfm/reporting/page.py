@@ -90,6 +90,8 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
                 continue
             cell = _cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""), intervals.get((idx, c)),
                          vs.get((idx, c), ""))
+            if (idx, c) in t.attrs.get("cell_marks", {}):  # a verdict on the cell (the paper's claims)
+                cell["ci"] = f"{cell.get('ci', '')} {t.attrs['cell_marks'][(idx, c)]}".strip()
             if cell.get("versus"):
                 cell["versus_title"] = (f"{'worse' if vs[(idx, c)] == '+' else 'better'} than {vs_model}: "
                                         "the paired 95 % interval of the difference excludes 0")

@@ -54,6 +54,17 @@ TABLE_NOTES = {
                     "mCE1 / RmCE1 / mRR1 and each corruption's CE1 in %, against the baseline's published DEE1.",
     "kitti_c_dee3": "RoboDepth's CE on DEE3 = abs rel / a1: mCE3 / RmCE3 / mRR3 and each corruption's CE3 in %, "
                     "against the baseline's published DEE3.",
+    "validity": "Does the benchmark see robustness that is known to be there? Each model with a known answer "
+                "(trained with noise or blur augmentation, adversarially, or behind a fixed blur) minus its "
+                "untrained twin (the demo monodepth2: same architecture, data, steps, seed), RMSE paired image by "
+                "image: clean, per corruption family (the mean over its corruptions at severity 5) and the worst "
+                "case at eps 4. Negative: the known-answer model is better. Only the family it was built for has "
+                "an expectation; the others are measured.",
+    "paper_claims": "The paper's claims on these cards: for each pair of models the paper (MT-SfMLearner, KITTI) "
+                    "also reports, the cards' RMSE difference A − B paired image by image (clean, per corruption "
+                    "family at severity 5, PGD at eps 4) against the paper's ordering: ✓ agrees / ✗ contradicts "
+                    "(the paired 95 % interval on >= 30 images excludes 0 on the paper's / the other side) / · not "
+                    "resolved. Nothing is tuned to agree.",
     "kitti_c_published": "RoboDepth's whole KITTI-C table as it lists it (docs/RESULT.md, docs/PROTOCOLS.md §11.9): "
                          "modality, resolution (+HR: 1024x320), mCE and mRR; RmCE computed here from its listed "
                          "DEE2 with its arithmetic; reported, not reproduced, never ranked with the rows above: "
@@ -63,14 +74,21 @@ TABLE_NOTES = {
 
 #: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither)
 TABLE_ORDER = ("leaderboard", "table9", "corruptions", "drop", "severities", "corruptions_3d", "pgd", "pgd_gt",
-               "flip", "worst_case", "pose", "kitti_c", "kitti_c_dee1", "kitti_c_dee3", "kitti_c_published")
+               "flip", "worst_case", "validity", "paper_claims", "pose", "kitti_c", "kitti_c_dee1", "kitti_c_dee3",
+               "kitti_c_published")
 
 
 def ordered_tables(t: dict) -> list[tuple[str, str, pd.DataFrame]]:
     """(name, note, table) of every table of a section, in TABLE_ORDER (any other after, by name)."""
     names = [n for n in TABLE_ORDER if n in t] + sorted(set(t) - set(TABLE_ORDER))
-    return [(n, " ".join(x for x in (TABLE_NOTES.get(n, ""), row_caveats(t[n]) and f"⚠ {row_caveats(t[n])}.") if x),
-             t[n]) for n in names]
+    return [(n, " ".join(x for x in (TABLE_NOTES.get(n, ""), verdict_line(t[n]),
+                                     row_caveats(t[n]) and f"⚠ {row_caveats(t[n])}.") if x), t[n]) for n in names]
+
+
+def verdict_line(t: pd.DataFrame) -> str:
+    """A table's verdicts (the validity table: is each built-in effect seen?), once its intervals are attached."""
+    v = t.attrs.get("verdicts", {})
+    return "Verdicts: " + "; ".join(f"{r.split(' − ')[0]}: {text}" for r, text in v.items()) + "." if v else ""
 
 
 # ------------------------------------------------------------------ rendering

@@ -59,9 +59,10 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
     iv = interval_of(t, row, col)
     if iv is None or text == "–":
         return text
+    mark = t.attrs.get("cell_marks", {}).get((row, col))  # a verdict on the cell (the paper's claims)
     if not iv.available:
-        return text + NO_INTERVAL
-    return f"{text} {APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]"
+        return text + NO_INTERVAL + (f" {mark}" if mark else "")
+    return f"{text} {APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]" + (f" {mark}" if mark else "")
 
 
 def markdown(t: pd.DataFrame) -> str:

@@ -18,8 +18,10 @@ from ..suites import FLIP_EPSILONS
 from ..vocabulary import Kind
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
 from .leaderboard import leaderboard, rank_band_of, table9
+from .paper_claims import paper_claims_table
 from .table_cells import METRIC, Cell, card_table, column_of, mean_of, minus, most_images, row_label, set_column, single
 from .table_formats import WORST_CASE_LABEL
+from .validity import validity_table
 
 
 def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monodepth2",
@@ -41,6 +43,8 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
         out["drop"] = robustness_drop(out["corruptions"])
     out["worst_case"] = worst_case_table(full, metric)
     out["corruptions_3d"] = corruptions_3d_table(df, metric, clean, clean_cells)
+    out["validity"] = validity_table(df, metric)
+    out["paper_claims"] = paper_claims_table(df, metric)
     out["kitti_c"] = kitti_c_table(df)
     if not out["kitti_c"].empty:
         for which in (1, 3):  # RoboDepth's CE on its two other scores, beside DEE2's
@@ -226,6 +230,8 @@ def attach_intervals(t: pd.DataFrame, evidence) -> pd.DataFrame:
         else:
             out[(r, col)] = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
     t.attrs["intervals"] = out
+    if t.attrs.get("after_intervals"):  # verdicts that read the intervals (validity.py, paper_claims.py)
+        t.attrs["after_intervals"](t)
     key = t.attrs.get("rank_column")
     if key and key in t.columns:
         t.attrs["rank_bands"] = rank_band_of(t, key, evidence)
