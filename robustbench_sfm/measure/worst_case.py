@@ -13,9 +13,10 @@ Components, each within the same L-inf ball:
   whose gradients are zero, masked or non-finite.
 Optional (`TARGETED`, named in a perturbation's `components`): `apgd_far` /
 `apgd_near`, APGD pushing the mean log depth towards far or near, the depth
-analogue of APGD-T's targets. Not in the default ensemble: measured on the
-demo models they win no image (benchmarks/bench_worst_case.py --components;
-median scaling cancels most of a global push).
+analogue of APGD-T's targets. Not in the default ensemble (the suite's
+budget and card keys stay as they are) until they are measured to win
+images: benchmarks/bench_worst_case.py --components counts each one's wins.
+Median scaling cancels any global push, so only the uneven part of one can.
 APGD runs as AutoAttack runs it (attacks/apgd.py): its restarts from random
 points of the ball, plus one from the clean image. Every component's
 perturbation is scored with the card's protocol; each image keeps the one
