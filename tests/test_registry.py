@@ -184,7 +184,7 @@ def test_every_bundled_name_is_registered_where_a_search_finds_it_and_no_two_mod
     root = Path(__file__).resolve().parents[1]
     zoo = (root / "robustbench_sfm" / "models" / "zoo.py").read_text()
     bundled = [n for n in list_models() if get_spec(n).source == "bundled"]
-    assert len(bundled) == 12
+    assert len(bundled) == 16  # six families and their _k twins, and the four models with known answers
     assert all(f'_register("{n}")' in zoo for n in bundled), "a bundled model registered in a loop"
     names = Counter(p.name for d in ("robustbench_sfm", "corruptions", "attacks") for p in (root / d).rglob("*.py")
                     if p.name != "__init__.py")
