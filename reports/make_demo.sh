@@ -7,7 +7,9 @@
 # the fast budget) on the first 8 of them (they cost ~100
 # forward+backward passes per image), the efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
-# 100-800 m devkit segment), then `rbsfm report`. About 40 min on 2 cores.
+# 100-800 m devkit segment), the four models with known answers (clean + the 15
+# corruptions on the 200 images; the adversarially trained one also the worst
+# case at eps 4), then `rbsfm report`. About 50 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -24,6 +26,11 @@ for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
   # the leaderboard's adversarial column: the worst case per image (fast budget, eps 4 and 16)
   rbsfm run --model "$model" --suite worst-case --budget fast --eps 4,16 --limit 8 --results "$results" --quiet
 done
+# the models with known answers (the validity table: each against monodepth2, paired): what it compares
+for model in ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug monodepth2_blur_aug monodepth2_adv4}; do
+  rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
+done
+rbsfm run --model monodepth2_adv4 --suite worst-case --budget fast --eps 4 --limit 8 --results "$results" --quiet
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet
 done

@@ -17,10 +17,11 @@ from robustbench_sfm.training import demo_zoo, recipes
 
 GATE_MODELS = ("monodepth2", "tt_deit")  # .ci/gate and the README's main job (tt_deit)
 LEADERBOARD_MODELS = ("monodepth2", "tc", "ct", "tt_deit", "tt_pvt")  # reports/make_demo.sh
+KNOWN_ANSWER_MODELS = ("monodepth2_noise_aug", "monodepth2_blur_aug", "monodepth2_adv4")  # trained: shipped too
 
 
 def test_the_gate_and_leaderboard_models_are_shipped_and_current():
-    assert set(LEADERBOARD_MODELS) | set(GATE_MODELS) <= set(demo_zoo.SHIPPED)
+    assert set(LEADERBOARD_MODELS) | set(GATE_MODELS) | set(KNOWN_ANSWER_MODELS) <= set(demo_zoo.SHIPPED)
     for name, entry in demo_zoo.SHIPPED.items():
         assert entry.demo_key == demo_zoo.demo_key(name), (
             f"the shipped demo weights of {name} were trained under another recipe / data version: "
@@ -30,14 +31,14 @@ def test_the_gate_and_leaderboard_models_are_shipped_and_current():
         model = rb.create_model(name, checkpoint=str(path))  # loads strictly into the demo architecture
         assert model.checkpoint_sha256 == entry.sha256
     total = sum(e.path(n).stat().st_size for n, e in demo_zoo.SHIPPED.items())
-    assert total <= 64 * 2**20
+    assert total <= 100 * 2**20  # eight demo checkpoints of ~12 MB (demo_zoo.py says why each is there)
 
 
 def test_make_demo_and_the_gate_use_shipped_models_only():
     gate = (ROOT / ".ci" / "gate").read_text()
     demo = (ROOT / "reports" / "make_demo.sh").read_text()
     assert all(m in gate for m in GATE_MODELS)
-    assert all(m in demo for m in LEADERBOARD_MODELS)
+    assert all(m in demo for m in LEADERBOARD_MODELS + KNOWN_ANSWER_MODELS)
 
 
 def test_a_fresh_cache_runs_a_shipped_model_without_training(tmp_path, monkeypatch):

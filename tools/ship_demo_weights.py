@@ -14,7 +14,8 @@ import sys
 from robustbench_sfm.files import file_sha256
 from robustbench_sfm.training.demo_zoo import SHIPPED_DIR, demo_key, trained_demo_checkpoint
 
-DEFAULT = ["monodepth2", "tc", "ct", "tt_deit", "tt_pvt"]
+DEFAULT = ["monodepth2", "tc", "ct", "tt_deit", "tt_pvt",
+           "monodepth2_noise_aug", "monodepth2_blur_aug", "monodepth2_adv4"]  # the known answers, trained
 
 
 def main(names: list[str]) -> None:

@@ -68,6 +68,12 @@ SHIPPED: dict[str, ShippedWeights] = {
     "ct": ShippedWeights("c68880a5854324d6", "0d1152e1be94e1cb7f88d11e2556e1f4ad7b5347a2e04f5074d3002508f40f96"),
     "tt_deit": ShippedWeights("ea8ba6dfd7a698fb", "497f3c51a8d42c96d911195e54b839225755a141a9bbf5d4a993652a367bc0e3"),
     "tt_pvt": ShippedWeights("e4b4f60bb47f7d52", "f8b04f990c0850956abba0c6ad977426bb23f01897012713b40a73c7fcf26f95"),
+    "monodepth2_noise_aug": ShippedWeights("029181ba1ab86d38",
+                                           "6b21153ab74c0534e9d1d3ec30dfe445bee9f41f02e3c5a7f7c5e07e670ee2a7"),
+    "monodepth2_blur_aug": ShippedWeights("8fd13e15c65965cb",
+                                          "0fcc530d9f9bdf18eac58caf4f78794923f40276de4a35d75935b3072dcc44ba"),
+    "monodepth2_adv4": ShippedWeights("644a45e20726d11f",
+                                      "86e6779fe9ddbf061c73e54c91597e3380b1c6215f54ceca079a3ef8d45fd5c1"),
 }
 
 # The machine the shipped files were trained on, as `machine_fingerprint()`
