@@ -72,3 +72,27 @@ def test_the_paper_s_orderings_are_checked_against_the_paired_cards(tmp_path):
     assert weather.startswith("-1.0") and weather.endswith("✗ contradicts")
     assert clean.endswith("· not resolved") and blur.endswith("· not resolved")
     assert "agrees 1, contradicts 1, not resolved 3" in section  # clean, blur, digital (no pgd cards)
+
+
+def test_the_committed_demo_sees_every_built_in_effect_it_measured_on_enough_images():
+    """reports/demo's cards: each known-answer model against monodepth2 on the 200 test images. The noise- and
+    blur-trained models and the blur pre-filter must be resolved better on the family they were built for; the
+    adversarially trained one is measured on 8 attack images only, and its verdict must say so, not call it seen."""
+    import pandas as pd
+    from conftest import ROOT
+
+    from robustbench_sfm.reporting.evidence import Evidence
+    from robustbench_sfm.reporting.table_cells import row_label
+    from robustbench_sfm.reporting.tables import attach_intervals
+    from robustbench_sfm.reporting.validity import validity_table
+
+    cards = [c for c in R.load_cards_list(ROOT / "reports" / "demo" / "results")
+             if c["dataset"]["split"] == "test"]
+    df = pd.DataFrame([C.flatten_card(c) for c in cards])
+    df["row"] = row_label(df)
+    t = attach_intervals(validity_table(df), Evidence(cards, resamples=2000))
+    verdicts = {row.split(" − ")[0]: text for row, text in t.attrs["verdicts"].items()}
+    for model, family in (("monodepth2_noise_aug", "noise"), ("monodepth2_blur_aug", "blur"),
+                          ("monodepth2_prefilter", "noise")):
+        assert verdicts[model].startswith(f"{family}: seen"), (model, verdicts[model])
+    assert verdicts["monodepth2_adv4"].startswith("worst case@4: NOT seen (fewer than 30 images")
