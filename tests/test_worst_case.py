@@ -58,7 +58,7 @@ def test_the_targeted_directions_are_optional_components_and_a_misspelt_one_is_r
     from robustbench_sfm.measure.inputs import load_batch
     from robustbench_sfm.measure.worst_case import COMPONENTS, TARGETED, ensemble
 
-    assert not set(TARGETED) & set(COMPONENTS)  # optional until measured to win (bench_worst_case --components)
+    assert not set(TARGETED) & set(COMPONENTS)  # measured: they win no demo image (bench_worst_case --components)
     model = rb.create_model("monodepth2", checkpoint=str(demo_checkpoint("monodepth2", progress=False))).eval()
     data = open_dataset("synthetic", "test", size=tuple(model.input_size))
     (b,) = load_batch(data, [0, 1], model.input_size)

@@ -13,10 +13,11 @@ Components, each within the same L-inf ball:
   whose gradients are zero, masked or non-finite.
 Optional (`TARGETED`, named in a perturbation's `components`): `apgd_far` /
 `apgd_near`, APGD pushing the mean log depth towards far or near, the depth
-analogue of APGD-T's targets. Not in the default ensemble (the suite's
-budget and card keys stay as they are) until they are measured to win
-images: benchmarks/bench_worst_case.py --components counts each one's wins.
-Median scaling cancels any global push, so only the uneven part of one can.
+analogue of APGD-T's targets. Not in the default ensemble: measured with
+benchmarks/bench_worst_case.py --components (fast budget, 4 images), they
+won none of 12 (image, eps) cases on monodepth2 at eps 4 and 16 and tt_deit
+at eps 4, where APGD on the RMSE or SILog won every one. Median scaling
+cancels any global push, so only the uneven part of one can count.
 APGD runs as AutoAttack runs it (attacks/apgd.py): its restarts from random
 points of the ball, plus one from the clean image. Every component's
 perturbation is scored with the card's protocol; each image keeps the one
