@@ -162,7 +162,10 @@ def test_rodrigues_and_inverse():
 def test_cli_lists_the_zoo(rbsfm_env):
     out = run_cli(["models"], env=rbsfm_env)
     assert out.returncode == 0, out.stderr
-    for name in ("monodepth2", "cc", "ct", "tc", "tt_deit", "tt_pvt", "tt_deit_k", "tt_pvt_k", "cc_k"):
+    import re
+
+    for name in ("monodepth2", "cc", "ct", "tc", "tt_deit", "tt_pvt", "tt_deit_k", "tt_pvt_k", "cc_k",
+                 "monodepth2_noise_aug", "monodepth2_blur_aug", "monodepth2_adv4", "monodepth2_prefilter"):
         assert f"\n{name} " in out.stdout
     assert "depth+pose+intrinsics" in out.stdout and "192x640" in out.stdout and "96x320" in out.stdout
-    assert "tt_deit       tt " in out.stdout  # the alias
+    assert re.search(r"\ntt_deit +tt ", out.stdout)  # the alias, in its column
