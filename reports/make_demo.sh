@@ -8,8 +8,8 @@
 # forward+backward passes per image), the efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
 # 100-800 m devkit segment), the four models with known answers (clean + the 15
-# corruptions on the 200 images; the adversarially trained one also the worst
-# case at eps 4), then `rbsfm report`. About 50 min on 2 cores.
+# corruptions on the 200 images; the worst case at eps 4 on 32 images for the
+# adversarially trained one and its twin), then `rbsfm report`. About 60 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -30,7 +30,10 @@ done
 for model in ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug monodepth2_blur_aug monodepth2_adv4}; do
   rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
 done
-rbsfm run --model monodepth2_adv4 --suite worst-case --budget fast --eps 4 --limit 8 --results "$results" --quiet
+# adversarial training's effect, on enough images to resolve it (the twin's 8-image card would only be approximate)
+for model in monodepth2_adv4 monodepth2; do
+  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4 --limit 32 --results "$results" --quiet
+done
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet
 done

@@ -75,9 +75,10 @@ def test_the_paper_s_orderings_are_checked_against_the_paired_cards(tmp_path):
 
 
 def test_the_committed_demo_sees_every_built_in_effect_it_measured_on_enough_images():
-    """reports/demo's cards: each known-answer model against monodepth2 on the 200 test images. The noise- and
-    blur-trained models and the blur pre-filter must be resolved better on the family they were built for; the
-    adversarially trained one is measured on 8 attack images only, and its verdict must say so, not call it seen."""
+    """reports/demo's cards: each known-answer model against monodepth2, paired. The noise- and blur-trained
+    models and the blur pre-filter must be resolved better on the family they were built for (200 images), the
+    adversarially trained one under the worst case at eps 4 (32 images; on the 8 of the other attack cards its
+    interval was only approximate, and the verdict said so)."""
     import pandas as pd
     from conftest import ROOT
 
@@ -93,6 +94,5 @@ def test_the_committed_demo_sees_every_built_in_effect_it_measured_on_enough_ima
     t = attach_intervals(validity_table(df), Evidence(cards, resamples=2000))
     verdicts = {row.split(" − ")[0]: text for row, text in t.attrs["verdicts"].items()}
     for model, family in (("monodepth2_noise_aug", "noise"), ("monodepth2_blur_aug", "blur"),
-                          ("monodepth2_prefilter", "noise")):
+                          ("monodepth2_prefilter", "noise"), ("monodepth2_adv4", "worst case@4")):
         assert verdicts[model].startswith(f"{family}: seen"), (model, verdicts[model])
-    assert verdicts["monodepth2_adv4"].startswith("worst case@4: NOT seen (fewer than 30 images")
