@@ -16,8 +16,7 @@ import itertools
 import pandas as pd
 
 from .published import load_published
-from .table_cells import Cell, minus
-from .validity import family_difference
+from .table_cells import cards_by_perturbation, difference_cell, difference_table, first_row_of_model
 
 #: measured model name -> the paper's row name (published.json)
 PAPER_ROWS = {"ct": "C,T", "tc": "T,C", "tt_deit": "T,T DeiT", "tt_pvt": "T,T PVT-b4", "cc": "C,C"}
@@ -43,47 +42,25 @@ def paper_claims_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
     if metric != "rmse" or not len(df):
         return pd.DataFrame()  # the paper reports RMSE
     published = {r["model"]: r for r in load_published()["rows"]}
-    rows_of = {}
-    for r, m in zip(df["row"], df["model"], strict=True):
-        rows_of.setdefault(m, r)
+    rows_of = first_row_of_model(df)
     present = [m for m in PAPER_ROWS if m in rows_of and PAPER_ROWS[m] in published]
     values = dict(zip(df["key"], df[metric], strict=True))
     pgd_col = f"pgd@{PGD_EPS:g}"
-    cols = ["clean", *GROUPS, pgd_col]
-    t = pd.DataFrame(columns=cols, dtype=float)
-    cells, sign = {}, {}
+    wanted = {"clean": [("clean", None)], **{fam: [(n, 5.0) for n in names] for fam, names in GROUPS.items()},
+              pgd_col: [("pgd", PGD_EPS)]}
+    rows, cells, sign = {}, {}, {}
     for a, b in itertools.combinations(present, 2):
-        ka, kb = _cards(df, rows_of[a]), _cards(df, rows_of[b])
+        ka, kb = cards_by_perturbation(df, rows_of[a]), cards_by_perturbation(df, rows_of[b])
         label = f"{a} − {b} (paper: {PAPER_ROWS[a]} − {PAPER_ROWS[b]})"
-        row = {}
-        for col in cols:
-            wanted = [("clean", None)] if col == "clean" else [("pgd", PGD_EPS)] if col == pgd_col else \
-                [(n, 5.0) for n in GROUPS[col]]
-            xa, xb = [ka.get(w) for w in wanted], [kb.get(w) for w in wanted]
-            pa, pb = _paper_value(published[PAPER_ROWS[a]], col, GROUPS), _paper_value(published[PAPER_ROWS[b]], col,
-                                                                                       GROUPS)
-            if pa is None or pb is None or pa == pb or any(k is None or pd.isna(values.get(k)) for k in xa + xb):
+        rows[label] = {}
+        for col, perts in wanted.items():
+            pa, pb = (_paper_value(published[PAPER_ROWS[m]], col, GROUPS) for m in (a, b))
+            found = difference_cell([ka.get(p) for p in perts], [kb.get(p) for p in perts], metric, values)
+            if pa is None or pb is None or pa == pb or found is None:
                 continue
-            if len(xa) == 1:
-                cells[(label, col)] = Cell(((xa[0], metric), (xb[0], metric)), minus)
-            else:
-                cells[(label, col)] = Cell(tuple((k, metric) for k in xa + xb), family_difference(len(xa)))
-            row[col] = sum(values[k] for k in xa) / len(xa) - sum(values[k] for k in xb) / len(xb)
+            cells[(label, col)], rows[label][col] = found
             sign[(label, col)] = -1 if pa < pb else 1
-        if row:
-            t.loc[label] = pd.Series(row, dtype=float)
-    if t.empty:
-        return pd.DataFrame()
-    t = t.dropna(axis=1, how="all")
-    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns},
-               "paper_sign": sign, "after_intervals": add_verdicts}
-    return t
-
-
-def _cards(df: pd.DataFrame, row: str) -> dict:
-    part = df[df["row"] == row]
-    return {(p, None if pd.isna(lv) else float(lv)): k
-            for p, lv, k in zip(part["perturbation"], part["level"], part["key"], strict=True)}
+    return difference_table(rows, list(wanted), cells, metric, paper_sign=sign, after_intervals=add_verdicts)
 
 
 def add_verdicts(t: pd.DataFrame) -> None:

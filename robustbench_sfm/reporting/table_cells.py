@@ -80,3 +80,51 @@ def column_of(df: pd.DataFrame, name: str, metric: str, level=None, images=None)
 
 def minus(a, b):
     return a - b
+
+
+# ----------------------------------------------------------------- paired comparisons of two models' cards
+def first_row_of_model(df: pd.DataFrame) -> dict[str, str]:
+    """model name -> its (first) row label."""
+    out: dict[str, str] = {}
+    for r, m in zip(df["row"], df["model"], strict=True):
+        out.setdefault(m, r)
+    return out
+
+
+def cards_by_perturbation(df: pd.DataFrame, row: str) -> dict[tuple, str]:
+    """(perturbation, level) -> card key of one row (level None for clean and the like)."""
+    part = df[df["row"] == row]
+    return {(p, None if pd.isna(lv) else float(lv)): k
+            for p, lv, k in zip(part["perturbation"], part["level"], part["key"], strict=True)}
+
+
+def group_difference(k: int):
+    """f(*means) = mean of the first k means - mean of the other k (model A's cards of a group, model B's)."""
+    def f(*means):
+        return sum(means[:k]) / k - sum(means[k:]) / k
+
+    f.__name__ = f"group_difference_{k}"
+    return f
+
+
+def difference_cell(a: list, b: list, metric: str, values: dict) -> tuple[Cell, float] | None:
+    """A − B of two equally long lists of card keys (one each: a paired difference; several: the
+    difference of their means), with its value; None when a card or its value is missing."""
+    if not a or any(k is None or pd.isna(values.get(k)) for k in a + b):
+        return None
+    value = sum(values[k] for k in a) / len(a) - sum(values[k] for k in b) / len(b)
+    if len(a) == 1:
+        return Cell(((a[0], metric), (b[0], metric)), minus), value
+    return Cell(tuple((k, metric) for k in a + b), group_difference(len(a))), value
+
+
+def difference_table(rows: dict[str, dict], columns: list, cells: dict, metric: str, **attrs) -> pd.DataFrame:
+    """The table of rows {label: {column: value}}, its columns in the order of ``columns`` (those no row
+    has left out), with its cells and ``attrs``; empty when no row has a value."""
+    rows = {label: row for label, row in rows.items() if row}
+    if not rows:
+        return pd.DataFrame()
+    t = pd.DataFrame.from_dict(rows, orient="index", dtype=float)
+    t = t[[c for c in columns if c in t.columns]]
+    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, **attrs}
+    return t

@@ -15,23 +15,9 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .table_cells import Cell, minus
+from .table_cells import cards_by_perturbation, difference_cell, difference_table, first_row_of_model
 
 CLEAN, ATTACK = "clean", "worst case@4"
-
-
-def family_difference(k: int):
-    """f(*means) = mean of the first k means - mean of the other k (the known model's family cards, its twin's)."""
-    def f(*means):
-        return sum(means[:k]) / k - sum(means[k:]) / k
-
-    f.__name__ = f"family_difference_{k}"
-    return f
-
-
-def _cards_by(df: pd.DataFrame, row: str) -> dict:
-    part = df[df["row"] == row]
-    return {(p, lv): k for p, lv, k in zip(part["perturbation"], part["level"], part["key"], strict=True)}
 
 
 def validity_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
@@ -42,47 +28,28 @@ def validity_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
 
     from ..models.zoo import KNOWN_ANSWERS
 
-    rows = {r: m for r, m in zip(df["row"], df["model"], strict=True)} if len(df) else {}
-    by_model: dict[str, str] = {}
-    for r, m in rows.items():
-        by_model.setdefault(m, r)
-    t = pd.DataFrame(columns=[CLEAN, *GROUPS, ATTACK], dtype=float)
-    cells, trained_for = {}, {}
-    values = dict(zip(df["key"], df[metric], strict=True)) if metric in df else {}
+    if metric not in df:
+        return pd.DataFrame()
+    by_model = first_row_of_model(df)
+    values = dict(zip(df["key"], df[metric], strict=True))
+    rows, cells, trained_for = {}, {}, {}
     for name, (twin, resists, _how) in KNOWN_ANSWERS.items():
         if name not in by_model or twin not in by_model:
             continue
-        mine, theirs = _cards_by(df, by_model[name]), _cards_by(df, by_model[twin])
+        mine, theirs = cards_by_perturbation(df, by_model[name]), cards_by_perturbation(df, by_model[twin])
         label = f"{name} − {twin} (built for {resists})"
-        row = {}
-        attack = [(n, 4.0) for n in ("worst_case", "worst_case_fast") if (n, 4.0) in mine and (n, 4.0) in theirs]
-        pairs = {CLEAN: ([_clean(mine)], [_clean(theirs)]),
-                 ATTACK: ([mine[w] for w in attack[:1]], [theirs[w] for w in attack[:1]]),
-                 **{fam: ([mine.get((n, 5.0)) for n in names], [theirs.get((n, 5.0)) for n in names])
-                    for fam, names in GROUPS.items()}}
-        for col, (a, b) in pairs.items():
-            if not a or any(k is None or values.get(k) is None or pd.isna(values.get(k)) for k in a + b):
-                continue  # a family counts only when all its corruptions were measured on both
-            if len(a) == 1:
-                cells[(label, col)] = Cell(((a[0], metric), (b[0], metric)), minus)
-                row[col] = values[a[0]] - values[b[0]]
-            else:
-                cells[(label, col)] = Cell(tuple((k, metric) for k in a + b), family_difference(len(a)))
-                row[col] = sum(values[k] for k in a) / len(a) - sum(values[k] for k in b) / len(b)
-        if not row:
-            continue
-        t.loc[label] = pd.Series(row, dtype=float)
+        attack = [(n, 4.0) for n in ("worst_case", "worst_case_fast") if (n, 4.0) in mine and (n, 4.0) in theirs][:1]
+        wanted = {CLEAN: [("clean", None)], ATTACK: attack,
+                  **{fam: [(n, 5.0) for n in names] for fam, names in GROUPS.items()}}
+        rows[label] = {}
+        for col, perts in wanted.items():  # a family counts only when all its corruptions were measured on both
+            found = difference_cell([mine.get(p) for p in perts], [theirs.get(p) for p in perts], metric, values)
+            if found is not None:
+                cells[(label, col)], rows[label][col] = found
         trained_for[label] = ATTACK if resists == "attacks" else resists
-    if t.empty:
-        return pd.DataFrame()
-    t = t.dropna(axis=1, how="all")
-    t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns},
-               "trained_for": trained_for, "after_intervals": add_verdicts}
-    return t
-
-
-def _clean(cards: dict) -> str | None:
-    return next((k for (p, _lv), k in cards.items() if p == "clean"), None)
+    return difference_table(rows, [CLEAN, *GROUPS, ATTACK], cells, metric,
+                            trained_for={r: c for r, c in trained_for.items() if rows[r]},
+                            after_intervals=add_verdicts)
 
 
 def add_verdicts(t: pd.DataFrame) -> None:
