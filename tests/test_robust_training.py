@@ -9,7 +9,6 @@ from conftest import run_cli
 
 import corruptions
 import robustbench_sfm as rb
-from robustbench_sfm.data import synthetic as S
 from robustbench_sfm.data.sample import collate_samples
 from robustbench_sfm.errors import InputError
 from robustbench_sfm.models.checkpoints import read_checkpoint
@@ -20,15 +19,10 @@ from robustbench_sfm.training import trainer as T
 from robustbench_sfm.training.recipes import AdversarialTraining, CorruptionAugment, corruption_augment
 from robustbench_sfm.training.robust import adversarial_input, corrupt_inputs
 
-TINY = S.SyntheticConfig(train_sequences=1, train_frames=14, val_sequences=1, val_frames=5, test_sequences=1,
-                         test_samples=2, test_stride=2)
 
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("syn")
-    return (S.SyntheticDataset("train", (96, 320), TINY, root=root, progress=False),
-            S.SyntheticDataset("val", (96, 320), TINY, root=root, progress=False))
+@pytest.fixture
+def data(tiny_train_val):
+    return tiny_train_val
 
 
 def frames(n=4, seed=0):

@@ -15,15 +15,10 @@ from robustbench_sfm.models.zoo import zoo_config
 from robustbench_sfm.training import recipe_for, train
 from robustbench_sfm.training.trainer import _lr_factor, train_step
 
-TINY = S.SyntheticConfig(train_sequences=1, train_frames=14, val_sequences=1, val_frames=5, test_sequences=1,
-                         test_samples=2, test_stride=2)
 
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("syn")
-    return (S.SyntheticDataset("train", (96, 320), TINY, root=root, progress=False),
-            S.SyntheticDataset("val", (96, 320), TINY, root=root, progress=False))
+@pytest.fixture
+def data(tiny_train_val):
+    return tiny_train_val
 
 
 def run(data, out, steps=3, **kw):

@@ -125,8 +125,9 @@ def _cache_key(setup: RunSetup, model: Any) -> tuple:
 
 def keep(ctx: Context, model: Any = None) -> Context:
     """Remember ``ctx`` in this process (the oldest beyond `_KEEP` is dropped)."""
-    _CONTEXTS[_cache_key(ctx.setup, model)] = ctx
-    _CONTEXTS.move_to_end(_cache_key(ctx.setup, model))
+    key = _cache_key(ctx.setup, model)
+    _CONTEXTS[key] = ctx
+    _CONTEXTS.move_to_end(key)
     while len(_CONTEXTS) > _KEEP:
         _CONTEXTS.popitem(last=False)
     return ctx

@@ -29,7 +29,7 @@ from ..measure.depth_scoring import evaluate_depth
 from ..models.checkpoints import CheckpointError, safe_torch_load
 from ..models.sfm import SfMModel
 from .augment import color_jitter
-from .recipes import RECIPE_VERSION, AdversarialTraining, CorruptionAugment, Optim, Recipe, recipe_for
+from .recipes import OPTIONAL_FIELDS, RECIPE_VERSION, AdversarialTraining, CorruptionAugment, Optim, Recipe, recipe_for
 from .robust import adversarial_input, corrupt_inputs, numpy_rng
 
 
@@ -346,7 +346,7 @@ def _set_lr(optims, recipe: Recipe, factor: float, hold_k: bool = False) -> None
 def robust_recipe(recipe: Recipe) -> dict:
     """The robust-training part of a recipe, as the checkpoint records it (empty for plain training,
     so a plain checkpoint's bytes stay what they were)."""
-    return {k: asdict(getattr(recipe, k)) for k in ("augment", "adversarial") if getattr(recipe, k) is not None}
+    return {k: asdict(getattr(recipe, k)) for k in OPTIONAL_FIELDS if getattr(recipe, k) is not None}
 
 
 def _save(model, out_path: Path, state_path: Path, optims, step, history, name, recipe: Recipe, seed) -> None:

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import rmse_card
 
 from corruptions import NAMES
 from robustbench_sfm import cards as C
@@ -22,19 +23,9 @@ DIFFICULTY = np.random.default_rng(0).gamma(3.0, 2.0, N)  # what makes an image 
 def card(model, name, level, offset, spread=0.05, images=None, seed=0):
     """A card whose per-image RMSE is the image's difficulty plus the model's
     offset and a little noise of its own (so models pair on images)."""
-    kind = "clean" if name == "clean" else "corruption"
     noise = np.random.default_rng([seed, sum(map(ord, model)), NAMES.index(name) if name in NAMES else 99])
     rmse = DIFFICULTY + offset + (level or 0) * 0.1 + noise.normal(0.0, spread, N)
-    values = {"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 30}
-    dataset = {"name": "synthetic@v1@96x320", "split": "test", **({"images": images} if images else {})}
-    c = C.make_card(model={"name": model, "weights_sha256": "abcdef0123" + model},
-                    dataset=dataset, perturbation={"kind": kind, "name": name, "level": level},
-                    protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
-                    metrics={m: float(v.mean()) for m, v in values.items()}, n_images=N,
-                    suite={"name": "corruptions", "version": "1"})
-    c["per_image"] = {"encoding": C.ENCODING, "n": N, "ids_sha256": C.ids_sha256(IDS),
-                      "metrics": {m: C.encode(v) for m, v in values.items()}}
-    return c
+    return rmse_card(model, name, level, rmse, IDS, "abcdef0123" + model, images)
 
 
 def write_models(results, models, **kw):

@@ -3,6 +3,7 @@ its twin, paired image by image. An effect built into the cards must be
 reported as seen; an effect that is not there must be reported as not seen,
 plainly."""
 import numpy as np
+from conftest import rmse_card
 
 from corruptions import GROUPS, NAMES
 from robustbench_sfm import cards as C
@@ -15,19 +16,9 @@ HARD = np.random.default_rng(0).gamma(3.0, 2.0, N)  # per-image difficulty, shar
 
 
 def card(model, name, level, offset):
-    kind = "clean" if name == "clean" else "corruption"
     noise = np.random.default_rng([sum(map(ord, model)), NAMES.index(name) if name in NAMES else 99])
     rmse = HARD + offset + noise.normal(0.0, 0.05, N)
-    values = {"rmse": rmse, "abs_rel": rmse / 40, "a1": 1 - rmse / 30}
-    c = C.make_card(model={"name": model, "weights_sha256": "ab" * 28 + f"{sum(map(ord, model)):08x}"},
-                    dataset={"name": "synthetic@v1@96x320", "split": "test"},
-                    perturbation={"kind": kind, "name": name, "level": level},
-                    protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
-                    metrics={m: float(v.mean()) for m, v in values.items()}, n_images=N,
-                    suite={"name": "corruptions", "version": "1"})
-    c["per_image"] = {"encoding": C.ENCODING, "n": N, "ids_sha256": C.ids_sha256(IDS),
-                      "metrics": {m: C.encode(v) for m, v in values.items()}}
-    return c
+    return rmse_card(model, name, level, rmse, IDS, "ab" * 28 + f"{sum(map(ord, model)):08x}")
 
 
 def write(results, model, clean, per_family):
