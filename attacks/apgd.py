@@ -17,7 +17,13 @@ are in docs/PROTOCOLS.md §8.7):
   ``clean_start`` adds a run from the clean input, named `clean`;
 - each sample's best iterate over all runs is returned, with the best loss
   at each checkpoint and whether it was still improving at the end
-  (`APGDRecord.still_improving`: the evidence that a worst case is a bound).
+  (`APGDRecord.still_improving`: the evidence that a worst case is a bound);
+- ``extend`` (rbsfm's, not AutoAttack's): while a sample's best is still
+  improving, the batch continues from its best points in runs twice as long
+  as the one before (the first 2 N), until none is or ``extend`` iterations
+  are spent; a continuation starts as AutoAttack's halving does, at the best
+  point, with a fresh schedule. A sample's evidence is then its chain: its
+  best run's best-so-far curve followed by the continuations'.
 
 Units as `pgd`: eps in 0-255 pixel units on [0, 1] images. N iterations are
 N + 1 gradient evaluations per run (the start's included).
@@ -68,7 +74,7 @@ class APGDRecord:
     iterations: int
     restarts: int
     targeted: bool
-    starts: list[str] = field(default_factory=list)  # per run: 'clean' or 'random<i>'
+    starts: list[str] = field(default_factory=list)  # per run: 'clean', 'random<i>' or 'continue<i>'
     #: per run, per iteration: the per-sample loss at that iteration's point (iteration 0: the start)
     loss: list[list[list[float]]] = field(default_factory=list)
     #: per run, per checkpoint: (iteration, per-sample step size after it, per-sample halved?, best loss so far)
@@ -76,6 +82,9 @@ class APGDRecord:
     best_loss: list[float] = field(default_factory=list)
     best_restart: list[int] = field(default_factory=list)  # index into `starts`
     gradient_evaluations: int = 0
+    #: per sample, its best run among the runs before any continuation (the chain's first link)
+    first_best: list[int] = field(default_factory=list)
+    continuations: list[int] = field(default_factory=list)  # the iterations of each continuation run
 
     def best_curve(self, run: int, sample: int) -> list[float]:
         """The best (ascent-sign) loss so far of one sample in one run, iteration 0 .. N."""
@@ -86,14 +95,23 @@ class APGDRecord:
             out.append(best)
         return out
 
+    def chain(self, sample: int) -> list[float]:
+        """A sample's best-so-far curve: its best run, then each continuation (which starts at that best)."""
+        first = self.first_best[sample] if self.first_best else self.best_restart[sample]
+        out = self.best_curve(first, sample)
+        for run in range(len(self.starts) - len(self.continuations), len(self.starts)):
+            out += [max(out[-1], v) for v in self.best_curve(run, sample)[1:]]
+        return out
+
     def still_improving(self) -> list[bool]:
-        """Per sample: did the run that gave its best still improve it over the last 20 % of the iterations?"""
-        return [still_improving(self.best_curve(r, s)) for s, r in enumerate(self.best_restart)]
+        """Per sample: did its best still rise over the last 20 % of the iterations (of its chain)?"""
+        return [still_improving(self.chain(s)) for s in range(len(self.best_restart))]
 
     def as_dict(self) -> dict:
         return {"eps": self.eps, "iterations": self.iterations, "restarts": self.restarts,
                 "targeted": self.targeted, "starts": self.starts, "best_loss": self.best_loss,
                 "best_restart": self.best_restart, "gradient_evaluations": self.gradient_evaluations,
+                "continuations": self.continuations,
                 "still_improving": self.still_improving()}
 
 
@@ -170,15 +188,17 @@ def apgd(
     targeted: bool = False,
     generator: torch.Generator | None = None,
     models: Iterable[nn.Module] = (),
+    extend: int = 0,
 ) -> APGDResult:
     """Attack the batch ``x`` (BxCxHxW in [0, 1]) on ``loss_fn(x_adv) -> (B,)``
     with APGD; each sample's best iterate over ``restarts`` runs from random
     points of the ball (drawn from ``generator``), after one from the clean
-    input when ``clean_start``. targeted: minimise the loss."""
+    input when ``clean_start``, continued for up to ``extend`` iterations
+    while a sample is still improving. targeted: minimise the loss."""
     _check_input(x)
-    if eps < 0 or iterations < 1 or restarts < 0 or restarts + int(clean_start) < 1:
-        raise ValueError(f"eps must be >= 0, iterations >= 1 and at least one run; got {eps}, {iterations}, "
-                         f"{restarts} restarts, clean_start={clean_start}")
+    if eps < 0 or iterations < 1 or restarts < 0 or restarts + int(clean_start) < 1 or extend < 0:
+        raise ValueError(f"eps must be >= 0, iterations >= 1, extend >= 0 and at least one run; got {eps}, "
+                         f"{iterations}, extend {extend}, {restarts} restarts, clean_start={clean_start}")
     radius = eps / 255.0
     sign = -1.0 if targeted else 1.0
     x = x.detach()
@@ -190,7 +210,15 @@ def apgd(
             start = x.clone() if name == "clean" or radius == 0 else autoattack_start(x, radius, generator)
             bx, bf = _one_run(x, loss_fn, radius, int(iterations), sign, start, record)
             best.offer(bx, bf, run)
-    record.starts = starts
+        record.starts, record.best_restart = list(starts), best.run.tolist()
+        record.first_best = list(record.best_restart)
+        left, n = int(extend), 2 * int(iterations)
+        while left > 0 and radius > 0 and any(record.still_improving()):
+            bx, bf = _one_run(x, loss_fn, radius, min(n, left), sign, best.x.clone(), record)
+            best.offer(bx, bf, len(record.starts))
+            record.starts.append(f"continue{len(record.continuations)}")
+            record.continuations.append(min(n, left))
+            record.best_restart = best.run.tolist()
+            left, n = left - min(n, left), 2 * n
     record.best_loss = (sign * best.loss).tolist()
-    record.best_restart = best.run.tolist()
     return APGDResult(best.x.detach(), record)

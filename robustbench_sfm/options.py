@@ -131,8 +131,9 @@ class RunOptions:
     corrupted_from: str | None = option(None, "score corrupted targets stored in DIR (an `rbsfm export-corrupted` "
                                         "tree or RoboDepth's KITTI-C: <corruption>/<severity>/...) instead of "
                                         "drawing them", metavar="DIR")
-    budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 50 iterations x 2 restarts, "
-                         "300 queries) or fast (10 x 1, 50: CI slices; its cards are named worst_case_fast)",
+    budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 100 iterations x 1 restart + "
+                         "the clean start, continued up to 700 more while still rising; 1000 queries) or fast "
+                         "(10 x 1, 50: CI slices; its cards are named worst_case_fast)",
                          choices=tuple(Budget))
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))

@@ -53,10 +53,28 @@ PGD_GT_PARAMS = {
     "loss": "scale-invariant log error to GT depth on valid pixels: mean((e - mean e)^2), e = log d - log gt",
     "uses_labels": True,
 }
+# APGD at the gradient count of the paper's PGD (`apgd`) and of pgd_gt (`apgd_gt`): the same loss, the same start
+# (the clean image) and as many gradients, so its gap to PGD is the algorithm's, not the budget's
+EQUAL_GRADIENTS_OF = {"apgd": "pgd", "apgd_gt": "pgd_gt"}
+_EQUAL = {"optimizer": "APGD, AutoAttack's schedule, from the clean image, no restarts",
+          "iterations": "kurakin - 1 (APGD's start is a gradient too: as many as PGD; at least 1)"}
+APGD_PARAMS = {**_EQUAL, "equal_gradients_to": "pgd", "loss": PGD_PARAMS["loss"], "loss_images": "clean"}
+APGD_GT_PARAMS = {**_EQUAL, "equal_gradients_to": "pgd_gt", "loss": PGD_GT_PARAMS["loss"], "uses_labels": True}
+
+
+def equal_gradient_iterations(eps: float) -> int:
+    """APGD's iterations for as many gradients as Kurakin's PGD at eps (N iterations: N + 1 gradients)."""
+    import attacks
+
+    return max(1, attacks.kurakin_iterations(eps) - 1)
+
+
 # the worst-case ensemble (measure/worst_case.py): budgets fixed per suite version; `--budget fast` for CI slices
 WORST_CASE_EPSILONS = (1.0, 4.0, 16.0)
+# standard: AutoAttack's 100 iterations, and a still-rising image continued for up to 700 more (attacks/apgd.py
+# `extend`; benchmarks/bench_worst_case.py --convergence: at eps 16 the demo models' RMSE still rises at 500)
 BUDGETS = {
-    Budget.STANDARD: {"apgd_iterations": 50, "restarts": 2, "square_queries": 300},
+    Budget.STANDARD: {"apgd_iterations": 100, "restarts": 1, "square_queries": 1000, "apgd_extend": 700},
     Budget.FAST: {"apgd_iterations": 10, "restarts": 1, "square_queries": 50},
 }
 
@@ -126,14 +144,18 @@ SUITES: dict[str, Suite] = {
               "scene's depth, --corruption-depth), each beside its 2D counterpart, severity 5",
               (CLEAN, *_corruptions_3d())),
         # v2: APGD as AutoAttack runs it (+ a clean start), the paper's PGD as a component, square p_init 0.8,
-        # convergence evidence (still_improving) per image
-        Suite("worst-case", "2", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
+        # convergence evidence (still_improving) per image; v3: the standard budget (100 iterations, extend 700)
+        Suite("worst-case", "3", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
               "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard)",
               (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),
         Suite("pgd-gt", "1", "clean + label-based worst-case L-inf PGD on the scale-invariant log error "
               "to GT depth, eps 0.25..16 (this project's addition)", (CLEAN, *_pgd("pgd_gt", PGD_GT_PARAMS))),
+        Suite("apgd-equal", "1", "clean + APGD at the paper's PGD's gradient count (apgd) and at pgd_gt's "
+              "(apgd_gt), eps 1, 4, 16: the gaps to PGD at equal gradient counts",
+              (CLEAN, *(Perturbation(Kind.ATTACK, n, e, APGD_PARAMS if n == "apgd" else APGD_GT_PARAMS)
+                        for n in EQUAL_GRADIENTS_OF for e in WORST_CASE_EPSILONS))),
         Suite("pgd-perturbed-target", "1", "ablation: the paper's PGD with the perturbed frame also as the "
               "photometric target (loss_images: perturbed)",
               (CLEAN, *_pgd("pgd_perturbed_target", PGD_PERTURBED_TARGET_PARAMS))),

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import torch
 
+import attacks
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
 from robustbench_sfm.harness.runner import benchmark
 from robustbench_sfm.measure.worst_case import select_worst
-from robustbench_sfm.suites import CLEAN, PGD_GT_PARAMS, Perturbation, Suite, worst_case_perturbation
+from robustbench_sfm.suites import APGD_GT_PARAMS, CLEAN, PGD_GT_PARAMS, Perturbation, Suite, worst_case_perturbation
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 
 
@@ -110,6 +111,7 @@ def test_the_report_says_which_worst_cases_are_lower_bounds(tmp_path):
     from robustbench_sfm.cli import main
 
     suite = Suite("wc-rep", "1", "test", (CLEAN, Perturbation("attack", "pgd_gt", 4.0, PGD_GT_PARAMS),
+                                           Perturbation("attack", "apgd_gt", 4.0, APGD_GT_PARAMS),
                                            worst_case_perturbation(4.0, "fast")))
     results = tmp_path / "r"
     benchmark("monodepth2", suite, limit=2, batch_size=2, results=str(results), progress=False, threads=1)
@@ -124,6 +126,20 @@ def test_the_report_says_which_worst_cases_are_lower_bounds(tmp_path):
     section = md.split("### worst_case")[1].split("###")[0]
     assert "↑" in section and "a lower bound, its attack had not converged" in md
     assert "†" in section  # 2 images: no interval at all (approximate ones: tests/core/test_intervals.py)
+    # the gaps, named by what they compare: APGD at pgd_gt's gradient count, and the worst case at its own
+    cards = {p.name.split("_synthetic")[0].split("_v")[0]: json.loads(p.read_text()) for p in results.rglob("*.json")}
+    by = {c["perturbation"]["name"]: c for c in cards.values() if c["perturbation"].get("level") == 4.0}
+    assert by["apgd_gt"]["attack"]["iterations"] + 1 == attacks.kurakin_iterations(4.0)  # + its start: as many
+    gaps = md.split("### worst_case_gaps")[1].split("###")[0]
+    head = [c.strip() for c in gaps.split("\n| model")[1].split("\n")[0].split("|")]
+    assert "apgd\\_gt - pgd\\_gt (equal gradients)@4" in head and "worst - pgd\\_gt (unequal gradients)@4" in head
+    row = next(line for line in gaps.splitlines() if line.startswith("| monodepth2"))
+    values = [float(c.split()[0].rstrip("†≈↑")) for c in row.split("|")[2:-1]]
+    rmse = {n: by[n]["metrics"]["rmse"] for n in ("pgd_gt", "apgd_gt", "worst_case_fast")}
+    expected = {"apgd\\_gt - pgd\\_gt (equal gradients)@4": rmse["apgd_gt"] - rmse["pgd_gt"],
+                "worst - pgd\\_gt (unequal gradients)@4": rmse["worst_case_fast"] - rmse["pgd_gt"]}
+    for name, value in expected.items():
+        assert values[head[1:-1].index(name)] == pytest.approx(value, abs=2e-3)
 
 
 class Quantised(rb.ModelAdapter):

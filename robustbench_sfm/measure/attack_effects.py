@@ -62,7 +62,8 @@ class EffectTally:
         else:
             out["beats_uniform_noise"] = {"rmse_noise": noise, "rmse_attacked": adv,
                                           "ok": None if noise is None or adv is None else adv >= noise}
-            if name not in ("pgd_gt", "worst_case", "worst_case_fast"):  # appearance loss: did it rise, and the error?
+            # an appearance-loss attack: did its loss rise, and the error?
+            if name not in ("pgd_gt", "apgd_gt", "worst_case", "worst_case_fast"):
                 rose = l_adv is not None and l_clean is not None and l_adv > l_clean
                 out["loss_rose"] = {"loss_clean": l_clean, "loss_attacked": l_adv, "ok": rose}
                 if rose and effect["ok"] is False:

@@ -31,6 +31,7 @@ from ..data.sample import relative_pose
 from ..errors import InputError
 from ..losses import LossConfig, appearance_loss
 from ..metrics import DepthProtocol, resize_depth
+from ..suites import EQUAL_GRADIENTS_OF
 
 LOSS_IMAGES = ("clean", "perturbed")
 
@@ -162,6 +163,7 @@ def attack_loss(model: ModelAdapter, batch, name: str, params: dict, device, los
                 protocol: DepthProtocol) -> tuple[Callable[[torch.Tensor], torch.Tensor], bool]:
     """(loss_fn, targeted) of an attack perturbation, by name."""
     x = batch.images.to(device)
+    name = EQUAL_GRADIENTS_OF.get(name, name)  # APGD at PGD's gradient count: the same loss as that PGD
     if name == "pgd":
         return appearance_closure(model, batch, device, loss_config, params.get("loss_images", "clean")), False
     if name == "pgd_perturbed_target":

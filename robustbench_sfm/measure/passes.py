@@ -37,7 +37,7 @@ from ..adapter import ModelAdapter
 from ..cards import ENCODING, encode, ids_sha256
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
-from ..suites import Perturbation
+from ..suites import EQUAL_GRADIENTS_OF, Perturbation, equal_gradient_iterations
 from ..vocabulary import Kind
 from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss, gt_rmse_closure
@@ -63,6 +63,11 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
         adv, _, wc, grad_loss = ensemble(model, batch, p.level, p.params, device, loss_config, protocol, seed)
         adv = adv.to(device)
         loss_fn, targeted, record = gt_rmse_closure(model, batch, device, protocol), False, wc
+    elif p.name in EQUAL_GRADIENTS_OF:
+        loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
+        adv, rec = attacks.apgd(x, loss_fn, p.level, iterations=equal_gradient_iterations(p.level), restarts=0,
+                                clean_start=True, models=list(model.modules()))
+        grad_loss, record = loss_fn, rec.as_dict()
     else:
         loss_fn, targeted = attack_loss(model, batch, p.name, p.params, device, loss_config, protocol)
         adv, rec = attacks.pgd(x, loss_fn, p.level, step=p.params.get("step", 1.0), targeted=targeted,
@@ -107,7 +112,7 @@ class CardTally:
         self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
         self.worst: dict = {"winners": {}, "component_rmse": {}, "still_improving": {}, "forward": 0, "backward": 0,
-                            "skipped": {}}
+                            "skipped": {}, "continued": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
         self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
@@ -132,6 +137,8 @@ class CardTally:
                 self.worst["forward"] += rec["passes"]["forward"] * len(batch.samples)
                 self.worst["backward"] += rec["passes"]["backward"] * len(batch.samples)
                 self.worst["skipped"].update(rec["skipped"])
+                for n, k in rec.get("continued", {}).items():  # how long each batch's APGD ran on past its budget
+                    self.worst["continued"].setdefault(n, []).append(k)
             self.clock.add("attack", time.perf_counter() - t)
         else:
             x = inputs["x"]
@@ -204,8 +211,9 @@ class CardTally:
                 "still_improving": improving, "images_still_improving": sum(bool(v) for v in improving),
                 "component_rmse": comps, "skipped": w["skipped"],
                 "passes_per_image": {"forward": w["forward"] / n, "backward": w["backward"] / n},
+                "continued_per_batch": w["continued"],
                 "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",
-                                                             "square_queries")}}
+                                                             "square_queries", "apgd_extend")}}
 
     def result(self, n_indices: int) -> dict:
         p = self.p

@@ -63,11 +63,13 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     # never fewer APGD iterations than the paper's PGD takes at this eps (Kurakin: 20 at eps 16)
     its = max(int(params["apgd_iterations"]), attacks.kurakin_iterations(eps))
     restarts, queries = int(params["restarts"]), int(params["square_queries"])
+    extend = int(params.get("apgd_extend", 0))  # a still-rising APGD batch continues for up to this many iterations
     mods = list(model.modules())  # a list: a generator would leave every component after the first in train mode
     out: dict[str, torch.Tensor] = {}
     improving: dict[str, list] = {}  # component -> per image: was its best loss still rising at the end?
     passes = {"forward": 0, "backward": 0}
-    skipped = {}
+    skipped: dict[str, str] = {}
+    continued: dict[str, int] = {}  # APGD component -> iterations its batch was continued for (extend)
     for name in params.get("components", COMPONENTS):
         gen = batch_generator(seed, batch, name, eps)
         if name in ("pgd", "pgd_gt"):
@@ -90,9 +92,10 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
             else:
                 loss = silog if name == "apgd_silog" else rmse
             res = attacks.apgd(x, loss, eps, iterations=its, restarts=restarts, clean_start=True, generator=gen,
-                               models=mods)
+                               models=mods, extend=extend)
             passes["forward"] += res.record.gradient_evaluations
             passes["backward"] += res.record.gradient_evaluations
+            continued[name] = sum(res.record.continuations)
             improving[name] = res.record.still_improving()
         elif name == "square_rmse":
             res = attacks.square_search(x, rmse, eps, queries=queries, generator=gen, models=mods)
@@ -110,7 +113,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     pred = torch.stack([preds[names[w]][i] for i, w in enumerate(win)])
     record = {"winners": [names[w] for w in win], "component_rmse": {n: scores[n].tolist() for n in names},
               "still_improving": [improving.get(names[w], [None] * len(win))[i] for i, w in enumerate(win)],
-              "passes": passes, "skipped": skipped, "iterations": its}
+              "passes": passes, "skipped": skipped, "iterations": its, "continued": continued}
     return adv.cpu(), pred, record, silog
 
 

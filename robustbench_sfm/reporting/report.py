@@ -41,12 +41,16 @@ TABLE_NOTES = {
     "drop": "Robustness drop: RMSE under each corruption minus clean RMSE, paired over the same images.",
     "corruptions_3d": "Depth-aware corruptions (from the scene's depth, its source on each card) beside their 2D "
                       "counterparts, RMSE at severity 5.",
-    "worst_case": "The paper's PGD (appearance loss), pgd_gt and the worst-case ensemble (per image the strongest of "
-                  "PGD, PGD-GT, APGD on SILog / RMSE / the appearance loss and a square search; label-based: it uses "
-                  "GT, and its column names the budget), RMSE by eps; gap = worst case - pgd_gt, paired over the same "
-                  "images, at unequal gradient counts (the ensemble spends the passes its cards record; pgd_gt two "
-                  "per Kurakin iteration). ↑: the winning attack was still improving on some images, so the number "
-                  "is a lower bound. The leaderboard's adversarial column is the worst case.",
+    "worst_case": "The paper's PGD (appearance loss), APGD on the same loss at its gradient count (apgd), pgd_gt, "
+                  "APGD at pgd_gt's count (apgd_gt; suite apgd-equal) and the worst-case ensemble (per image the "
+                  "strongest of PGD, PGD-GT, APGD on SILog / RMSE / the appearance loss and a square search; "
+                  "label-based: it uses GT, and its column names the budget), RMSE by eps. ↑: the winning attack "
+                  "was still improving on some images, so the number is a lower bound. The leaderboard's "
+                  "adversarial column is the worst case.",
+    "worst_case_gaps": "How far above pgd_gt and the paper's PGD a stronger attack reaches, RMSE paired over the "
+                       "same images: at equal gradient counts (APGD with as many gradients as that PGD, Kurakin's "
+                       "count, minus it: the algorithm's gain) and at unequal ones (the worst case, spending the "
+                       "passes its cards record, minus it: algorithm and budget together).",
     "kitti_c": "RoboDepth's KITTI-C scores, computed as RoboDepth does: DEE2 = (abs rel - a1 + 1) / 2 averaged over "
                "severities 1-5; mCE / mRR / RmCE in % against RoboDepth's published MonoDepth2-R18 mono values (no "
                "baseline run). Distinct from mCE-15 / mRR-15 above.",
@@ -74,8 +78,8 @@ TABLE_NOTES = {
 
 #: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither)
 TABLE_ORDER = ("leaderboard", "table9", "corruptions", "drop", "severities", "corruptions_3d", "pgd", "pgd_gt",
-               "flip", "worst_case", "validity", "paper_claims", "pose", "kitti_c", "kitti_c_dee1", "kitti_c_dee3",
-               "kitti_c_published")
+               "flip", "worst_case", "worst_case_gaps", "validity", "paper_claims", "pose", "kitti_c", "kitti_c_dee1",
+               "kitti_c_dee3", "kitti_c_published")
 
 
 def ordered_tables(t: dict) -> list[tuple[str, str, pd.DataFrame]]:

@@ -42,6 +42,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     if "corruptions" in out:
         out["drop"] = robustness_drop(out["corruptions"])
     out["worst_case"] = worst_case_table(full, metric)
+    out["worst_case_gaps"] = worst_case_gaps(out["worst_case"])
     out["corruptions_3d"] = corruptions_3d_table(df, metric, clean, clean_cells)
     out["validity"] = validity_table(df, metric)
     out["paper_claims"] = paper_claims_table(df, metric)
@@ -138,9 +139,14 @@ def pose_table(df: pd.DataFrame) -> pd.DataFrame | None:
     return t
 
 
+# the worst case's two references, each with APGD at its gradient count (suite apgd-equal)
+GAP_REFERENCES = (("pgd_gt", "apgd_gt"), ("pgd", "apgd"))
+
+
 def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """Per model and eps: the paper's pgd, pgd_gt and the worst-case ensemble
-    side by side, and the gap (worst case - pgd_gt, paired over the same images)."""
+    """Per model and eps: the paper's pgd, APGD at its gradient count, pgd_gt,
+    APGD at its count and the worst-case ensemble side by side (attrs
+    'by_eps': each eps' cells per attack, for `worst_case_gaps`)."""
     names = [n for n in ("worst_case", "worst_case_fast") if (df["perturbation"] == n).any()]
     if not names or metric not in df:
         return pd.DataFrame()
@@ -149,13 +155,14 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     images = wc["images"].dropna().iloc[0] if "images" in wc and wc["images"].notna().any() else ""
     t = pd.DataFrame(index=sorted(set(wc["row"])))
     t.attrs["cells"] = {}
+    by_eps = {}
     for eps in sorted(set(wc["level"].dropna())):
-        cols = {}
-        for name, head in (("pgd", "pgd"), ("pgd_gt", "pgd_gt"), (names[0], "worst case")):
+        cols = by_eps[eps] = {}
+        for name in (*(n for pair in GAP_REFERENCES[::-1] for n in pair), names[0]):
             values, cells = column_of(df, name, metric, level=eps, images=images)
             if len(values):
-                set_column(t, f"{label if head == 'worst case' else head}@{eps:g}", values, cells)
-                cols[head] = cells
+                set_column(t, f"{label if name == names[0] else name}@{eps:g}", values, cells)
+                cols["worst case" if name == names[0] else name] = cells
         for r, cell in cols.get("worst case", {}).items():  # the evidence that the number is not yet a bound
             rows = wc[wc["key"] == cell.sources[0][0]]
             still = rows["images_still_improving"].iloc[0] if "images_still_improving" in rows and len(rows) else None
@@ -163,15 +170,35 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
                 t.attrs.setdefault("lower_bounds", {})[(r, f"{label}@{eps:g}")] = (
                     f"lower bound, not converged: on {int(still)} of {int(rows['n_images'].iloc[0])} images the "
                     "winning attack's loss was still rising over its last 20 % of iterations")
-        if "worst case" in cols and "pgd_gt" in cols:
-            gap = t[f"{label}@{eps:g}"] - t[f"pgd_gt@{eps:g}"]
-            cells = {r: Cell((cols["worst case"][r].sources[0], cols["pgd_gt"][r].sources[0]), minus)
-                     for r in t.index if r in cols["worst case"] and r in cols["pgd_gt"]}
-            set_column(t, f"gap@{eps:g}", gap, cells)
     cells, lower = t.attrs["cells"], t.attrs.get("lower_bounds", {})
     t = t.dropna(axis=1, how="all")
     t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, "label": label,
-               "lower_bounds": lower}
+               "lower_bounds": lower, "by_eps": by_eps}
+    return t
+
+
+def worst_case_gaps(wc: pd.DataFrame) -> pd.DataFrame:
+    """How far above pgd_gt and the paper's pgd the stronger attacks reach, paired over the same images:
+    at equal gradient counts (APGD at that PGD's count, minus it: the algorithm's gain) and at unequal ones
+    (the worst case, with every pass its card records, minus it: algorithm and budget together)."""
+    if wc.empty:
+        return pd.DataFrame()
+    t = pd.DataFrame(index=wc.index)
+    t.attrs["cells"] = {}
+    for eps, cols in wc.attrs["by_eps"].items():
+        for ref, equal in GAP_REFERENCES:
+            for other, head in ((equal, f"{equal} - {ref} (equal gradients)"),
+                                ("worst case", f"worst - {ref} (unequal gradients)")):
+                if ref not in cols or other not in cols:
+                    continue
+                rows = [r for r in t.index if r in cols[ref] and r in cols[other]]
+                cells = {r: Cell((cols[other][r].sources[0], cols[ref][r].sources[0]), minus) for r in rows}
+                a = wc[f"{wc.attrs['label'] if other == 'worst case' else other}@{eps:g}"]
+                set_column(t, f"{head}@{eps:g}", (a - wc[f"{ref}@{eps:g}"]).reindex(rows), cells)
+    cells = t.attrs["cells"]
+    t = t.dropna(axis=1, how="all")
+    t.attrs = {"metric": wc.attrs["metric"], "cells": {k: v for k, v in cells.items() if k[1] in t.columns},
+               "difference": True}
     return t
 
 

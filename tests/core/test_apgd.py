@@ -3,6 +3,7 @@ import math
 
 import pytest
 import torch
+from reference_autoattack import reference_apgd, reference_start
 
 import attacks
 from attacks.apgd import MOMENTUM, RHO, checkpoints
@@ -50,59 +51,6 @@ def test_apgd_escapes_a_local_maximum_that_pgd_stays_in_at_equal_gradient_budget
     assert (f_pgd < 1.1).all() and (f_apgd > 2.4).all()
 
 
-def reference_apgd(x, loss_fn, eps, n_iter, x_start):
-    """APGD written out the way AutoAttack's attack_single_run loop reads (counters, k, the
-    oscillation count over loss_steps), independently of attacks/apgd.py; one run, L-inf."""
-    r = eps / 255.0
-    n_iter_2, n_iter_min, size_decr = max(int(0.22 * n_iter), 1), max(int(0.06 * n_iter), 1), max(int(0.03 * n_iter), 1)
-
-    def clip(z):
-        return torch.clamp(torch.min(torch.max(z, x - r), x + r), 0.0, 1.0)
-
-    def grad_of(z):
-        z = z.clone().requires_grad_(True)
-        loss = loss_fn(z)
-        (g,) = torch.autograd.grad(loss.sum(), z)
-        return loss.detach(), g
-
-    x_adv = x_start.clone()
-    loss, grad = grad_of(x_adv)
-    start_loss = loss.clone()
-    x_best, grad_best, loss_best = x_adv.clone(), grad.clone(), loss.clone()
-    loss_steps = torch.zeros(n_iter, x.shape[0])
-    step = 2 * r * torch.ones(x.shape[0], 1, 1, 1)
-    x_adv_old = x_adv.clone()
-    k, counter3 = n_iter_2, 0
-    loss_best_last_check, reduced_last_check = loss_best.clone(), torch.ones(x.shape[0])
-    halvings = []
-    for i in range(n_iter):
-        grad2 = x_adv - x_adv_old
-        x_adv_old = x_adv.clone()
-        a = 0.75 if i > 0 else 1.0
-        x1 = clip(x_adv + step * torch.sign(grad))
-        x_adv = clip(x_adv + (x1 - x_adv) * a + grad2 * (1 - a))
-        loss, grad = grad_of(x_adv)
-        loss_steps[i] = loss
-        better = loss > loss_best
-        x_best[better], grad_best[better], loss_best[better] = x_adv[better], grad[better], loss[better]
-        counter3 += 1
-        if counter3 == k:
-            t = torch.zeros(x.shape[0])
-            for c in range(k):  # the first iterate is compared with the start (AutoAttack: an unset row)
-                before = loss_steps[i - c - 1] if i - c - 1 >= 0 else start_loss
-                t += (loss_steps[i - c] > before).float()
-            osc = t <= k * 0.75
-            no_impr = (reduced_last_check == 0) & (loss_best_last_check >= loss_best)
-            h = osc | no_impr
-            reduced_last_check, loss_best_last_check = h.float(), loss_best.clone()
-            step[h] /= 2.0
-            x_adv[h], grad[h] = x_best[h].clone(), grad_best[h].clone()
-            halvings.append((i + 1, h.tolist()))
-            k = max(k - size_decr, n_iter_min)
-            counter3 = 0
-    return x_best, loss_best, halvings
-
-
 def landscape(seed):
     """A random smooth landscape per sample: sums of sinusoids of the pixels, with rises after restarts."""
     g = torch.Generator().manual_seed(seed)
@@ -135,6 +83,7 @@ def test_every_restart_starts_at_a_random_point_of_the_ball_as_autoattack_draws_
 
     g = torch.Generator().manual_seed(5)
     start = autoattack_start(X, 8 / 255.0, g)
+    assert torch.equal(start, reference_start(X, 8.0, torch.Generator().manual_seed(5)))
     d = (start - X).flatten(1).abs().max(1).values
     assert torch.allclose(d, torch.full_like(d, 8 / 255.0))  # one coordinate on the surface, per sample
     loss = landscape(3)
@@ -165,6 +114,30 @@ def test_still_improving_reads_the_last_fifth_of_the_best_curve():
     targeted = attacks.APGDRecord(8.0, 10, 1, True, starts=["random0"], best_restart=[0])
     targeted.loss = [[[5.0]] * 9 + [[4.0], [3.0]]]  # a targeted loss falling at the end: still improving
     assert targeted.still_improving() == [True]
+
+
+def test_extend_continues_a_still_rising_attack_from_its_best_point_until_it_stops():
+    loss = landscape(0)  # at 10 iterations one sample is still rising
+    plain = attacks.apgd(X, loss, 16.0, iterations=10, restarts=0, clean_start=True)
+    assert any(plain.record.still_improving()) and plain.record.continuations == []
+    longer = attacks.apgd(X, loss, 16.0, iterations=10, restarts=0, clean_start=True, extend=600)
+    rec = longer.record
+    assert rec.continuations == [20, 40]  # twice as long each time, and no further once none is rising
+    assert not any(rec.still_improving())
+    assert rec.starts == ["clean", "continue0", "continue1"]
+    assert rec.gradient_evaluations == 11 + 21 + 41
+    assert (loss(longer.x_adv) >= loss(plain.x_adv) - 1e-9).all()  # it starts at the best point: never worse
+    assert rec.best_loss == pytest.approx(loss(longer.x_adv).tolist())
+    for s in range(3):  # the evidence is the chain: the first run's best-so-far curve, then the continuations'
+        chain = rec.chain(s)
+        assert len(chain) == 11 + 20 + 40 and chain[:11] == rec.best_curve(0, s)
+        assert all(b >= a for a, b in zip(chain, chain[1:], strict=False))
+    capped = attacks.apgd(X, loss, 16.0, iterations=10, restarts=0, clean_start=True, extend=25)
+    assert capped.record.continuations == [20, 5]  # the extension is spent: what is still rising says so
+    converged = attacks.apgd(X, landscape(6), 16.0, iterations=10, restarts=0, clean_start=True, extend=600)
+    assert converged.record.continuations == [] and converged.record.gradient_evaluations == 11
+    with pytest.raises(ValueError, match="extend"):
+        attacks.apgd(X, loss, 16.0, extend=-1)
 
 
 def test_restarts_keep_each_samples_best():
