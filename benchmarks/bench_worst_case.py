@@ -18,6 +18,13 @@ protocol's RMSE (the component that wins most images) from the clean image
 at each iteration count and prints the RMSE per image and how many images
 were still improving at the end (attacks.still_improving): where the
 worst case stops climbing, if it does.
+
+With ``--check-autoattack`` it runs the ensemble (``--budget``, eps from
+``--eps``) against AutoAttack's APGD written out independently
+(tests/reference_autoattack.py: 100 iterations on the protocol's RMSE from
+AutoAttack's random start) and prints per image both RMSEs, whether the
+ensemble is within 2 % of the reference or above it, and whether it was
+still improving.
 """
 from __future__ import annotations
 
@@ -51,6 +58,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--convergence", default=None, help="iteration counts, e.g. 10,20,50,100,200,500")
+    ap.add_argument("--check-autoattack", action="store_true", help="the ensemble against AutoAttack's APGD-100")
     ap.add_argument("--components", default=None, help="the ensemble's components (default: the suite's), "
                     "e.g. pgd,pgd_gt,apgd_silog,apgd_rmse,apgd_appearance,square_rmse,apgd_far,apgd_near")
     a = ap.parse_args()
@@ -59,6 +67,8 @@ def main() -> None:
     torch.manual_seed(0)
     if a.convergence:
         return convergence(a)
+    if a.check_autoattack:
+        return check_autoattack(a)
     rows, wins = [], {}
     for name in a.models.split(","):
         model, proto, batches = demo_batches(name, a.limit, a.batch_size)
@@ -154,6 +164,41 @@ def convergence(a) -> None:
                 s = (time.perf_counter() - t) / len(rmse)
                 print(f"| {name} | {eps:g} | {n} | {np.mean(rmse):.3f} | {', '.join(f'{v:.2f}' for v in rmse)} | "
                       f"{still} of {len(rmse)} | {s:.2f} |", flush=True)
+
+
+def check_autoattack(a) -> None:
+    import sys
+    from pathlib import Path
+
+    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from reference_autoattack import reference_apgd, reference_start
+
+    print(f"| model | eps | image | ensemble ({a.budget}) | AutoAttack APGD-100 | ensemble / APGD "
+          "| within 2 % or above | still improving | winner | passes / image | s / image |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name in a.models.split(","):
+        model, proto, batches = demo_batches(name, a.limit, a.batch_size)
+        for eps in (float(e) for e in a.eps.split(",")):
+            image = 0
+            for b in batches:
+                t = time.perf_counter()
+                _, pred, rec, _ = ensemble(model, b, eps, worst_case_perturbation(eps, a.budget).params, "cpu",
+                                           LossConfig(), proto, seed=0)
+                s = (time.perf_counter() - t) / len(b.samples)
+                mine = score_depth(pred, b.samples, proto)[:, RMSE]
+                with torch.enable_grad():
+                    start = reference_start(b.images, eps, torch.Generator().manual_seed(1000 + image))
+                    ref_x, _, _ = reference_apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, 100, start)
+                with torch.no_grad():
+                    ref = score_depth(predict_depth(model, ref_x), b.samples, proto)[:, RMSE]
+                passes = (rec["passes"]["forward"] + rec["passes"]["backward"])
+                for i in range(len(b.samples)):
+                    print(f"| {name} | {eps:g} | {image} | {mine[i]:.3f} | {ref[i]:.3f} | {mine[i] / ref[i]:.3f} | "
+                          f"{'yes' if mine[i] >= 0.98 * ref[i] else 'NO'} | {rec['still_improving'][i]} | "
+                          f"{rec['winners'][i]} | {passes} | {s:.1f} |", flush=True)
+                    image += 1
 
 
 if __name__ == "__main__":
