@@ -52,6 +52,28 @@ def test_the_ensemble_is_never_below_pgd_gt_on_the_same_images(model, tmp_path):
     assert "worst_case" not in wc["perturbation"]["params"] and wc["perturbation"]["params"]["iterations"] >= 1
 
 
+def test_a_still_rising_apgd_component_is_continued_and_the_record_says_for_how_long():
+    from robustbench_sfm.data.spec import open_dataset
+    from robustbench_sfm.losses import LossConfig
+    from robustbench_sfm.measure.depth_scoring import protocol_of
+    from robustbench_sfm.measure.inputs import load_batch
+    from robustbench_sfm.measure.worst_case import ensemble
+
+    model = rb.create_model("monodepth2", checkpoint=str(demo_checkpoint("monodepth2", progress=False))).eval()
+    data = open_dataset("synthetic", "test", size=tuple(model.input_size))
+    (batch,) = load_batch(data, [0, 1], model.input_size)
+    params = {**worst_case_perturbation(16.0, "fast").params, "components": ["apgd_rmse"], "restarts": 0}
+    args = (model, batch, 16.0, params, "cpu", LossConfig(), protocol_of(data))
+    _, _, short, _ = ensemble(*args, seed=0)
+    _, _, longer, _ = ensemble(*args[:3], {**params, "apgd_extend": 40}, *args[4:], seed=0)
+    assert short["continued"] == {"apgd_rmse": 0} and any(short["still_improving"])  # at eps 16 it still climbs
+    assert 0 < longer["continued"]["apgd_rmse"] <= 40
+    extra = longer["passes"]["backward"] - short["passes"]["backward"]  # each continuation: its iterations + its start
+    assert longer["continued"]["apgd_rmse"] < extra <= longer["continued"]["apgd_rmse"] + 2
+    a, b = np.array(longer["component_rmse"]["apgd_rmse"]), np.array(short["component_rmse"]["apgd_rmse"])
+    assert (a >= b - 1e-4).all() and a.mean() > b.mean()  # continued from its best: never worse, here higher
+
+
 def test_the_targeted_directions_are_optional_components_and_a_misspelt_one_is_refused():
     from robustbench_sfm.data.spec import open_dataset
     from robustbench_sfm.losses import LossConfig
