@@ -44,6 +44,12 @@ def test_the_ensemble_is_never_below_pgd_gt_on_the_same_images(model, tmp_path):
     assert rec["component_rmse"]["pgd_gt"] == pytest.approx(gt["metrics"]["rmse"], rel=1e-6)
     assert max(rec["component_rmse"].values()) <= wc["metrics"]["rmse"] + 1e-9  # per-image max >= each mean
     assert rec["passes_per_image"]["backward"] > 0 and rec["budget"]["budget"] == "fast"
+    # each component's passes, which add up to the ensemble's (plus one scoring forward pass per component)
+    per = rec["component_passes_per_image"]
+    assert set(per) == set(rec["component_rmse"]) and all(v > 0 for v in per.values())
+    total = rec["passes_per_image"]["forward"] + rec["passes_per_image"]["backward"]
+    assert sum(per.values()) + len(per) == pytest.approx(total)
+    assert per["pgd_gt"] == 2 * attacks.kurakin_iterations(4.0)  # a gradient: a forward and a backward pass
     # the paper's PGD is a component (synthetic test frames have neighbours): never below it either
     assert "pgd" in rec["component_rmse"] and not rec["skipped"]
     # convergence evidence per image, and the record on the card once (not also in the perturbation's params)

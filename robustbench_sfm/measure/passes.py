@@ -112,7 +112,7 @@ class CardTally:
         self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
         self.worst: dict = {"winners": {}, "component_rmse": {}, "still_improving": {}, "forward": 0, "backward": 0,
-                            "skipped": {}, "continued": {}}
+                            "skipped": {}, "continued": {}, "component_passes": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
         self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
@@ -137,6 +137,9 @@ class CardTally:
                 self.worst["forward"] += rec["passes"]["forward"] * len(batch.samples)
                 self.worst["backward"] += rec["passes"]["backward"] * len(batch.samples)
                 self.worst["skipped"].update(rec["skipped"])
+                per = self.worst["component_passes"]
+                for n, k in rec["component_passes"].items():
+                    per[n] = per.get(n, 0) + k * len(batch.samples)
                 for n, k in rec.get("continued", {}).items():  # how long each batch's APGD ran on past its budget
                     self.worst["continued"].setdefault(n, []).append(k)
             self.clock.add("attack", time.perf_counter() - t)
@@ -212,6 +215,7 @@ class CardTally:
                 "component_rmse": comps, "skipped": w["skipped"],
                 "passes_per_image": {"forward": w["forward"] / n, "backward": w["backward"] / n},
                 "continued_per_batch": w["continued"],
+                "component_passes_per_image": {c: v / n for c, v in w["component_passes"].items()},
                 "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",
                                                              "square_queries", "apgd_extend")}}
 

@@ -70,6 +70,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     passes = {"forward": 0, "backward": 0}
     skipped: dict[str, str] = {}
     continued: dict[str, int] = {}  # APGD component -> iterations its batch was continued for (extend)
+    component_passes: dict[str, int] = {}  # component -> forward + backward passes over the batch
     for name in params.get("components", COMPONENTS):
         gen = batch_generator(seed, batch, name, eps)
         if name in ("pgd", "pgd_gt"):
@@ -78,8 +79,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
                 continue
             loss = silog if name == "pgd_gt" else appearance_closure(model, batch, device, loss_config)
             res = attacks.pgd(x, loss, eps, step=params.get("step", 1.0), models=mods)
-            passes["forward"] += res.record.iterations
-            passes["backward"] += res.record.iterations
+            component_passes[name] = 2 * res.record.iterations
             improving[name] = [attacks.still_improving(c) for c in _best_curves(res.record.loss)]
         elif name in ("apgd_silog", "apgd_rmse", "apgd_appearance", *TARGETED):
             if name == "apgd_appearance":
@@ -93,17 +93,19 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
                 loss = silog if name == "apgd_silog" else rmse
             res = attacks.apgd(x, loss, eps, iterations=its, restarts=restarts, clean_start=True, generator=gen,
                                models=mods, extend=extend)
-            passes["forward"] += res.record.gradient_evaluations
-            passes["backward"] += res.record.gradient_evaluations
+            component_passes[name] = 2 * res.record.gradient_evaluations
             continued[name] = sum(res.record.continuations)
             improving[name] = res.record.still_improving()
         elif name == "square_rmse":
             res = attacks.square_search(x, rmse, eps, queries=queries, generator=gen, models=mods)
-            passes["forward"] += res.record.forward_evaluations
+            component_passes[name] = res.record.forward_evaluations
         else:
             raise ValueError(f"unknown worst-case component {name!r}")
         out[name] = res.x_adv.detach()
     names = list(out)
+    # a gradient is a forward and a backward pass; the square search's queries are forward passes only
+    passes["backward"] = sum(v // 2 for n, v in component_passes.items() if n != "square_rmse")
+    passes["forward"] = sum(component_passes.values()) - passes["backward"]
     with torch.no_grad():
         preds = {n: predict_depth(model, out[n]) for n in names}
     passes["forward"] += len(names)
@@ -113,7 +115,8 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     pred = torch.stack([preds[names[w]][i] for i, w in enumerate(win)])
     record = {"winners": [names[w] for w in win], "component_rmse": {n: scores[n].tolist() for n in names},
               "still_improving": [improving.get(names[w], [None] * len(win))[i] for i, w in enumerate(win)],
-              "passes": passes, "skipped": skipped, "iterations": its, "continued": continued}
+              "passes": passes, "skipped": skipped, "iterations": its, "continued": continued,
+              "component_passes": component_passes}
     return adv.cpu(), pred, record, silog
 
 
