@@ -133,7 +133,8 @@ class RunOptions:
                                         "drawing them", metavar="DIR")
     budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 100 iterations x 1 restart + "
                          "the clean start, continued up to 700 more while still rising; 1000 queries) or fast "
-                         "(10 x 1, 50: CI slices; its cards are named worst_case_fast)",
+                         "(10 x 1, 50: CI slices; its cards are named worst_case_fast) or thorough (continued up "
+                         "to 9,900 more, 5000 queries: for a GPU; worst_case_thorough)",
                          choices=tuple(Budget))
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))

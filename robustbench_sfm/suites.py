@@ -76,7 +76,12 @@ WORST_CASE_EPSILONS = (1.0, 4.0, 16.0)
 BUDGETS = {
     Budget.STANDARD: {"apgd_iterations": 100, "restarts": 1, "square_queries": 1000, "apgd_extend": 700},
     Budget.FAST: {"apgd_iterations": 10, "restarts": 1, "square_queries": 50},
+    # until it stops rising (up to 10,000 APGD iterations per run chain) and AutoAttack's 5,000 queries: for a GPU,
+    # where the standard budget's card says ↑ (the demo monodepth2 at eps 16 still rises at 500)
+    Budget.THOROUGH: {"apgd_iterations": 100, "restarts": 1, "square_queries": 5000, "apgd_extend": 9900},
 }
+#: the worst-case cards' names, the strongest budget first (a report shows the strongest it has)
+WORST_CASE_NAMES = ("worst_case_thorough", "worst_case", "worst_case_fast")
 
 
 def worst_case_perturbation(eps: float, budget: Budget = Budget.STANDARD) -> Perturbation:
@@ -146,7 +151,7 @@ SUITES: dict[str, Suite] = {
         # v2: APGD as AutoAttack runs it (+ a clean start), the paper's PGD as a component, square p_init 0.8,
         # convergence evidence (still_improving) per image; v3: the standard budget (100 iterations, extend 700)
         Suite("worst-case", "3", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
-              "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard)",
+              "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard|thorough)",
               (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),

@@ -34,6 +34,7 @@ class Budget(StrEnum):
 
     STANDARD = "standard"
     FAST = "fast"
+    THOROUGH = "thorough"
 
 
 class Executor(StrEnum):

@@ -207,3 +207,22 @@ def test_budget_fast_names_its_cards_and_the_suite_runs_from_the_cli(tmp_path, r
     c = cards_by_name(tmp_path / "r")
     assert set(c) == {"clean", "worst_case_fast"}
     assert c["worst_case_fast"]["perturbation"]["params"]["apgd_iterations"] == 10
+
+
+def test_every_budget_names_its_cards_and_its_columns_and_only_the_fast_one_stops_early():
+    from robustbench_sfm.errors import InputError
+    from robustbench_sfm.harness.plan import with_budget
+    from robustbench_sfm.reporting.table_formats import WORST_CASE_LABEL
+    from robustbench_sfm.suites import BUDGETS, SUITES, WORST_CASE_NAMES
+    from robustbench_sfm.vocabulary import Budget
+
+    for budget in Budget:
+        names = {p.name for p in with_budget(SUITES["worst-case"], budget).perturbations if p.kind == "attack"}
+        (name,) = names
+        assert name in WORST_CASE_NAMES and str(budget) in WORST_CASE_LABEL[name]  # the column says its budget
+        params = BUDGETS[budget]
+        assert params["apgd_iterations"] >= (10 if budget == Budget.FAST else 100)  # AutoAttack's 100 unless fast
+        assert (params.get("apgd_extend", 0) > 0) == (budget != Budget.FAST)  # fast: a lower bound by design
+    assert "lower bound" in WORST_CASE_LABEL["worst_case_fast"]
+    with pytest.raises(InputError, match="--budget"):
+        with_budget(SUITES["worst-case"], "quick")

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..suites import WORST_CASE_NAMES
+
 MONOTONE_TOLERANCE = 0.02  # relative: the error at a larger eps may be at most 2% below the previous one
 TARGETED = ("flip_h", "flip_v")
 
@@ -63,7 +65,7 @@ class EffectTally:
             out["beats_uniform_noise"] = {"rmse_noise": noise, "rmse_attacked": adv,
                                           "ok": None if noise is None or adv is None else adv >= noise}
             # an appearance-loss attack: did its loss rise, and the error?
-            if name not in ("pgd_gt", "apgd_gt", "worst_case", "worst_case_fast"):
+            if name not in ("pgd_gt", "apgd_gt", *WORST_CASE_NAMES):
                 rose = l_adv is not None and l_clean is not None and l_adv > l_clean
                 out["loss_rose"] = {"loss_clean": l_clean, "loss_attacked": l_adv, "ok": rose}
                 if rose and effect["ok"] is False:

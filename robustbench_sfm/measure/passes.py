@@ -37,7 +37,7 @@ from ..adapter import ModelAdapter
 from ..cards import ENCODING, encode, ids_sha256
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
-from ..suites import EQUAL_GRADIENTS_OF, Perturbation, equal_gradient_iterations
+from ..suites import EQUAL_GRADIENTS_OF, WORST_CASE_NAMES, Perturbation, equal_gradient_iterations
 from ..vocabulary import Kind
 from .attack_effects import EffectTally, failed_checks
 from .attack_losses import attack_loss, gt_rmse_closure
@@ -47,7 +47,7 @@ from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
 from .worst_case import ensemble
 
-WORST_CASE = ("worst_case", "worst_case_fast")
+WORST_CASE = WORST_CASE_NAMES
 
 PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
 K_TERMS = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}  # metrics/intrinsics.py's terms

@@ -11,7 +11,8 @@ from ..metrics.table import CLOSER_TO_ZERO, HIGHER, NEITHER, better
 from .intervals import APPROXIMATE
 
 #: the worst-case columns say what they use (GT labels) and which budget ran; a fast one is a lower bound
-WORST_CASE_LABEL = {"worst_case": "worst case (label-based, standard)",
+WORST_CASE_LABEL = {"worst_case_thorough": "worst case (label-based, thorough)",
+                    "worst_case": "worst case (label-based, standard)",
                     "worst_case_fast": "worst case (label-based, fast: a lower bound)"}
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 from corruptions import NAMES as CORRUPTIONS
 
 from ..metrics.table import HIGHER, LOWER, better
-from ..suites import FLIP_EPSILONS
+from ..suites import FLIP_EPSILONS, WORST_CASE_NAMES
 from ..vocabulary import Kind
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
 from .leaderboard import leaderboard, rank_band_of, table9
@@ -147,11 +147,12 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     """Per model and eps: the paper's pgd, APGD at its gradient count, pgd_gt,
     APGD at its count and the worst-case ensemble side by side (attrs
     'by_eps': each eps' cells per attack, for `worst_case_gaps`)."""
-    names = [n for n in ("worst_case", "worst_case_fast") if (df["perturbation"] == n).any()]
+    names = [n for n in WORST_CASE_NAMES if (df["perturbation"] == n).any()]
     if not names or metric not in df:
         return pd.DataFrame()
-    wc = df[df["perturbation"] == names[0]]
+    wc = df[df["perturbation"] == names[0]].sort_values("n_images", ascending=False, kind="stable")
     label = WORST_CASE_LABEL[names[0]]
+    # the image set of the largest worst-case card: every attack beside it is taken on the same images where it can be
     images = wc["images"].dropna().iloc[0] if "images" in wc and wc["images"].notna().any() else ""
     t = pd.DataFrame(index=sorted(set(wc["row"])))
     t.attrs["cells"] = {}

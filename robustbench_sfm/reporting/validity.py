@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from ..suites import WORST_CASE_NAMES
 from .table_cells import cards_by_perturbation, difference_cell, difference_table, first_row_of_model
 
 CLEAN, ATTACK = "clean", "worst case@4"
@@ -38,7 +39,7 @@ def validity_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
             continue
         mine, theirs = cards_by_perturbation(df, by_model[name]), cards_by_perturbation(df, by_model[twin])
         label = f"{name} − {twin} (built for {resists})"
-        attack = [(n, 4.0) for n in ("worst_case", "worst_case_fast") if (n, 4.0) in mine and (n, 4.0) in theirs][:1]
+        attack = [(n, 4.0) for n in WORST_CASE_NAMES if (n, 4.0) in mine and (n, 4.0) in theirs][:1]
         wanted = {CLEAN: [("clean", None)], ATTACK: attack,
                   **{fam: [(n, 5.0) for n in names] for fam, names in GROUPS.items()}}
         rows[label] = {}
