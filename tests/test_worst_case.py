@@ -226,3 +226,26 @@ def test_every_budget_names_its_cards_and_its_columns_and_only_the_fast_one_stop
     assert "lower bound" in WORST_CASE_LABEL["worst_case_fast"]
     with pytest.raises(InputError, match="--budget"):
         with_budget(SUITES["worst-case"], "quick")
+
+
+def test_the_committed_demo_attack_columns_rest_on_at_least_32_images():
+    """Every attack column of the committed demo leaderboard (the worst case, pgd and pgd_gt at eps 4 and 16,
+    the flips) comes, for each of the five demo models, from cards on at least 32 images: below 30 an interval
+    is only approximate and no difference on it is called resolved."""
+    import pandas as pd
+    from conftest import ROOT
+
+    from robustbench_sfm import cards as C
+    from robustbench_sfm.reporting.tables import tables
+
+    cards = [c for c in R.load_cards_list(ROOT / "reports" / "demo" / "results") if c["dataset"]["split"] == "test"]
+    df = pd.DataFrame([C.flatten_card(c) for c in cards])
+    board = tables(df)["leaderboard"]
+    n = dict(zip(df["key"], df["n_images"], strict=True))
+    columns = [c for c in board.columns if c.startswith(("worst case", "pgd", "µRMSE flip"))]
+    assert len(columns) == 8  # worst case, pgd, pgd_gt at 4 and 16; flip H and V
+    for model in ("monodepth2", "tc", "ct", "tt_deit", "tt_pvt"):
+        (row,) = [r for r in board.index if r.split(" (")[0] == model]
+        for col in columns:
+            sources = board.attrs["cells"][(row, col)].sources
+            assert min(n[k] for k, _ in sources) >= 32, (model, col, [n[k] for k, _ in sources])
