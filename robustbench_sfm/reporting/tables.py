@@ -152,18 +152,26 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
         return pd.DataFrame()
     wc = df[df["perturbation"] == names[0]].sort_values("n_images", ascending=False, kind="stable")
     label = WORST_CASE_LABEL[names[0]]
-    # the image set of the largest worst-case card: every attack beside it is taken on the same images where it can be
-    images = wc["images"].dropna().iloc[0] if "images" in wc and wc["images"].notna().any() else ""
     t = pd.DataFrame(index=sorted(set(wc["row"])))
     t.attrs["cells"] = {}
     by_eps = {}
     for eps in sorted(set(wc["level"].dropna())):
         cols = by_eps[eps] = {}
+        # each row's largest worst-case card, and its image set: every attack beside it from the same images
+        # where it has them (so the gaps pair), else from its largest card
+        largest = wc[wc["level"] == eps].drop_duplicates("row", keep="first")
+        images = dict(zip(largest["row"], largest["images"].fillna("") if "images" in largest else [""] * len(largest),
+                          strict=True))
         for name in (*(n for pair in GAP_REFERENCES[::-1] for n in pair), names[0]):
-            values, cells = column_of(df, name, metric, level=eps, images=images)
+            values, cells = _same_images_column(df, name, metric, eps, images)
             if len(values):
                 set_column(t, f"{label if name == names[0] else name}@{eps:g}", values, cells)
                 cols["worst case" if name == names[0] else name] = cells
+        card_images = dict(zip(df["key"], df["images"].fillna("") if "images" in df else [""] * len(df), strict=True))
+        for ref, equal in GAP_REFERENCES:  # the equal-gradient gap pairs APGD with its PGD on APGD's images
+            if equal in cols:
+                rows = {r: card_images[c.sources[0][0]] for r, c in cols[equal].items()}
+                cols[f"{ref} beside {equal}"] = _same_images_column(df, ref, metric, eps, rows)
         for r, cell in cols.get("worst case", {}).items():  # the evidence that the number is not yet a bound
             rows = wc[wc["key"] == cell.sources[0][0]]
             still = rows["images_still_improving"].iloc[0] if "images_still_improving" in rows and len(rows) else None
@@ -178,6 +186,20 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     return t
 
 
+def _same_images_column(df: pd.DataFrame, name: str, metric: str, eps: float, images: dict) -> tuple[pd.Series, dict]:
+    """One card per row of (name, eps): the one on the row's image set ``images[row]`` if there is one, else
+    the one on the most images."""
+    part = df[(df["perturbation"] == name) & (df["level"] == eps)]
+    if metric not in part:
+        return pd.Series(dtype=float), {}
+    part = part[part[metric].notna() & part["row"].isin(images)]
+    same = part["images"].fillna("") == part["row"].map(images) if "images" in part else False
+    part = part.assign(_same=same).sort_values(["_same", "n_images"], ascending=False, kind="stable")
+    part = part.drop_duplicates("row", keep="first")
+    return part.set_index("row")[metric], {r: Cell(((k, metric),)) for r, k in zip(part["row"], part["key"],
+                                                                                    strict=True)}
+
+
 def worst_case_gaps(wc: pd.DataFrame) -> pd.DataFrame:
     """How far above pgd_gt and the paper's pgd the stronger attacks reach, paired over the same images:
     at equal gradient counts (APGD at that PGD's count, minus it: the algorithm's gain) and at unequal ones
@@ -188,14 +210,20 @@ def worst_case_gaps(wc: pd.DataFrame) -> pd.DataFrame:
     t.attrs["cells"] = {}
     for eps, cols in wc.attrs["by_eps"].items():
         for ref, equal in GAP_REFERENCES:
-            for other, head in ((equal, f"{equal} - {ref} (equal gradients)"),
-                                ("worst case", f"worst - {ref} (unequal gradients)")):
-                if ref not in cols or other not in cols:
-                    continue
-                rows = [r for r in t.index if r in cols[ref] and r in cols[other]]
-                cells = {r: Cell((cols[other][r].sources[0], cols[ref][r].sources[0]), minus) for r in rows}
-                a = wc[f"{wc.attrs['label'] if other == 'worst case' else other}@{eps:g}"]
-                set_column(t, f"{head}@{eps:g}", (a - wc[f"{ref}@{eps:g}"]).reindex(rows), cells)
+            if ref not in cols:
+                continue
+            if equal in cols:  # APGD at that PGD's gradient count, against that PGD on the same images
+                values, refs = cols[f"{ref} beside {equal}"]
+                a = wc[f"{equal}@{eps:g}"]
+                rows = [r for r in t.index if r in cols[equal] and r in refs]
+                cells = {r: Cell((cols[equal][r].sources[0], refs[r].sources[0]), minus) for r in rows}
+                set_column(t, f"{equal} - {ref} (equal gradients)@{eps:g}", (a - values).reindex(rows), cells)
+            if "worst case" in cols:
+                a = wc[f"{wc.attrs['label']}@{eps:g}"]
+                rows = [r for r in t.index if r in cols["worst case"] and r in cols[ref]]
+                cells = {r: Cell((cols["worst case"][r].sources[0], cols[ref][r].sources[0]), minus) for r in rows}
+                set_column(t, f"worst - {ref} (unequal gradients)@{eps:g}", (a - wc[f"{ref}@{eps:g}"]).reindex(rows),
+                           cells)
     cells = t.attrs["cells"]
     t = t.dropna(axis=1, how="all")
     t.attrs = {"metric": wc.attrs["metric"], "cells": {k: v for k, v in cells.items() if k[1] in t.columns},
