@@ -3,13 +3,16 @@
 # demo weights on the embedded default: clean + the 15 corruptions on 200
 # synthetic test images (enough for intervals that resolve most differences)
 # and the depth-aware corruptions-3d on the same images,
-# the attacks (pgd, pgd-gt, flip; the worst-case ensemble at eps 4 and 16 with
-# the fast budget) on the first 8 of them (they cost ~100
-# forward+backward passes per image), the efficiency card, and pose
+# the attacks (pgd, pgd-gt at every eps, the worst-case ensemble at eps 4
+# with the fast budget) on the first 8 of them; the leaderboard's attack
+# columns (pgd and pgd-gt at eps 4 and 16, flip, the worst case at eps 16)
+# and APGD at their gradient counts (apgd-equal, eps 4 and 16) on the first
+# 32 (the worst case at eps 4 on 32 for 5 more minutes per model: not yet); the
+# efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
 # 100-800 m devkit segment), the four models with known answers (clean + the 15
 # corruptions on the 200 images; the worst case at eps 4 on 32 images for the
-# adversarially trained one and its twin), then `rbsfm report`. About 60 min on 2 cores.
+# adversarially trained one and its twin), then `rbsfm report`. About 95 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -20,11 +23,17 @@ for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
   rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
   rbsfm run --model "$model" --suite corruptions-3d --limit 200 --results "$results" --quiet
   rbsfm run --model "$model" --suite efficiency --results "$results" --quiet
-  for suite in pgd pgd-gt flip; do
+  for suite in pgd pgd-gt; do
     rbsfm run --model "$model" --suite "$suite" --limit 8 --results "$results" --quiet
   done
-  # the leaderboard's adversarial column: the worst case per image (fast budget, eps 4 and 16)
-  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4,16 --limit 8 --results "$results" --quiet
+  # the leaderboard's attack columns, and the equal-gradient references of the worst-case gaps, on 32 images
+  for suite in pgd pgd-gt apgd-equal; do
+    rbsfm run --model "$model" --suite "$suite" --eps 4,16 --limit 32 --results "$results" --quiet
+  done
+  rbsfm run --model "$model" --suite flip --limit 32 --results "$results" --quiet
+  # the leaderboard's adversarial columns: the worst case per image (fast budget: a lower bound)
+  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4 --limit 8 --results "$results" --quiet
+  rbsfm run --model "$model" --suite worst-case --budget fast --eps 16 --limit 32 --results "$results" --quiet
 done
 # the models with known answers (the validity table: each against monodepth2, paired): what it compares
 for model in ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug monodepth2_blur_aug monodepth2_adv4}; do
