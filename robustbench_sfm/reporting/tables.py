@@ -155,19 +155,18 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     t = pd.DataFrame(index=sorted(set(wc["row"])))
     t.attrs["cells"] = {}
     by_eps = {}
+    card_images = dict(zip(df["key"], df["images"].fillna("") if "images" in df else [""] * len(df), strict=True))
     for eps in sorted(set(wc["level"].dropna())):
         cols = by_eps[eps] = {}
         # each row's largest worst-case card, and its image set: every attack beside it from the same images
         # where it has them (so the gaps pair), else from its largest card
         largest = wc[wc["level"] == eps].drop_duplicates("row", keep="first")
-        images = dict(zip(largest["row"], largest["images"].fillna("") if "images" in largest else [""] * len(largest),
-                          strict=True))
+        images = {r: card_images[k] for r, k in zip(largest["row"], largest["key"], strict=True)}
         for name in (*(n for pair in GAP_REFERENCES[::-1] for n in pair), names[0]):
             values, cells = _same_images_column(df, name, metric, eps, images)
             if len(values):
                 set_column(t, f"{label if name == names[0] else name}@{eps:g}", values, cells)
                 cols["worst case" if name == names[0] else name] = cells
-        card_images = dict(zip(df["key"], df["images"].fillna("") if "images" in df else [""] * len(df), strict=True))
         for ref, equal in GAP_REFERENCES:  # the equal-gradient gap pairs APGD with its PGD on APGD's images
             if equal in cols:
                 rows = {r: card_images[c.sources[0][0]] for r, c in cols[equal].items()}
