@@ -19,12 +19,21 @@ at each iteration count and prints the RMSE per image and how many images
 were still improving at the end (attacks.still_improving): where the
 worst case stops climbing, if it does.
 
+With ``--continue-to K`` it runs APGD on the RMSE from the clean image for
+100 iterations and continues it as the budgets do (``extend``: runs of 200,
+400, ... from the best points while an image is still improving, up to K
+iterations in all) and prints each image's best RMSE at 100, 200, 400, ...
+iterations of its chain and whether it was still improving at the end: how
+long a model needs before its worst case stops climbing (``--budget thorough``
+continues to 10,000).
+
 With ``--check-autoattack`` it runs the ensemble (``--budget``, eps from
 ``--eps``) against AutoAttack's APGD written out independently
 (tests/reference_autoattack.py: 100 iterations on the protocol's RMSE from
 AutoAttack's random start) and prints per image both RMSEs, whether the
 ensemble is within 2 % of the reference or above it, and whether it was
-still improving.
+still improving. ``--times K`` adds the same ensemble with K times the
+iterations, queries and continuation (the issue's "within 1 % at 5x").
 """
 from __future__ import annotations
 
@@ -58,7 +67,9 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--convergence", default=None, help="iteration counts, e.g. 10,20,50,100,200,500")
+    ap.add_argument("--continue-to", type=int, default=None, help="APGD-RMSE from 100 iterations continued up to K")
     ap.add_argument("--check-autoattack", action="store_true", help="the ensemble against AutoAttack's APGD-100")
+    ap.add_argument("--times", type=int, default=None, help="with --check-autoattack: also the ensemble at K x")
     ap.add_argument("--components", default=None, help="the ensemble's components (default: the suite's), "
                     "e.g. pgd,pgd_gt,apgd_silog,apgd_rmse,apgd_appearance,square_rmse,apgd_far,apgd_near")
     a = ap.parse_args()
@@ -67,6 +78,8 @@ def main() -> None:
     torch.manual_seed(0)
     if a.convergence:
         return convergence(a)
+    if a.continue_to:
+        return continued(a)
     if a.check_autoattack:
         return check_autoattack(a)
     rows, wins = [], {}
@@ -145,6 +158,17 @@ def demo_batches(name: str, limit: int, batch_size: int):
     return model, protocol_of(data), batches
 
 
+def each_batch(a):
+    """(name, model, protocol, eps, index of the batch's first image, batch) for --models x --eps x the batches."""
+    for name in a.models.split(","):
+        model, proto, batches = demo_batches(name, a.limit, a.batch_size)
+        for eps in (float(e) for e in a.eps.split(",")):
+            first = 0
+            for b in batches:
+                yield name, model, proto, eps, first, b
+                first += len(b.samples)
+
+
 def convergence(a) -> None:
     from robustbench_sfm.measure.attack_losses import gt_rmse_closure
 
@@ -166,6 +190,28 @@ def convergence(a) -> None:
                       f"{still} of {len(rmse)} | {s:.2f} |", flush=True)
 
 
+def continued(a) -> None:
+    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
+
+    marks = [100]
+    while marks[-1] * 2 <= a.continue_to:
+        marks.append(marks[-1] * 2)
+    print(f"| model | eps | image | best RMSE at {', '.join(map(str, marks))} iterations of its chain | "
+          "iterations run | still improving | s / image |")
+    print("|---|---|---|---|---|---|---|")
+    for name, model, proto, eps, first, b in each_batch(a):
+        t = time.perf_counter()
+        res = attacks.apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, iterations=100, restarts=0,
+                           clean_start=True, models=list(model.modules()), extend=a.continue_to - 100)
+        s = (time.perf_counter() - t) / len(b.samples)
+        still = res.record.still_improving()
+        for i in range(len(b.samples)):
+            chain = res.record.chain(i)  # the loss is the RMSE itself (ascent sign)
+            at = [f"{chain[m]:.2f}" if m < len(chain) else "-" for m in marks]
+            print(f"| {name} | {eps:g} | {first + i} | {', '.join(at)} | {len(chain) - 1} | {still[i]} | {s:.0f} |",
+                  flush=True)
+
+
 def check_autoattack(a) -> None:
     import sys
     from pathlib import Path
@@ -175,31 +221,33 @@ def check_autoattack(a) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from reference_autoattack import reference_apgd, reference_start
 
+    scaled = f" | ensemble at {a.times}x | {a.budget} / {a.times}x | still improving at {a.times}x" if a.times else ""
     print(f"| model | eps | image | ensemble ({a.budget}) | AutoAttack APGD-100 | ensemble / APGD "
-          "| within 2 % or above | still improving | winner | passes / image | s / image |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name in a.models.split(","):
-        model, proto, batches = demo_batches(name, a.limit, a.batch_size)
-        for eps in (float(e) for e in a.eps.split(",")):
-            image = 0
-            for b in batches:
-                t = time.perf_counter()
-                _, pred, rec, _ = ensemble(model, b, eps, worst_case_perturbation(eps, a.budget).params, "cpu",
-                                           LossConfig(), proto, seed=0)
-                s = (time.perf_counter() - t) / len(b.samples)
-                mine = score_depth(pred, b.samples, proto)[:, RMSE]
-                with torch.enable_grad():
-                    start = reference_start(b.images, eps, torch.Generator().manual_seed(1000 + image))
-                    ref_x, _, _ = reference_apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, 100, start)
-                with torch.no_grad():
-                    ref = score_depth(predict_depth(model, ref_x), b.samples, proto)[:, RMSE]
-                passes = (rec["passes"]["forward"] + rec["passes"]["backward"])
-                for i in range(len(b.samples)):
-                    print(f"| {name} | {eps:g} | {image} | {mine[i]:.3f} | {ref[i]:.3f} | {mine[i] / ref[i]:.3f} | "
-                          f"{'yes' if mine[i] >= 0.98 * ref[i] else 'NO'} | {rec['still_improving'][i]} | "
-                          f"{rec['winners'][i]} | {passes} | {s:.1f} |", flush=True)
-                    image += 1
-
+          f"| within 2 % or above | still improving | winner | passes / image | s / image{scaled} |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * (3 if a.times else 0))
+    for name, model, proto, eps, first, b in each_batch(a):
+        t = time.perf_counter()
+        _, pred, rec, _ = ensemble(model, b, eps, worst_case_perturbation(eps, a.budget).params, "cpu",
+                                   LossConfig(), proto, seed=0)
+        s = (time.perf_counter() - t) / len(b.samples)
+        mine = score_depth(pred, b.samples, proto)[:, RMSE]
+        with torch.enable_grad():
+            start = reference_start(b.images, eps, torch.Generator().manual_seed(1000 + first))
+            ref_x, _, _ = reference_apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, 100, start)
+        with torch.no_grad():
+            ref = score_depth(predict_depth(model, ref_x), b.samples, proto)[:, RMSE]
+        passes = (rec["passes"]["forward"] + rec["passes"]["backward"])
+        if a.times:
+            params = dict(worst_case_perturbation(eps, a.budget).params)
+            for k in ("apgd_iterations", "square_queries", "apgd_extend"):
+                params[k] = a.times * int(params.get(k, 0))
+            _, pred_k, rec_k, _ = ensemble(model, b, eps, params, "cpu", LossConfig(), proto, seed=0)
+            more = score_depth(pred_k, b.samples, proto)[:, RMSE]
+        for i in range(len(b.samples)):
+            extra = f" | {more[i]:.3f} | {mine[i] / more[i]:.3f} | {rec_k['still_improving'][i]}" if a.times else ""
+            print(f"| {name} | {eps:g} | {first + i} | {mine[i]:.3f} | {ref[i]:.3f} | {mine[i] / ref[i]:.3f} | "
+                  f"{'yes' if mine[i] >= 0.98 * ref[i] else 'NO'} | {rec['still_improving'][i]} | "
+                  f"{rec['winners'][i]} | {passes} | {s:.1f}{extra} |", flush=True)
 
 if __name__ == "__main__":
     main()
