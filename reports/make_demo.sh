@@ -3,16 +3,14 @@
 # demo weights on the embedded default: clean + the 15 corruptions on 200
 # synthetic test images (enough for intervals that resolve most differences)
 # and the depth-aware corruptions-3d on the same images,
-# the attacks (pgd, pgd-gt at every eps, the worst-case ensemble at eps 4
-# with the fast budget) on the first 8 of them; the leaderboard's attack
-# columns (pgd and pgd-gt at eps 4 and 16, flip, the worst case at eps 16)
-# and APGD at their gradient counts (apgd-equal, eps 4 and 16) on the first
-# 32 (the worst case at eps 4 on 32 for 5 more minutes per model: not yet); the
-# efficiency card, and pose
+# the attacks (pgd, pgd-gt at every eps) on the first 8 of them; the
+# leaderboard's attack columns (pgd and pgd-gt at eps 4 and 16, flip, the
+# worst case at eps 4 and 16 with the fast budget) and APGD at their gradient
+# counts (apgd-equal, eps 4 and 16) on the first 32; the efficiency card, and pose
 # robustness on the first 300 frames of the synthetic odometry split (one
 # 100-800 m devkit segment), the four models with known answers (clean + the 15
 # corruptions on the 200 images; the worst case at eps 4 on 32 images for the
-# adversarially trained one and its twin), then `rbsfm report`. About 95 min on 2 cores.
+# adversarially trained one), then `rbsfm report`. About 110 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -32,17 +30,14 @@ for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
   done
   rbsfm run --model "$model" --suite flip --limit 32 --results "$results" --quiet
   # the leaderboard's adversarial columns: the worst case per image (fast budget: a lower bound)
-  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4 --limit 8 --results "$results" --quiet
-  rbsfm run --model "$model" --suite worst-case --budget fast --eps 16 --limit 32 --results "$results" --quiet
+  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4,16 --limit 32 --results "$results" --quiet
 done
 # the models with known answers (the validity table: each against monodepth2, paired): what it compares
 for model in ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug monodepth2_blur_aug monodepth2_adv4}; do
   rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
 done
-# adversarial training's effect, on enough images to resolve it (the twin's 8-image card would only be approximate)
-for model in monodepth2_adv4 monodepth2; do
-  rbsfm run --model "$model" --suite worst-case --budget fast --eps 4 --limit 32 --results "$results" --quiet
-done
+# adversarial training's effect, on the same 32 images as its twin's (monodepth2's, above)
+rbsfm run --model monodepth2_adv4 --suite worst-case --budget fast --eps 4 --limit 32 --results "$results" --quiet
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet
 done

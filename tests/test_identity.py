@@ -141,6 +141,26 @@ def test_a_committed_card_names_shipped_weights_relative_to_the_package(tmp_path
     assert portable_path("/some/where/else.pth") == "/some/where/else.pth"
 
 
+def test_every_committed_demo_card_was_made_by_its_suites_current_version_from_the_shipped_weights():
+    """The demo leaderboard answers what the code measures now: a card left from an older version of its suite
+    (another budget, another schedule) or from other weights beside the current ones would be rendered as if
+    current (two worst-case cards at eps 4 from suite v2 sat beside v3 ones until this test)."""
+    from conftest import ROOT
+
+    from robustbench_sfm.models.zoo import WEIGHTS_OF
+    from robustbench_sfm.suites import SUITES
+    from robustbench_sfm.training import demo_zoo
+
+    cards_ = R.load_cards_list(ROOT / "reports" / "demo" / "results")
+    assert len(cards_) > 300
+    old = sorted({(c["model"]["name"], c["suite"]["name"], c["suite"]["version"]) for c in cards_
+                  if c["suite"]["version"] != SUITES[c["suite"]["name"]].version})
+    assert not old, f"cards from an older suite version (rerun reports/make_demo.sh for them): {old}"
+    foreign = sorted({c["model"]["name"] for c in cards_ if c["model"]["checkpoint_sha256"]
+                      != demo_zoo.SHIPPED[WEIGHTS_OF.get(c["model"]["name"], c["model"]["name"])].sha256})
+    assert not foreign, f"cards from weights other than the shipped ones: {foreign}"
+
+
 # ------------------------------------------------------------------ data identity from the files
 def test_the_data_key_follows_the_bytes_of_the_files_the_split_reads(tmp_path):
     folder = write_folder(tmp_path / "mine")

@@ -231,8 +231,7 @@ def test_every_budget_names_its_cards_and_its_columns_and_only_the_fast_one_stop
 def test_the_committed_demo_attack_columns_rest_on_at_least_32_images():
     """Every attack column of the committed demo leaderboard (the worst case, pgd and pgd_gt at eps 4 and 16,
     the flips) comes, for each of the five demo models, from cards on at least 32 images: below 30 an interval
-    is only approximate and no difference on it is called resolved. Not yet: the worst case at eps 4 of four of
-    them (8 images; 32 would cost about 20 more minutes on 2 cores), listed here so that it is said."""
+    is only approximate and no difference on it is called resolved."""
     import pandas as pd
     from conftest import ROOT
 
@@ -245,9 +244,8 @@ def test_the_committed_demo_attack_columns_rest_on_at_least_32_images():
     n = dict(zip(df["key"], df["n_images"], strict=True))
     columns = [c for c in board.columns if c.startswith(("worst case", "pgd", "µRMSE flip"))]
     assert len(columns) == 8  # worst case, pgd, pgd_gt at 4 and 16; flip H and V
-    on_8 = {(m, "worst case (label-based, fast: a lower bound)@4") for m in ("tc", "ct", "tt_deit", "tt_pvt")}
     for model in ("monodepth2", "tc", "ct", "tt_deit", "tt_pvt"):
         (row,) = [r for r in board.index if r.split(" (")[0] == model]
         for col in columns:
             fewest = min(n[k] for k, _ in board.attrs["cells"][(row, col)].sources)
-            assert fewest == 8 if (model, col) in on_8 else fewest >= 32, (model, col, fewest)
+            assert fewest >= 32, (model, col, fewest)
