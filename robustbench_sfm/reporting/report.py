@@ -155,7 +155,7 @@ def _figures(t: dict, cards: list[dict], out: Path, safe: str, title: str) -> li
 
 def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> list:
     """Qualitative panels and trajectories from the previews the runs saved beside their cards."""
-    made = []
+    made, missing = [], []
     by_model: dict = {}
     for c in cards:
         if c.get("preview") and c.get("_path"):
@@ -174,6 +174,7 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
                 with np.load(Path(c["_path"]).with_name(c["preview"])) as z:
                     data = {k: z[k] for k in z.files}
             except (OSError, ValueError):
+                missing.append(Path(c["_path"]).with_name(c["preview"]))
                 continue
             label = name if c["perturbation"].get("level") is None else f"{name}@{c['perturbation']['level']:g}"
             if name in wanted and name not in seen and "inputs" in data and len(rows) < 6:
@@ -189,6 +190,10 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
         if tracks and gt is not None:
             made.append((f"{model}: trajectories (top view)",
                          figures.trajectories(tracks, gt, f"{model}: {title}", out / f"trajectory_{tag}")))
+    if missing:  # e.g. cards from a git checkout: their previews are not committed, so the panels would just vanish
+        print(f"rbsfm report: warning: {len(missing)} card(s) of {title} name a preview that is missing or "
+              f"unreadable (first: {missing[0]}); the panels and trajectories drawn from previews leave them out "
+              "(`rbsfm run` writes a preview when it measures a card, not on a cache hit)", file=sys.stderr)
     return made
 
 

@@ -262,3 +262,20 @@ def test_a_report_removes_what_its_previous_render_wrote_and_this_one_does_not(t
     assert not stale.exists()
     assert (out / "notes.txt").read_text() == "mine" and (out / "old_figure.png").exists()
     assert set(json.loads((out / MANIFEST).read_text())["files"]) == first
+
+
+def test_a_report_says_which_previews_it_could_not_draw(tmp_path, capsys):
+    """A card whose preview is gone (a git checkout of committed cards: previews are not committed) loses its
+    panel; the report says so, naming the file, instead of dropping the figure silently."""
+    res = tmp_path / "r"
+    write(res, "a", "clean", None, 4.0, "clean")
+    (path,) = res.rglob("*.json")
+    card = json.loads(path.read_text())
+    card["preview"] = path.name[: -len(".json")] + ".preview.npz"
+    path.write_text(json.dumps(card))
+    render_report(str(res), str(tmp_path / "rep"), resamples=200)
+    err = capsys.readouterr().err
+    assert "1 card(s)" in err and card["preview"] in err and "missing or unreadable" in err
+    (path.with_name(card["preview"])).write_bytes(b"not an npz")
+    render_report(str(res), str(tmp_path / "rep"), resamples=200)
+    assert card["preview"] in capsys.readouterr().err
