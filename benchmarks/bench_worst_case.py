@@ -27,6 +27,11 @@ iterations of its chain and whether it was still improving at the end: how
 long a model needs before its worst case stops climbing (``--budget thorough``
 continues to 10,000).
 
+With ``--starts K`` it runs APGD on the RMSE for 100 iterations from the
+clean image and from K random points of the ball (AutoAttack's start) and
+prints each image's best RMSE per start and their spread: how much the
+worst case depends on where a run starts rather than on how long it runs.
+
 With ``--check-autoattack`` it runs the ensemble (``--budget``, eps from
 ``--eps``) against AutoAttack's APGD written out independently
 (tests/reference_autoattack.py: 100 iterations on the protocol's RMSE from
@@ -68,6 +73,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     ap.add_argument("--convergence", default=None, help="iteration counts, e.g. 10,20,50,100,200,500")
     ap.add_argument("--continue-to", type=int, default=None, help="APGD-RMSE from 100 iterations continued up to K")
+    ap.add_argument("--starts", type=int, default=None, help="APGD-RMSE-100 from the clean and K random starts")
     ap.add_argument("--check-autoattack", action="store_true", help="the ensemble against AutoAttack's APGD-100")
     ap.add_argument("--times", type=int, default=None, help="with --check-autoattack: also the ensemble at K x")
     ap.add_argument("--components", default=None, help="the ensemble's components (default: the suite's), "
@@ -76,12 +82,11 @@ def main() -> None:
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    if a.convergence:
-        return convergence(a)
-    if a.continue_to:
-        return continued(a)
-    if a.check_autoattack:
-        return check_autoattack(a)
+    modes = {"convergence": convergence, "continue_to": continued, "starts": from_starts,
+             "check_autoattack": check_autoattack}
+    for option, mode in modes.items():
+        if getattr(a, option):
+            return mode(a)
     rows, wins = [], {}
     for name in a.models.split(","):
         model, proto, batches = demo_batches(name, a.limit, a.batch_size)
@@ -210,6 +215,24 @@ def continued(a) -> None:
             at = [f"{chain[m]:.2f}" if m < len(chain) else "-" for m in marks]
             print(f"| {name} | {eps:g} | {first + i} | {', '.join(at)} | {len(chain) - 1} | {still[i]} | {s:.0f} |",
                   flush=True)
+
+
+def from_starts(a) -> None:
+    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
+
+    print(f"| model | eps | image | best RMSE from the clean start | from {a.starts} random starts | best | "
+          "spread (max - min) / max | s / image |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, model, proto, eps, first, b in each_batch(a):
+        t = time.perf_counter()
+        res = attacks.apgd(b.images, gt_rmse_closure(model, b, "cpu", proto), eps, iterations=100,
+                           restarts=a.starts, clean_start=True, models=list(model.modules()),
+                           generator=torch.Generator().manual_seed(first))
+        s = (time.perf_counter() - t) / len(b.samples)
+        for i in range(len(b.samples)):
+            per_run = [res.record.best_curve(run, i)[-1] for run in range(len(res.record.starts))]
+            print(f"| {name} | {eps:g} | {first + i} | {per_run[0]:.2f} | {', '.join(f'{v:.2f}' for v in per_run[1:])} "
+                  f"| {max(per_run):.2f} | {(max(per_run) - min(per_run)) / max(per_run):.1%} | {s:.0f} |", flush=True)
 
 
 def check_autoattack(a) -> None:
