@@ -272,5 +272,6 @@ def check_autoattack(a) -> None:
                   f"{'yes' if mine[i] >= 0.98 * ref[i] else 'NO'} | {rec['still_improving'][i]} | "
                   f"{rec['winners'][i]} | {passes} | {s:.1f}{extra} |", flush=True)
 
+
 if __name__ == "__main__":
     main()
