@@ -73,6 +73,23 @@ def column_of(df: pd.DataFrame, name: str, metric: str, level=None, images=None)
     if images is not None and "images" in part:
         same = part["images"].fillna("") == (images or "")
         part = pd.concat([part[same], part[~same]])
+    return _first_per_row(part, metric)
+
+
+def column_on_row_images(df: pd.DataFrame, name: str, metric: str, eps: float, images: dict) -> tuple[pd.Series, dict]:
+    """As `column_of` at level ``eps``, for the rows of ``images`` only, each preferring the card on its own image
+    set ``images[row]``, else the one on the most images."""
+    part = df[(df["perturbation"] == name) & (df["level"] == eps)]
+    if metric not in part:
+        return pd.Series(dtype=float), {}
+    part = part[part[metric].notna() & part["row"].isin(images)]
+    same = part["images"].fillna("") == part["row"].map(images) if "images" in part else False
+    part = part.assign(_same=same).sort_values(["_same", "n_images"], ascending=False, kind="stable")
+    return _first_per_row(part, metric)
+
+
+def _first_per_row(part: pd.DataFrame, metric: str) -> tuple[pd.Series, dict]:
+    """The first card of each row (the caller has put the preferred one first): its metric and its cell."""
     part = part.drop_duplicates("row", keep="first")
     return part.set_index("row")[metric], {r: Cell(((k, metric),)) for r, k in zip(part["row"], part["key"],
                                                                                     strict=True)}

@@ -19,7 +19,19 @@ from ..vocabulary import Kind
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
 from .leaderboard import leaderboard, rank_band_of, table9
 from .paper_claims import paper_claims_table
-from .table_cells import METRIC, Cell, card_table, column_of, mean_of, minus, most_images, row_label, set_column, single
+from .table_cells import (
+    METRIC,
+    Cell,
+    card_table,
+    column_of,
+    column_on_row_images,
+    mean_of,
+    minus,
+    most_images,
+    row_label,
+    set_column,
+    single,
+)
 from .table_formats import WORST_CASE_LABEL
 from .validity import validity_table
 
@@ -163,14 +175,14 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
         largest = wc[wc["level"] == eps].drop_duplicates("row", keep="first")
         images = {r: card_images[k] for r, k in zip(largest["row"], largest["key"], strict=True)}
         for name in (*(n for pair in GAP_REFERENCES[::-1] for n in pair), names[0]):
-            values, cells = _same_images_column(df, name, metric, eps, images)
+            values, cells = column_on_row_images(df, name, metric, eps, images)
             if len(values):
                 set_column(t, f"{label if name == names[0] else name}@{eps:g}", values, cells)
                 cols["worst case" if name == names[0] else name] = cells
         for ref, equal in GAP_REFERENCES:  # the equal-gradient gap pairs APGD with its PGD on APGD's images
             if equal in cols:
                 rows = {r: card_images[c.sources[0][0]] for r, c in cols[equal].items()}
-                cols[f"{ref} beside {equal}"] = _same_images_column(df, ref, metric, eps, rows)
+                cols[f"{ref} beside {equal}"] = column_on_row_images(df, ref, metric, eps, rows)
         for r, cell in cols.get("worst case", {}).items():  # the evidence that the number is not yet a bound
             rows = wc[wc["key"] == cell.sources[0][0]]
             still = rows["images_still_improving"].iloc[0] if "images_still_improving" in rows and len(rows) else None
@@ -183,20 +195,6 @@ def worst_case_table(df: pd.DataFrame, metric: str) -> pd.DataFrame:
     t.attrs = {"metric": metric, "cells": {k: v for k, v in cells.items() if k[1] in t.columns}, "label": label,
                "lower_bounds": lower, "by_eps": by_eps}
     return t
-
-
-def _same_images_column(df: pd.DataFrame, name: str, metric: str, eps: float, images: dict) -> tuple[pd.Series, dict]:
-    """One card per row of (name, eps): the one on the row's image set ``images[row]`` if there is one, else
-    the one on the most images."""
-    part = df[(df["perturbation"] == name) & (df["level"] == eps)]
-    if metric not in part:
-        return pd.Series(dtype=float), {}
-    part = part[part[metric].notna() & part["row"].isin(images)]
-    same = part["images"].fillna("") == part["row"].map(images) if "images" in part else False
-    part = part.assign(_same=same).sort_values(["_same", "n_images"], ascending=False, kind="stable")
-    part = part.drop_duplicates("row", keep="first")
-    return part.set_index("row")[metric], {r: Cell(((k, metric),)) for r, k in zip(part["row"], part["key"],
-                                                                                    strict=True)}
 
 
 def worst_case_gaps(wc: pd.DataFrame) -> pd.DataFrame:
