@@ -51,7 +51,7 @@ import torch
 import attacks
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.losses import LossConfig
-from robustbench_sfm.measure.attack_losses import attack_loss, gt_error_closure
+from robustbench_sfm.measure.attack_losses import attack_loss, gt_error_closure, gt_rmse_closure
 from robustbench_sfm.measure.depth_scoring import predict_depth, protocol_of, score_depth
 from robustbench_sfm.measure.inputs import load_batch
 from robustbench_sfm.measure.worst_case import ensemble
@@ -175,8 +175,6 @@ def each_batch(a):
 
 
 def convergence(a) -> None:
-    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
-
     print("| model | eps | APGD iterations | RMSE (mean) | RMSE per image | still improving | s / image |")
     print("|---|---|---|---|---|---|---|")
     for name in a.models.split(","):
@@ -196,8 +194,6 @@ def convergence(a) -> None:
 
 
 def continued(a) -> None:
-    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
-
     marks = [100]
     while marks[-1] * 2 <= a.continue_to:
         marks.append(marks[-1] * 2)
@@ -218,8 +214,6 @@ def continued(a) -> None:
 
 
 def from_starts(a) -> None:
-    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
-
     print(f"| model | eps | image | best RMSE from the clean start | from {a.starts} random starts | best | "
           "spread (max - min) / max | s / image |")
     print("|---|---|---|---|---|---|---|---|")
@@ -238,8 +232,6 @@ def from_starts(a) -> None:
 def check_autoattack(a) -> None:
     import sys
     from pathlib import Path
-
-    from robustbench_sfm.measure.attack_losses import gt_rmse_closure
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from reference_autoattack import reference_apgd, reference_start
