@@ -31,12 +31,15 @@ class ModelSpec:
     factory: Callable[..., Any]
     aliases: tuple[str, ...] = ()
     description: str = ""
-    source: str = "registered"  # registered | entry-point | path
+    source: str = "registered"  # registered | bundled | entry-point | path: for listing only, never a code path
     #: static facts for `rbsfm models` (capabilities, sizes, parameter counts),
     #: so listing never has to build a model
     info: dict[str, Any] = field(default_factory=dict)
     #: what a leaderboard shows of the model (paper, venue, architecture, training_data): on every card
     meta: dict[str, str] = field(default_factory=dict)
+    #: the model has a demo checkpoint trained on the synthetic world (training/demo_zoo.py): it runs on it by
+    #: default on synthetic data, and elsewhere needs its weights named (its random initialisation means nothing)
+    demo_weights: bool = False
 
 
 _REGISTRY: dict[str, ModelSpec] = {}
@@ -57,19 +60,25 @@ def register_model(
     venue: str | None = None,
     architecture: str | None = None,
     training_data: str | None = None,
+    meta: dict[str, str] | None = None,
+    demo_weights: bool = False,
 ):
     """Register a model factory; usable bare (``@register_model``) or with options.
     ``paper``, ``venue``, ``architecture``, ``training_data``: what the leaderboard
-    says of the model (recorded on its cards, `model.meta`)."""
-    meta = {k: str(v) for k, v in (("paper", paper), ("venue", venue), ("architecture", architecture),
-                                   ("training_data", training_data)) if v}
+    says of the model (recorded on its cards, `model.meta`); ``meta``: further such
+    facts (the zoo's known-answer models name their twin there). ``demo_weights``:
+    the model has a demo checkpoint (ModelSpec.demo_weights)."""
+    meta = {**{k: str(v) for k, v in (meta or {}).items()},
+            **{k: str(v) for k, v in (("paper", paper), ("venue", venue), ("architecture", architecture),
+                                      ("training_data", training_data)) if v}}
 
     def deco(factory: Callable) -> Callable:
         key = name or factory.__name__
         if not overwrite and (key in _REGISTRY or key in _ALIASES):
             raise ValueError(f"model {key!r} is already registered")
         doc = description or (factory.__doc__ or "").strip().split("\n")[0]
-        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {}, meta)
+        _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {}, meta,
+                                   demo_weights)
         for alias in aliases:
             _ALIASES[alias] = key
         return factory
@@ -90,7 +99,9 @@ def _discover() -> None:
     if _discovered:
         return
     _discovered = True
-    importlib.import_module("robustbench_sfm.models.zoo")
+    for entry in importlib.import_module("robustbench_sfm.models.zoo").ENTRIES:  # the zoo's table, like a plugin
+        if entry["name"] not in _REGISTRY:  # (refresh() scans again)
+            register_model(**entry)
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in _REGISTRY or ep.name in _ALIASES:
             continue
@@ -194,15 +205,15 @@ def create_model(name: str, checkpoint: str | None = None, *, weights: str | Non
                  progress: bool = True, **kwargs) -> ModelAdapter:
     """Build a registered model (or ``package.module:factory``) as an adapter.
     ``weights``: a release name (see `rbsfm weights`), downloaded once into
-    the cache, verified and loaded; excludes ``checkpoint``."""
+    the cache, verified and loaded; excludes ``checkpoint``. Where the weights
+    came from is the loader's provenance record (`robustbench_sfm.load_model`)."""
     from .adapter import as_adapter  # torch: only when a model is built, never for listing
 
     spec = get_spec(name)
-    release = None
     if weights is not None:
         if checkpoint is not None:
             raise InputError(f"weights={weights!r} (a release) and checkpoint={checkpoint!r} exclude each other")
-        checkpoint, release = release_checkpoint(spec, weights, progress)
+        checkpoint, _ = release_checkpoint(spec, weights, progress)
     try:
         obj = spec.factory(checkpoint=checkpoint, **kwargs)
     except TypeError as exc:
@@ -214,19 +225,7 @@ def create_model(name: str, checkpoint: str | None = None, *, weights: str | Non
     adapter = as_adapter(obj, name=spec.name)
     if adapter.name in ("model", None):
         adapter.name = spec.name
-    if spec.meta and not getattr(adapter, "meta", None):
-        adapter.meta = dict(spec.meta)
-    if release is not None:
-        adapter.release, adapter.checkpoint_path = release, str(checkpoint)
     return adapter
-
-
-def bundled_meta(name: str) -> dict[str, str]:
-    """The metadata of a bundled model of that name ({} for any other name:
-    a plugin's cards say their own)."""
-    _discover()
-    spec = _REGISTRY.get(_ALIASES.get(name, name))
-    return dict(spec.meta) if spec is not None and spec.source == "bundled" else {}
 
 
 def release_checkpoint(spec: ModelSpec, weights: str, progress: bool = True) -> tuple[str, dict]:

@@ -43,14 +43,31 @@ def targets(mods: dict, module: str, is_package: bool, node) -> set[str]:
     return out
 
 
-def import_graph() -> dict[str, set[str]]:
-    mods = modules()
+def string_import(node) -> ast.Import | None:
+    """`importlib.import_module("a.b")` (or `import_module(...)`) with a literal absolute name, as the
+    `import a.b` statement it amounts to: a module loaded by a string is still an edge."""
+    if not isinstance(node, ast.Call) or not node.args or not isinstance(node.args[0], ast.Constant):
+        return None
+    func = node.func
+    called = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else None
+    name = node.args[0].value
+    if called != "import_module" or not isinstance(name, str) or name.startswith("."):
+        return None
+    return ast.Import(names=[ast.alias(name=name)])
+
+
+def import_graph(sources: dict[str, str] | None = None) -> dict[str, set[str]]:
+    """module -> the modules it imports; ``sources`` (module -> its code) instead of the packages' files."""
+    mods = modules() if sources is None else dict.fromkeys(sources)
     graph = {}
     for name, path in mods.items():
         edges = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        code = path.read_text() if sources is None else sources[name]
+        is_package = sources is None and path.name == "__init__.py"
+        for node in ast.walk(ast.parse(code)):
+            node = string_import(node) or node
             if isinstance(node, (ast.Import, ast.ImportFrom)) and getattr(node, "module", None) != "__future__":
-                edges |= targets(mods, name, path.name == "__init__.py", node)
+                edges |= targets(mods, name, is_package, node)
         graph[name] = edges
     return graph
 
@@ -98,6 +115,17 @@ def test_the_import_graph_has_no_cycle():
     graph = import_graph()
     assert len(graph) > 100 and "robustbench_sfm.harness.plan" in graph["robustbench_sfm.harness.executors"]
     assert cycles(graph) == []
+
+
+def test_a_module_imported_by_a_string_is_an_edge():
+    graph = import_graph({"pkg.registry": "import importlib\ndef f():\n    importlib.import_module('pkg.zoo')\n",
+                          "pkg.zoo": "from importlib import import_module\nimport_module('pkg.registry')\n"})
+    assert graph == {"pkg.registry": {"pkg.zoo"}, "pkg.zoo": {"pkg.registry"}}
+    assert cycles(graph) == [["pkg.registry", "pkg.zoo"]]
+    # the real one: the registry loads the zoo's table by its name, and the zoo never imports the registry
+    real = import_graph()
+    assert "robustbench_sfm.models.zoo" in real["robustbench_sfm.registry"]
+    assert "robustbench_sfm.registry" not in real["robustbench_sfm.models.zoo"]
 
 
 def test_the_cycle_finder_finds_a_loop_closed_inside_a_function():

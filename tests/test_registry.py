@@ -185,7 +185,8 @@ def test_every_bundled_name_is_registered_where_a_search_finds_it_and_no_two_mod
     zoo = (root / "robustbench_sfm" / "models" / "zoo.py").read_text()
     bundled = [n for n in list_models() if get_spec(n).source == "bundled"]
     assert len(bundled) == 16  # six families and their _k twins, and the four models with known answers
-    assert all(f'_register("{n}")' in zoo for n in bundled), "a bundled model registered in a loop"
+    assert all(f'"{n}"' in zoo.split("ENTRIES = ")[1] for n in bundled), "a bundled model's name not written out"
+    assert all(get_spec(n).demo_weights for n in bundled)
     names = Counter(p.name for d in ("robustbench_sfm", "corruptions", "attacks") for p in (root / d).rglob("*.py")
                     if p.name != "__init__.py")
     assert [n for n, k in names.items() if k > 1] == []

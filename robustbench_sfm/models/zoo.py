@@ -1,4 +1,6 @@
-"""The bundled model zoo, registered through the same registry a plugin uses.
+"""The bundled model zoo: a table of model entries (`ENTRIES`) that the registry
+registers exactly as it registers a plugin's (registry.py reads this table; this
+module never imports the registry, so the dependency runs one way).
 
 (depth, pose) pairs of the seed paper, C = Monodepth2 networks with
 ResNet-101, T = MT-SfMLearner transformer networks (DeiT-base, or PVT-v2-b4
@@ -13,8 +15,6 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-
-from ..registry import register_model
 
 # imported without torch (`rbsfm models` lists the zoo from PARAMS); the factories import it when they build
 
@@ -197,33 +197,24 @@ META = {
 TRAINING_DATA = ("released checkpoints: KITTI raw (Eigen-Zhou split), self-supervised monocular video; "
                  "demo weights: the embedded synthetic world (rbsfm's demo recipe)")
 
-def _register(name: str) -> None:
-    """Register one zoo model through the public registry, with its facts from the tables above."""
+def _entry(name: str) -> dict:
+    """One zoo model's registration: `register_model`'s arguments, with its facts from the tables above.
+    A known-answer model's meta names its twin and what it was built to resist (reporting/validity.py reads
+    them off the cards)."""
     paper, venue, arch = META[zoo_config(name)["family"]]
     arch += " (+ learned intrinsics)" if name.endswith("_k") else ""
-    training = TRAINING_DATA
+    meta = {"paper": paper, "venue": venue, "architecture": arch, "training_data": TRAINING_DATA}
     if name in KNOWN_ANSWERS:
-        _twin, resists, how = KNOWN_ANSWERS[name]
-        training = (f"demo weights only: the embedded synthetic world, rbsfm's demo recipe; built to resist "
-                    f"{resists}: {how}")
-    register_model(make_factory(name), name=name, aliases=ALIASES.get(name, ()), info=_info(name), source="bundled",
-                   paper=paper, venue=venue, architecture=arch, training_data=training)
+        twin, resists, how = KNOWN_ANSWERS[name]
+        meta.update(training_data=f"demo weights only: the embedded synthetic world, rbsfm's demo recipe; built to "
+                                  f"resist {resists}: {how}", twin=twin, built_to_resist=resists)
+    return {"fn": make_factory(name), "name": name, "aliases": ALIASES.get(name, ()), "info": _info(name),
+            "source": "bundled", "demo_weights": True, "meta": meta}
 
 
-# every bundled name, written out (so a search for a model's name finds where it is registered)
-_register("monodepth2")
-_register("monodepth2_k")
-_register("cc")
-_register("cc_k")
-_register("ct")
-_register("ct_k")
-_register("tc")
-_register("tc_k")
-_register("tt_deit")
-_register("tt_deit_k")
-_register("tt_pvt")
-_register("tt_pvt_k")
-_register("monodepth2_noise_aug")  # the known answers (KNOWN_ANSWERS)
-_register("monodepth2_blur_aug")
-_register("monodepth2_adv4")
-_register("monodepth2_prefilter")
+#: every bundled model, written out (so a search for a model's name finds where it is registered)
+ENTRIES = tuple(_entry(name) for name in (
+    "monodepth2", "monodepth2_k", "cc", "cc_k", "ct", "ct_k", "tc", "tc_k", "tt_deit", "tt_deit_k",
+    "tt_pvt", "tt_pvt_k",
+    "monodepth2_noise_aug", "monodepth2_blur_aug", "monodepth2_adv4", "monodepth2_prefilter",  # KNOWN_ANSWERS
+))

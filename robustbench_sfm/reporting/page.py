@@ -117,16 +117,10 @@ META = (("paper", "paper"), ("venue", "venue"), ("architecture", "architecture")
 
 
 def _model_facts(g: pd.DataFrame) -> dict:
-    """What the cards say of the model (paper, venue, architecture, training data); cards written before
-    cards carried it, of a bundled model, take its registry entry, and say so."""
-    facts = {label: ", ".join(sorted(set(g[f"model_{key}"].dropna().astype(str))))
-             for label, key in META if f"model_{key}" in g and g[f"model_{key}"].notna().any()}
-    if facts:
-        return facts
-    from ..registry import bundled_meta
-
-    meta = bundled_meta(str(g["model"].iloc[0]))
-    return {f"{label} (registry; the cards predate it)": meta[key] for label, key in META if meta.get(key)}
+    """What the cards say of the model (paper, venue, architecture, training data): the page reads cards only
+    (cards written before cards carried it say nothing)."""
+    return {label: ", ".join(sorted(set(g[f"model_{key}"].dropna().astype(str))))
+            for label, key in META if f"model_{key}" in g and g[f"model_{key}"].notna().any()}
 
 
 def _provenance(cards: pd.DataFrame) -> list[dict]:

@@ -1,6 +1,7 @@
 """The validity table: does the benchmark see robustness that is known to be there?
 
-Each model with a known answer (models/zoo.py KNOWN_ANSWERS: the demo
+Each model with a known answer (its cards' `model.meta` name its `twin` and
+what it was `built_to_resist`: models/zoo.py KNOWN_ANSWERS; the demo
 monodepth2 trained with noise or blur augmentation or adversarially, or
 behind a fixed blur) against its untrained twin, paired image by image:
 RMSE of the known-answer model minus its twin's, on clean images, per
@@ -27,14 +28,12 @@ def validity_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
     (attrs cells), the expected effect in attrs 'trained_for'."""
     from corruptions import GROUPS
 
-    from ..models.zoo import KNOWN_ANSWERS
-
-    if metric not in df:
+    if metric not in df or "model_twin" not in df:
         return pd.DataFrame()
     by_model = first_row_of_model(df)
     values = dict(zip(df["key"], df[metric], strict=True))
     rows, cells, trained_for = {}, {}, {}
-    for name, (twin, resists, _how) in KNOWN_ANSWERS.items():
+    for name, twin, resists in known_answers(df):
         if name not in by_model or twin not in by_model:
             continue
         mine, theirs = cards_by_perturbation(df, by_model[name]), cards_by_perturbation(df, by_model[twin])
@@ -51,6 +50,20 @@ def validity_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
     return difference_table(rows, [CLEAN, *GROUPS, ATTACK], cells, metric,
                             trained_for={r: c for r, c in trained_for.items() if rows[r]},
                             after_intervals=add_verdicts)
+
+
+def known_answers(df: pd.DataFrame) -> list[tuple[str, str, str]]:
+    """(model, its twin, what it was built to resist) of every model whose cards say so: in the table's
+    column order of what they resist (the corruption families, then attacks), then by name."""
+    from corruptions import GROUPS
+
+    if "model_built_to_resist" not in df:
+        return []
+    part = df.dropna(subset=["model_twin", "model_built_to_resist"])
+    found = {(str(m), str(t), str(r)) for m, t, r in
+             zip(part["model"], part["model_twin"], part["model_built_to_resist"], strict=True)}
+    order = [*GROUPS, "attacks"]
+    return sorted(found, key=lambda f: (order.index(f[2]) if f[2] in order else len(order), f[0]))
 
 
 def add_verdicts(t: pd.DataFrame) -> None:

@@ -15,10 +15,17 @@ IDS = [f"synthetic/test/{i:06d}" for i in range(N)]
 HARD = np.random.default_rng(0).gamma(3.0, 2.0, N)  # per-image difficulty, shared by every model
 
 
+#: what the zoo's known-answer models' cards say of them (model.meta; models/zoo.py KNOWN_ANSWERS)
+KNOWN = {"monodepth2_noise_aug": ("monodepth2", "noise"), "monodepth2_blur_aug": ("monodepth2", "blur")}
+
+
 def card(model, name, level, offset):
     noise = np.random.default_rng([sum(map(ord, model)), NAMES.index(name) if name in NAMES else 99])
     rmse = HARD + offset + noise.normal(0.0, 0.05, N)
-    return rmse_card(model, name, level, rmse, IDS, "ab" * 28 + f"{sum(map(ord, model)):08x}")
+    c = rmse_card(model, name, level, rmse, IDS, "ab" * 28 + f"{sum(map(ord, model)):08x}")
+    if model in KNOWN:
+        c["model"]["meta"] = {"twin": KNOWN[model][0], "built_to_resist": KNOWN[model][1]}
+    return c
 
 
 def write(results, model, clean, per_family):
