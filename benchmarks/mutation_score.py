@@ -30,7 +30,8 @@ MODULES = (
     "robustbench_sfm.losses", "robustbench_sfm.geometry", "robustbench_sfm.reporting.gate",
     "robustbench_sfm.measure.depth_scoring", "robustbench_sfm.measure.inputs", "robustbench_sfm.measure.passes",
     "robustbench_sfm.measure.attack_losses", "robustbench_sfm.measure.attack_effects",
-    "attacks.pgd", "attacks.sanity", "attacks.flip", "robustbench_sfm.cards",
+    "attacks.pgd", "attacks.sanity", "attacks.flip", "robustbench_sfm.cards", "robustbench_sfm.reporting.monotone",
+    "robustbench_sfm.reporting.dee",
 )
 KILLED = {"killed", "timeout"}
 

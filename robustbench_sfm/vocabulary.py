@@ -19,8 +19,8 @@ class Kind(StrEnum):
     EFFICIENCY = "efficiency"
 
 
-class Weights(StrEnum):
-    """Where a model's weights came from (a card's ``model.weights``)."""
+class Origin(StrEnum):
+    """Where a model's weights came from (a card's ``model.weights``, the name cards have always used)."""
 
     CHECKPOINT = "checkpoint"  # a file the user named
     RELEASE = "release"  # release weights by name (models/releases.toml), fetched into the cache
@@ -42,3 +42,16 @@ class Executor(StrEnum):
 
     LOCAL = "local"
     RAY = "ray"
+
+
+class Status(StrEnum):
+    """A gate finding's verdict (reporting/gate.py: `rbsfm check`)."""
+
+    OK = "ok"
+    REGRESSION = "regression"
+    IMPROVEMENT = "improvement"
+    MISSING = "missing"
+    STALE = "stale"  # the card exists only under other protocol or suite versions: never compared
+    CHECKPOINT_CHANGED = "checkpoint_changed"
+    NEW = "new"  # a card the baseline does not know
+    WITHIN_NOISE = "within_noise"  # beyond tolerance, but not resolved (--rule noise)

@@ -3,7 +3,14 @@ from __future__ import annotations
 
 import numpy as np
 
-INTRINSIC_TERMS = ("fx", "cx", "fy", "cy")
+#: the terms of K that are scored, and where each sits in the 3x3 matrix (the one home of both)
+K_TERMS = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}
+INTRINSIC_TERMS = tuple(K_TERMS)
+
+
+def k_percent_errors(gt_K: np.ndarray, pred_K: np.ndarray) -> dict[str, np.ndarray]:
+    """Per matrix, 100 (pred - gt) / gt of each term (Bx3x3 arrays, float64): term -> B values."""
+    return {name: 100.0 * (pred_K[:, r, c] - gt_K[:, r, c]) / gt_K[:, r, c] for name, (r, c) in K_TERMS.items()}
 
 
 def intrinsics_errors(gt_K, pred_K) -> dict[str, float]:
@@ -16,10 +23,8 @@ def intrinsics_errors(gt_K, pred_K) -> dict[str, float]:
         g = np.repeat(g, len(p), axis=0)
     if g.shape != p.shape:
         raise ValueError(f"gt_K has {len(g)} matrices but pred_K has {len(p)}")
-    idx = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}
     out = {}
-    for name, (r, c) in idx.items():
-        e = 100.0 * (p[:, r, c] - g[:, r, c]) / g[:, r, c]
+    for name, e in k_percent_errors(g, p).items():
         out[f"{name}_err"] = float(e.mean())
         out[f"{name}_abs_err"] = float(np.abs(e).mean())
     return out

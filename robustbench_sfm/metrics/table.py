@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .intrinsics import K_TERMS
+
 LOWER, HIGHER, CLOSER_TO_ZERO, NEITHER = "lower", "higher", "closer_to_zero", "neither"
 
 
@@ -43,7 +45,6 @@ def _depth(name, label, unit, better=LOWER, mode="rel", tol=0.02) -> Metric:
     return Metric(name, label, unit, better, mode, tol)
 
 
-_K_LABEL = {"fx": "fx", "fy": "fy", "cx": "cx", "cy": "cy"}
 
 METRICS: dict[str, Metric] = {m.name: m for m in (
     # depth (Eigen protocol, per image then averaged): errors 2 % relative, accuracies 0.005 absolute
@@ -54,8 +55,8 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     _depth("t_err", "t_err", "%", tol=0.05), _depth("r_err", "r_err", "°/100 m", tol=0.05),
     _depth("ate", "ATE", "m", tol=0.05), _depth("ate_std", "ATE std", "m", tol=0.05),
     # intrinsics, % of the true value: 0.5 percentage points
-    *(Metric(f"{k}_err", f"{k} error", "%", CLOSER_TO_ZERO, "abs", 0.5) for k in _K_LABEL),
-    *(Metric(f"{k}_abs_err", f"|{k}| error", "%", LOWER, "abs", 0.5) for k in _K_LABEL),
+    *(Metric(f"{k}_err", f"{k} error", "%", CLOSER_TO_ZERO, "abs", 0.5) for k in K_TERMS),
+    *(Metric(f"{k}_abs_err", f"|{k}| error", "%", LOWER, "abs", 0.5) for k in K_TERMS),
     # aggregates over a model run's cards
     Metric("mu_rmse_natural", "µRMSE natural", "m", LOWER, "rel", 0.02, True, "corruption", True),
     Metric("mu_rmse_flip_h", "µRMSE flip H", "m", LOWER, "rel", 0.02, True, "attack", True),

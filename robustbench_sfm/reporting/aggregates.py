@@ -28,7 +28,7 @@ from ..cards import RUN_IDENTITY
 from ..metrics.table import aggregate_kinds
 from ..suites import FLIP_EPSILONS, PGD_EPSILONS
 from ..vocabulary import Kind
-from .kitti_c_scores import dee2, dee_of_means
+from .dee import dee2, dees_of_means, mean_ce, mean_rr
 
 #: card fields that identify one model run on one dataset (the rows of a leaderboard)
 GROUP = RUN_IDENTITY
@@ -133,24 +133,18 @@ def corruption_dee2(cards: pd.DataFrame) -> tuple[dict[str, float], float | None
     return d.per_corruption, d.clean, d.severities
 
 
-def _dee_values(means, n_sev: int, n_corr: int):
-    """DEE2 of each corruption and of clean from the means in DEE.sources order."""
-    dees = [dee_of_means(*means[2 * n_sev * c : 2 * n_sev * (c + 1)]) for c in range(n_corr)]
-    return dees, dee2(means[-2], means[-1])
-
-
 def mce(dees: dict[str, float], base: dict[str, float]) -> float | None:
     """mean_i DEE2_i / DEE2_base,i in %, over the 15; None unless both have all 15."""
     if set(dees) != set(CORRUPTIONS) or set(base) != set(CORRUPTIONS):
         return None
-    return 100.0 * sum(dees[c] / base[c] for c in CORRUPTIONS) / len(CORRUPTIONS)
+    return mean_ce([dees[c] for c in CORRUPTIONS], [base[c] for c in CORRUPTIONS])
 
 
 def mrr(dees: dict[str, float], clean: float | None, names=CORRUPTIONS) -> float | None:
     """mean_i (1 - DEE2_i) / (1 - DEE2_clean) in %; None unless all `names` exist."""
     if clean is None or set(dees) != set(names):
         return None
-    return 100.0 * sum((1.0 - dees[c]) / (1.0 - clean) for c in names) / len(names)
+    return mean_rr([dees[c] for c in names], clean)
 
 
 def mrr_aggregate(d: DEE) -> Aggregate:
@@ -159,9 +153,8 @@ def mrr_aggregate(d: DEE) -> Aggregate:
         return Aggregate("mrr_15", None, len(CORRUPTIONS), sorted(set(CORRUPTIONS) - set(d.per_corruption)), d.sources)
     n_sev, n_corr = len(d.severities), len(CORRUPTIONS)
 
-    def f(*means):
-        dees, clean = _dee_values(means, n_sev, n_corr)
-        return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in dees) / n_corr
+    def f(*means):  # DEE.sources: the corruptions' (abs_rel, a1) pairs, then clean's
+        return mean_rr(dees_of_means(means[:-2], n_corr, n_sev), dee2(means[-2], means[-1]))
 
     return Aggregate("mrr_15", rr, n_corr, [], d.sources, f)
 
@@ -175,10 +168,9 @@ def mce_aggregate(d: DEE, base: DEE) -> Aggregate:
     mine, theirs = d.sources[: 2 * len(d.severities) * n_corr], base.sources[: 2 * len(base.severities) * n_corr]
     n_mine = len(mine)
 
-    def f(*means):
-        dees, _ = _dee_values((*means[:n_mine], 0.0, 0.0), len(d.severities), n_corr)
-        base_dees, _ = _dee_values((*means[n_mine:], 0.0, 0.0), len(base.severities), n_corr)
-        return 100.0 * sum(a / b for a, b in zip(dees, base_dees, strict=True)) / n_corr
+    def f(*means):  # this run's corruption sources, then the baseline run's
+        return mean_ce(dees_of_means(means[:n_mine], n_corr, len(d.severities)),
+                       dees_of_means(means[n_mine:], n_corr, len(base.severities)))
 
     return Aggregate("mce_15", value, n_corr, [], mine + theirs, f)
 

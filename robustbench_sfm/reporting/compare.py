@@ -18,9 +18,10 @@ from ..cards import IDENTITY, identity
 from ..errors import InputError
 from ..metrics.table import HIGHER, better, metric
 from ..results import load_cards_list
-from ..vocabulary import Kind, Weights
+from ..vocabulary import Kind, Origin
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
+from .text_tables import markdown_table, text_table
 
 
 def _pick(cards: list[dict], name: str) -> list[dict]:
@@ -34,7 +35,7 @@ def _pick(cards: list[dict], name: str) -> list[dict]:
     if len(shas) > 1:
         raise InputError(f"model {name!r} has cards of {len(shas)} sets of weights ({', '.join(shas)}): name one as "
                          f"{model}@SHA")
-    return [c for c in mine if c["model"].get("weights") != Weights.RANDOM]
+    return [c for c in mine if c["model"].get("weights") != Origin.RANDOM]
 
 
 #: what a card of A and one of B must share to be compared: the whole identity but the model's
@@ -153,16 +154,9 @@ def render(result: dict, fmt: str = "text") -> str:
                   f"[{r['drop'].lo:+.4f}, {r['drop'].hi:+.4f}]" if r["drop"].available else "-"]
                  for r in result["drops"]]
     if fmt == "md":
-        def md(h, rows):
-            return "\n".join(["| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
-                             + ["| " + " | ".join(x.replace("|", "\\|") for x in row) + " |" for row in rows])
-        return f"{md(head, body)}\n\n{md(drop_head, drop_body)}\n\n**rbsfm compare**: {summary}"
+        return (f"{markdown_table(head, body)}\n\n{markdown_table(drop_head, drop_body)}\n\n"
+                f"**rbsfm compare**: {summary}")
     if fmt != "text":
         raise InputError(f"--format: expected text, md or json, got {fmt!r}")
-
-    def text(h, rows):
-        widths = [max(len(str(x)) for x in col) for col in zip(h, *rows, strict=True)]
-        return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
-                         for r in [h, *rows])
-
-    return f"{text(head, body)}\n\n{text(drop_head, drop_body) if drop_body else ''}\nrbsfm compare: {summary}"
+    drops = text_table(drop_head, drop_body) if drop_body else ""
+    return f"{text_table(head, body)}\n\n{drops}\nrbsfm compare: {summary}"

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..files import atomic_path
+
 
 def _plt():
     import matplotlib
@@ -31,10 +33,12 @@ DPI = 110
 
 def _save(fig, path: Path) -> list[Path]:
     out = [path.with_suffix(".png"), path.with_suffix(".svg")]
-    fig.savefig(out[0], dpi=DPI, bbox_inches="tight", pad_inches=PAD_INCHES, metadata={"Software": None})
+    with atomic_path(out[0]) as tmp:  # a page that reads it sees the old figure or the new one, never half
+        fig.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight", pad_inches=PAD_INCHES,
+                    metadata={"Software": None})
     # the same figure, the same bytes: fixed SVG ids and no date, so a re-render changes only what changed
-    with _plt().rc_context({"svg.hashsalt": "rbsfm"}):
-        fig.savefig(out[1], bbox_inches="tight", pad_inches=PAD_INCHES, metadata={"Date": None})
+    with _plt().rc_context({"svg.hashsalt": "rbsfm"}), atomic_path(out[1]) as tmp:
+        fig.savefig(tmp, format="svg", bbox_inches="tight", pad_inches=PAD_INCHES, metadata={"Date": None})
     _plt().close(fig)
     return out
 

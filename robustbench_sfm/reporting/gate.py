@@ -42,8 +42,9 @@ from ..files import write_atomic
 from ..metrics.table import baseline_aggregates, gated
 from ..results import load_cards_list
 from ..suites import perturbation_kind
-from ..vocabulary import Weights
+from ..vocabulary import Origin, Status
 from .aggregates import AGGREGATE_KIND, GROUP, group_aggregates
+from .text_tables import markdown_table, text_table
 
 BASELINE_FORMAT, BASELINE_SCHEMA = "rbsfm-baseline", 2  # 2: entries keep their cards' per-image values
 BASELINE_READS = (1, 2)  # a schema-1 baseline still gates, with the fixed rule
@@ -143,7 +144,7 @@ def rules(file_tolerances: dict, cli_tolerances: dict) -> Rules:
     return Rules(file_tolerances, cli_tolerances)
 
 
-def verdict(rule: MetricRule, base: float, cur: float) -> str:
+def verdict(rule: MetricRule, base: float, cur: float) -> Status:
     """ok | regression | improvement for one value."""
     if rule.better == "closer_to_zero":
         base, cur, better = abs(base), abs(cur), "lower"
@@ -152,10 +153,10 @@ def verdict(rule: MetricRule, base: float, cur: float) -> str:
     margin = rule.tolerance * abs(base) if rule.mode == "rel" else rule.tolerance
     delta = cur - base if better == "lower" else base - cur  # > 0: worse
     if delta > margin:
-        return "regression"
+        return Status.REGRESSION
     if -delta > margin:
-        return "improvement"
-    return "ok"
+        return Status.IMPROVEMENT
+    return Status.OK
 
 
 # ----------------------------------------------------------------- baselines
@@ -206,10 +207,10 @@ def _aggregate_rows(entries: list[dict]) -> list[dict]:
 
 def make_baseline(cards: list[dict], tolerances: dict | None = None) -> dict:
     """A baseline from cards; cards of random weights are excluded (listed with the reason)."""
-    kept = [c for c in cards if c["model"].get("weights") != Weights.RANDOM]
+    kept = [c for c in cards if c["model"].get("weights") != Origin.RANDOM]
     excluded = [{"key": c["key"], "model": c["model"].get("name"), "perturbation": c["perturbation"].get("name"),
                  "level": c["perturbation"].get("level"), "reason": "random weights (--random-weights)"}
-                for c in cards if c["model"].get("weights") == Weights.RANDOM]
+                for c in cards if c["model"].get("weights") == Origin.RANDOM]
     entries = sorted((_entry(c) for c in kept), key=lambda e: (e["model"], e["dataset"], e["split"],
                                                                e["perturbation"], e["level"] or -1.0, e["key"]))
     return {"format": BASELINE_FORMAT, "schema_version": BASELINE_SCHEMA,
@@ -248,10 +249,29 @@ def read_baseline(path: str | os.PathLike) -> dict:
     return data
 
 
+def upgraded(baseline: dict, current: list[dict]) -> dict:
+    """A schema-1 baseline in schema 2's terms, once, before anything is matched: its entries and
+    aggregates do not say which images they scored (`images`); each takes the images of the current
+    cards of its identity that scored as many images (none: all of the split, as schema 2 writes it).
+    The entries keep their lack of per-image values: the noise rule then falls back to the fixed one."""
+    if baseline.get("schema_version", BASELINE_SCHEMA) != 1:
+        return baseline
+    rest = tuple(k for k in IDENTITY if k not in ("weights_sha256", "images"))
+    images = {}
+    for c in current:
+        images.setdefault((*(c.get(k) for k in rest), c.get("n_images")), c.get("images"))
+    entries = [{**e, "images": images.get((*(e.get(k) for k in rest), e.get("n_images")))}
+               for e in baseline.get("entries", [])]
+    run = ("model", "dataset", "split", "seed")
+    of_run = {tuple(e.get(k) for k in run): e["images"] for e in entries}
+    aggregates = [{**a, "images": of_run.get(tuple(a.get(k) for k in run))} for a in baseline.get("aggregates", [])]
+    return {**baseline, "schema_version": BASELINE_SCHEMA, "entries": entries, "aggregates": aggregates}
+
+
 # ----------------------------------------------------------------- comparison
 @dataclass
 class Finding:
-    status: str  # ok | regression | improvement | missing | stale | checkpoint_changed | new
+    status: Status
     what: str  # model dataset/split perturbation@level, or the aggregate
     metric: str = ""
     baseline: float | None = None
@@ -263,7 +283,7 @@ class Finding:
 
     @property
     def failing(self) -> bool:
-        return self.status in ("regression", "missing", "checkpoint_changed")
+        return self.status in (Status.REGRESSION, Status.MISSING, Status.CHECKPOINT_CHANGED)
 
 
 def _what(e: dict) -> str:
@@ -275,9 +295,7 @@ class CardIndex:
     """The current cards' entries, found by a baseline entry's identity:
     with the same protocol version (comparable), under other versions only
     (stale), or only with another checkpoint (changed). ``match`` 'model'
-    leaves the checkpoint hash out of the identity. A schema-1 baseline's
-    entries do not say which images they scored: they match on the rest of
-    the identity and the same number of images."""
+    leaves the checkpoint hash out of the identity."""
 
     def __init__(self, current: list[dict], match: str = "full"):
         if match not in ("full", "model"):
@@ -286,20 +304,15 @@ class CardIndex:
         self.loose = tuple(k for k in IDENTITY if k != "weights_sha256")
         self.by: dict = {}
         for e in current:
-            for old in (False, True):
-                for name, fields in (("version", self.fields), ("identity", self.fields), ("model", self.loose)):
-                    self.by.setdefault(self._key(name, fields, e, old), []).append(e)
+            for name, fields in (("version", self.fields), ("identity", self.fields), ("model", self.loose)):
+                self.by.setdefault(self._key(name, fields, e), []).append(e)
 
     @staticmethod
-    def _key(name: str, fields: tuple, e: dict, old: bool) -> tuple:
-        if old:  # schema 1: no `images`; the count of images stands in for it
-            fields = tuple(k for k in fields if k != "images")
-        key = (name, old, *(e.get(k) for k in fields))
-        key += (e.get("n_images"),) if old else ()
-        return key + ((e["protocol_version"],) if name == "version" else ())
+    def _key(name: str, fields: tuple, e: dict) -> tuple:
+        return (name, *(e.get(k) for k in fields)) + ((e["protocol_version"],) if name == "version" else ())
 
     def _find(self, name: str, fields: tuple, e: dict) -> list[dict]:
-        return self.by.get(self._key(name, fields, e, "images" not in e), [])
+        return self.by.get(self._key(name, fields, e), [])
 
     def same(self, e: dict) -> list[dict]:
         return self._find("version", self.fields, e)
@@ -337,7 +350,7 @@ def compare_entry(e: dict, cur: dict, rule_of: Rules, rule: str = "fixed") -> li
     for m, base in e["metrics"].items():
         now = cur["metrics"].get(m)
         if now is None:
-            out.append(Finding("missing", _what(e), m, base, None, note="metric absent from the card"))
+            out.append(Finding(Status.MISSING, _what(e), m, base, None, note="metric absent from the card"))
             continue
         r = rule_of.for_kind(m, e.get("kind") or perturbation_kind(e["perturbation"]))
         status = verdict(r, base, now)
@@ -348,8 +361,9 @@ def compare_entry(e: dict, cur: dict, rule_of: Rules, rule: str = "fixed") -> li
                 found.note = iv
             else:
                 found.lo, found.hi = iv.lo, iv.hi
-                if status != "ok" and not iv.excludes(0.0):
-                    found.status, found.note = "within_noise", f"beyond tolerance, but the {status} is not resolved"
+                if status != Status.OK and not iv.excludes(0.0):
+                    found.status = Status.WITHIN_NOISE
+                    found.note = f"beyond tolerance, but the {status} is not resolved"
         out.append(found)
     return out
 
@@ -361,14 +375,14 @@ def match_entry(e: dict, index: CardIndex, rule_of: Rules, rule: str = "fixed") 
         return compare_entry(e, hits[0], rule_of, rule), hits
     others = index.other_versions(e)
     if others:
-        return [Finding("stale", _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
+        return [Finding(Status.STALE, _what(e), note=f"baseline protocol {e['protocol_version']}, cards have "
                         f"{', '.join(sorted({o['protocol_version'] for o in others}))}")], others
     others = index.other_checkpoints(e)
     if others:
-        return [Finding("checkpoint_changed", _what(e), note=f"baseline weights {str(e['weights_sha256'])[:12]}, "
+        return [Finding(Status.CHECKPOINT_CHANGED, _what(e), note=f"baseline weights {str(e['weights_sha256'])[:12]}, "
                         f"cards have {', '.join(sorted({str(o['weights_sha256'])[:12] for o in others}))} "
                         "(--match model compares a retrained checkpoint)")], []
-    return [Finding("missing", _what(e), note="no result card")], []
+    return [Finding(Status.MISSING, _what(e), note="no result card")], []
 
 
 def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, match: str) -> list[Finding]:
@@ -377,20 +391,16 @@ def compare_aggregates(baseline: dict, matched: list[dict], rule_of: Rules, matc
     fields = [g for g in GROUP if g != "weights_sha256" or match == "full"]
     rows = _aggregate_rows(matched)
     current = {tuple(a.get(k) for k in fields) + (a.get("images"), a["aggregate"]): a for a in rows}
-    # a schema-1 baseline's aggregates do not say which images: the matched cards' (those its entries found)
-    old = {tuple(a.get(k) for k in fields) + (a["aggregate"],): a for a in rows}
     out = []
     for a in baseline.get("aggregates", []):
         what = f"{a['model']} {a['dataset']}/{a['split']} {a['aggregate']}"
-        ident = tuple(a.get(k) for k in fields)
-        now = (current.get(ident + (a["images"], a["aggregate"])) if "images" in a
-               else old.get(ident + (a["aggregate"],)))
+        now = current.get(tuple(a.get(k) for k in fields) + (a.get("images"), a["aggregate"]))
         if now is not None:
             r = rule_of.for_kind(a["aggregate"], AGGREGATE_KIND.get(a["aggregate"]))
             out.append(Finding(verdict(r, a["value"], now["value"]), what, a["aggregate"], a["value"], now["value"],
                                r.tolerance))
         elif matched:
-            out.append(Finding("missing", what, a["aggregate"], a["value"],
+            out.append(Finding(Status.MISSING, what, a["aggregate"], a["value"],
                                note="incomplete: some of its cards are missing"))
     return out
 
@@ -404,7 +414,8 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, 
     if rule not in RULES:
         raise InputError(f"--rule: expected one of {', '.join(RULES)}, got {rule!r}")
     rule_of = rules(baseline.get("tolerances", {}), parse_tolerance(tolerance))
-    current = [_entry(c) for c in cards if c["model"].get("weights") != Weights.RANDOM]
+    current = [_entry(c) for c in cards if c["model"].get("weights") != Origin.RANDOM]
+    baseline = upgraded(baseline, current)
     index = CardIndex(current, match)
     entries = baseline.get("entries", [])
     findings, used = [], set()
@@ -412,25 +423,26 @@ def compare(baseline: dict, cards: list[dict], *, tolerance: str | None = None, 
         found, accounted = match_entry(e, index, rule_of, rule)
         findings += found
         used.update(c["key"] for c in accounted)
-    if entries and not used and not any(f.status == "checkpoint_changed" for f in findings):
+    if entries and not used and not any(f.status == Status.CHECKPOINT_CHANGED for f in findings):
         raise InputError(f"none of the {len(entries)} entries of baseline {source} match a card "
                          f"(wrong --results folder, or cards of other models?)")
     findings += compare_aggregates(baseline, [c for c in current if c["key"] in used], rule_of, match)
     known = used | {e["key"] for e in entries}
-    findings += [Finding("new", _what(c), note="no baseline entry") for c in current if c["key"] not in known]
+    findings += [Finding(Status.NEW, _what(c), note="no baseline entry") for c in current if c["key"] not in known]
     return findings
 
 
 def exit_code(findings: list[Finding]) -> int:
     if any(f.failing for f in findings):
         return EXIT_FAIL
-    if any(f.status == "stale" for f in findings):
+    if any(f.status == Status.STALE for f in findings):
         return EXIT_STALE
     return EXIT_OK
 
 
 # ----------------------------------------------------------------- verdicts
-SHOWN = ("regression", "missing", "checkpoint_changed", "stale", "improvement", "within_noise", "new")
+SHOWN = (Status.REGRESSION, Status.MISSING, Status.CHECKPOINT_CHANGED, Status.STALE, Status.IMPROVEMENT,
+         Status.WITHIN_NOISE, Status.NEW)
 
 
 def _num(v) -> str:
@@ -449,11 +461,11 @@ def render(findings: list[Finding], fmt: str = "text", baseline: str | None = No
     """The verdict: a table of everything that is not plain ok, and a summary line
     that says of what: N of M baseline values within tolerance (baseline FILE)."""
     shown = sorted((f for f in findings if f.status in SHOWN), key=lambda f: (SHOWN.index(f.status), f.what, f.metric))
-    counts = {s: sum(f.status == s for f in findings) for s in ("ok", *SHOWN)}
-    judged = sum(n for s, n in counts.items() if s != "new")
+    counts = {str(s): sum(f.status == s for f in findings) for s in (Status.OK, *SHOWN)}
+    judged = sum(n for s, n in counts.items() if s != Status.NEW)
     summary = (f"{counts['ok']} of {judged} baseline values within tolerance"
                + (f" (baseline {baseline})" if baseline else "")
-               + "".join(f", {n} {s.replace('_', ' ')}" for s, n in counts.items() if n and s != "ok"))
+               + "".join(f", {n} {s.replace('_', ' ')}" for s, n in counts.items() if n and s != Status.OK))
     if fmt == "json":
         return json.dumps({"exit_code": exit_code(findings), "counts": counts,
                            "findings": [asdict(f) for f in shown]}, indent=1)
@@ -464,16 +476,10 @@ def render(findings: list[Finding], fmt: str = "text", baseline: str | None = No
              *([f"[{f.lo:+.4g}, {f.hi:+.4g}]" if f.lo is not None else ""] if noise else []), f.note]
             for f in shown]
     if fmt == "md":
-        esc = lambda s: str(s).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")  # noqa: E731
-        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
-        return ("\n".join(lines) + "\n\n" if rows else "") + f"**rbsfm check**: {summary}"
+        return (markdown_table(head, rows) + "\n\n" if rows else "") + f"**rbsfm check**: {summary}"
     if fmt != "text":
         raise InputError(f"--format: expected text, md or json, got {fmt!r}")
-    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=True)] if rows else []
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
-             for r in [head, *rows]] if rows else []
-    return "\n".join(lines + [f"rbsfm check: {summary}"])
+    return (text_table(head, rows) + "\n" if rows else "") + f"rbsfm check: {summary}"
 
 
 def run_check(baseline: str, results: str = "results", tolerance: str | None = None,

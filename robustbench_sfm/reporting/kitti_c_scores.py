@@ -25,6 +25,8 @@ import pandas as pd
 
 from corruptions import KITTI_C_NAMES
 
+from .dee import DEE_OF, dee2, dees_of_means, mean_ce, mean_rce, mean_rr
+
 SEVERITIES = (1.0, 2.0, 3.0, 4.0, 5.0)
 #: RoboDepth zoo/CADepth/utils_kittic.py get_scores_monodepth2_mono: (DES1, DES2, DES3), severity-averaged
 BASELINE = {
@@ -41,11 +43,6 @@ BASELINE_NAME = "MonoDepth2 R18 mono 640x192 (RoboDepth's published values)"
 
 
 DIGITS = 3  # RoboDepth's round(x, 3) of every mean metric and every DEE
-
-
-def dee2(abs_rel: float, a1: float) -> float:
-    """RoboDepth's DEE2 from (severity-averaged) abs rel and delta < 1.25 (also this project's mCE-15 / mRR-15)."""
-    return (abs_rel - a1 + 1.0) / 2.0
 
 
 def dee(abs_rel: float, a1: float) -> tuple[float, float, float]:
@@ -70,12 +67,12 @@ def scores(dee2: dict[str, float], clean: float, base: dict = BASELINE, which: i
     DEE3, against the baseline's same DEE)."""
     i = which - 1
     b_clean = base["clean"][i]
+    mine, theirs = [dee2[c] for c in KITTI_C_NAMES], [base[c][i] for c in KITTI_C_NAMES]
     ce = {c: dee2[c] / base[c][i] for c in KITTI_C_NAMES}
     rce = {c: (clean - dee2[c]) / (b_clean - base[c][i]) for c in KITTI_C_NAMES}
     rr = {c: (1.0 - dee2[c]) / (1.0 - clean) for c in KITTI_C_NAMES}
-    n = len(KITTI_C_NAMES)
-    return {"ce": ce, "rce": rce, "rr": rr, "mce": 100.0 * sum(ce.values()) / n,
-            "rmce": 100.0 * sum(rce.values()) / n, "mrr": 100.0 * sum(rr.values()) / n}
+    return {"ce": ce, "rce": rce, "rr": rr, "mce": mean_ce(mine, theirs),
+            "rmce": mean_rce(mine, clean, theirs, b_clean), "mrr": mean_rr(mine, clean)}
 
 
 @dataclass
@@ -100,40 +97,20 @@ class KittiC:
         return not self.missing
 
 
-#: DEE1, DEE2, DEE3 of (abs_rel, a1): any of them may be arrays (bootstrap replicates)
-DEE_OF = {1: lambda a, b: a - b + 1.0, 2: dee2, 3: lambda a, b: a / b}
-
-
-def dee_of_means(*means, which: int = 2):
-    """A DEE (DEE2 by default) from the (abs_rel, a1) means of one corruption's severities, interleaved
-    (vectorised over bootstrap values: any of them may be arrays). Also this project's mCE-15 / mRR-15."""
-    n = len(means) // 2
-    return DEE_OF[which](sum(means[0::2]) / n, sum(means[1::2]) / n)
-
-
-def _dees_from_means(means, n_corr: int, n_sev: int, which: int = 2):
-    out = [dee_of_means(*means[2 + 2 * n_sev * c : 2 + 2 * n_sev * (c + 1)], which=which) for c in range(n_corr)]
-    return DEE_OF[which](means[0], means[1]), out
-
-
 def interval_functions(which: int = 2) -> dict:
     """aggregate -> f(*means of KittiC.sources) (for intervals, reporting/evidence.py), on DEE ``which``."""
     n, s, i = len(KITTI_C_NAMES), len(SEVERITIES), which - 1
-    b = [BASELINE[c][i] for c in KITTI_C_NAMES]
+    b, b_clean = [BASELINE[c][i] for c in KITTI_C_NAMES], BASELINE["clean"][i]
 
+    # KittiC.sources: clean's (abs_rel, a1) first, then the corruptions'
     def mce(*m):
-        _, d = _dees_from_means(m, n, s, which)
-        return 100.0 * sum(x / y for x, y in zip(d, b, strict=True)) / n
+        return mean_ce(dees_of_means(m[2:], n, s, which), b)
 
     def mrr(*m):
-        clean, d = _dees_from_means(m, n, s, which)
-        return 100.0 * sum((1.0 - x) / (1.0 - clean) for x in d) / n
-
-    b_clean = BASELINE["clean"][i]
+        return mean_rr(dees_of_means(m[2:], n, s, which), DEE_OF[which](m[0], m[1]))
 
     def rmce(*m):
-        clean, d = _dees_from_means(m, n, s, which)
-        return 100.0 * sum((clean - x) / (b_clean - y) for x, y in zip(d, b, strict=True)) / n
+        return mean_rce(dees_of_means(m[2:], n, s, which), DEE_OF[which](m[0], m[1]), b, b_clean)
 
     return {"robodepth_mce": mce, "robodepth_mrr": mrr, "robodepth_rmce": rmce}
 

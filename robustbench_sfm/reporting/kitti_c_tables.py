@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .kitti_c_scores import dee_of_means
+from .dee import dee_of_means
 from .table_cells import Cell
 
 

@@ -9,6 +9,7 @@ import pandas as pd
 
 from ..metrics.table import CLOSER_TO_ZERO, HIGHER, NEITHER, better
 from .intervals import APPROXIMATE
+from .text_tables import markdown_table, md_escape  # noqa: F401 - md_escape: the tables' own escaping, shared
 
 #: the worst-case columns say what they use (GT labels) and which budget ran; a fast one is a lower bound
 WORST_CASE_LABEL = {"worst_case_thorough": "worst case (label-based, thorough)",
@@ -32,11 +33,6 @@ def col_label(c) -> str:
     if isinstance(c, tuple):
         return " ".join(col_label(x) for x in c)
     return f"{c:g}" if isinstance(c, float) else str(c)
-
-
-def md_escape(s) -> str:
-    return str(s).replace("\\", "\\\\").replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;") \
-        .replace("*", "\\*").replace("_", "\\_").replace("`", "\\`")
 
 
 NO_INTERVAL = "†"  # marks a measured number without an interval (its legend says why)
@@ -67,12 +63,9 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
 
 
 def markdown(t: pd.DataFrame) -> str:
-    lines = ["| model | " + " | ".join(md_escape(col_label(c)) for c in t.columns) + " |",
-             "|---" * (len(t.columns) + 1) + "|"]
-    for idx, row in t.iterrows():
-        cells = [md_escape(cell_text(t, idx, c, v)) for c, v in zip(t.columns, row.values, strict=True)]
-        lines.append(f"| {md_escape(col_label(idx))} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows = [[col_label(idx), *(cell_text(t, idx, c, v) for c, v in zip(t.columns, row.values, strict=True))]
+            for idx, row in t.iterrows()]
+    return markdown_table(["model", *map(col_label, t.columns)], rows)
 
 
 def why_no_interval(t: pd.DataFrame) -> list[str]:

@@ -459,3 +459,26 @@ def test_defaults_text_verdict_and_the_results_folder(tmp_path, monkeypatch, bas
         R.write_card(c, tmp_path / "results")  # ./results, where `rbsfm run` writes by default
     C.write_baseline(tmp_path / "b.json", C.make_baseline(base_cards))
     assert C.run_check("b.json")[0] == C.EXIT_OK
+
+
+def test_a_schema_1_baseline_is_upgraded_once_and_matches_by_the_images_its_cards_scored():
+    """A schema-1 baseline says nothing of `images`: read into schema 2's terms (each entry the images of the
+    current card of its identity that scored as many images), it gates a limited run as a new one would."""
+    limited = []
+    for c in (card(), card(level=5.0)):
+        c["dataset"]["images"] = "first4"
+        c["key"] = cards.job_key(**cards.identity(c))
+        limited.append(c)
+    base = C.make_baseline(limited)
+    old = {**base, "schema_version": 1,
+           "entries": [{k: v for k, v in e.items() if k not in ("images", "per_image")} for e in base["entries"]],
+           "aggregates": [{k: v for k, v in a.items() if k != "images"} for a in base["aggregates"]]}
+    up = C.upgraded(old, [C._entry(c) for c in limited])
+    assert up["schema_version"] == C.BASELINE_SCHEMA and {e["images"] for e in up["entries"]} == {"first4"}
+    assert C.upgraded(base, []) is base  # a current baseline is read as it is
+    assert statuses(C.compare(old, limited)) == []
+    worse = [limited[0], {**limited[1], "metrics": {"abs_rel": 0.5, "rmse": 5.0, "a1": 0.5}}]
+    assert statuses(C.compare(old, worse)) == [("regression", "rmse")]
+    other = [{**c, "n_images": 8} for c in limited]  # as many images as no baseline entry: nothing matches
+    with pytest.raises(InputError, match="none of the 2 entries"):
+        C.compare(old, other)
