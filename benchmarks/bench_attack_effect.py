@@ -48,11 +48,11 @@ def main():
         for p in perts:
             out = run_perturbation(model, ds, idx, p, protocol=proto, batch_size=4, seed=0, device="cpu",
                                    workers=0, loss_config=loss)
-            rmse = out["metrics"]["rmse"]
+            rmse = out.metrics["rmse"]
             if p.kind == "attack":
-                per_iter.append(out["seconds"] / (out["attack"]["iterations"] * len(idx)))
-                c = out["checks"]
-                flag = "" if not out["flags"] else " ⚑"
+                per_iter.append(out.seconds / (out.attack["iterations"] * len(idx)))
+                c = out.checks
+                flag = "" if not out.flags else " ⚑"
                 if p.name.startswith("flip"):
                     r = c["reaches_target"]
                     cells[p.label] = f"{rmse:.2f} / {r['target_rmse_before']:.2f}→{r['target_rmse_after']:.2f}{flag}"

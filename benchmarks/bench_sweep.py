@@ -25,6 +25,7 @@ import time
 from robustbench_sfm import results as R
 from robustbench_sfm.harness.plan import plan_run
 from robustbench_sfm.harness.runner import run_plans
+from robustbench_sfm.options import ExecutionOptions
 from robustbench_sfm.suites import get_suite, with_levels
 from robustbench_sfm.training.demo_zoo import demo_checkpoint
 
@@ -37,7 +38,7 @@ def sweep(results: str, limit: int, executor: str, jobs: int) -> float:
     local = executor == "local" and jobs == 1
     plans = [plan_run(m, suite, limit=limit, results=results, progress=False,
                       plan_device="cpu" if not local else None) for m in MODELS]
-    run_plans(plans, executor=executor, jobs=jobs, progress=False)
+    run_plans(plans, ExecutionOptions(executor=executor, jobs=jobs), progress=False)
     return time.perf_counter() - t
 
 

@@ -1,5 +1,5 @@
 """Corrupt many images in parallel processes, with results that do not depend
-on the number of workers: image i always uses its own generator, derived from
+on the number of processes: image i always uses its own generator, derived from
 (seed, i) or given explicitly, whichever process runs it."""
 from __future__ import annotations
 
@@ -48,13 +48,13 @@ def corrupt_batch(
     *,
     seed: int = 0,
     rngs: Sequence | None = None,
-    workers: int = 0,
+    processes: int = 0,
     depths: Sequence[np.ndarray] | None = None,
 ) -> list[np.ndarray] | np.ndarray:
     """Corrupt every image with ``name`` at ``severity``.
 
     rngs: one Generator / int seed per image; default: ``image_rng(seed, i)``.
-    workers: 0 runs in this process; N > 0 uses N processes (spawned, so it is
+    processes: 0 runs in this process; N > 0 uses N processes (spawned, so it is
     safe after torch or OpenMP have started threads).
     depths: one dense HxW depth map in metres per image, for the depth-aware
     corruptions (corruptions.depth_aware.DEPTH_NAMES); required for them only.
@@ -79,8 +79,8 @@ def corrupt_batch(
         raise ValueError(f"depths: got {len(depths)} depth maps for {len(items)} images")
     dmaps = list(depths) if depths is not None else [None] * len(items)
     jobs = [(img, name, severity, r, d) for img, r, d in zip(items, rngs, dmaps, strict=True)]
-    if workers and workers > 0 and len(items) > 1:
-        n = min(int(workers), len(items), os.cpu_count() or 1)
+    if processes and processes > 0 and len(items) > 1:
+        n = min(int(processes), len(items), os.cpu_count() or 1)
         ctx = mp.get_context("spawn")
         with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker) as pool:
             out = list(pool.map(_work, jobs, chunksize=max(1, len(jobs) // (4 * n))))

@@ -1,6 +1,6 @@
 """robustbench-sfm: how robust is a self-supervised depth / SfM model?
 
-Public API (docs/ARCHITECTURE.md): register_model, create_model, list_models, benchmark, report, compare,
+Public API (docs/ARCHITECTURE.md): register_model, create_model, load_model, list_models, benchmark, report, compare,
 CallableAdapter, and the submodules metrics, data, results (load_cards), options.
 """
 from .options import options_signature  # light: dataclasses and argparse, no torch
@@ -9,7 +9,8 @@ __version__ = "0.1.0"
 
 # the adapter (torch) loads on first use: `rbsfm --help` and the listings never import torch
 _LAZY = {"CallableAdapter": "adapter", "ModelAdapter": "adapter", "as_adapter": "adapter",
-         "create_model": "registry", "list_models": "registry", "register_model": "registry"}
+         "create_model": "registry", "list_models": "registry", "register_model": "registry",
+         "load_model": "loader"}
 
 
 def __getattr__(name: str):
@@ -49,5 +50,5 @@ def benchmark(model, suite="clean", data="synthetic", *, progress=True, **kwargs
 
 __all__ = [
     "__version__", "ModelAdapter", "CallableAdapter", "as_adapter",
-    "register_model", "create_model", "list_models", "benchmark", "report", "compare",
+    "register_model", "create_model", "load_model", "list_models", "benchmark", "report", "compare",
 ]

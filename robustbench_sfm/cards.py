@@ -35,10 +35,13 @@ class ModelInfo(TypedDict, total=False):
     identity: str  # weights | fingerprint | weights+fingerprint | unverified: what weights_sha256 digests
     checkpoint_sha256: str | None  # provenance: sha256 of the weights file (a release folder: its files)
     checkpoint: str | None  # where the weights were read from: `package:...`, `cache:...` or the path as given
-    weights: str  # checkpoint | demo | random | plugin: where the weights came from
+    weights: str  # the origin (vocabulary.Origin): checkpoint | release | demo | random | plugin
+    release: dict  # origin release: name, url, archive sha256, how it was verified, manifest (models/releases.py)
     config: dict  # the architecture, as models/sfm.py builds it
     capabilities: list[str]  # depth, and pose / intrinsics where the model answers them
-    meta: dict  # paper, venue, architecture, training_data: what register_model says of it (not identity)
+    # paper, venue, architecture, training_data: what register_model says of it (not identity); a known-answer
+    # model's `twin` and what it was `built_to_resist` (reporting/validity.py reads them)
+    meta: dict
 
 
 class DatasetInfo(TypedDict, total=False):
@@ -143,6 +146,11 @@ class CardError(InputError):
 
 class NewerSchemaError(CardError):
     """A card written by a newer rbsfm than this one: refused, never overwritten."""
+
+
+def failed_checks(checks: dict) -> list[str]:
+    """A card's `flags`: the names of its checks that failed (`ok` False), sorted."""
+    return sorted(name for name, c in checks.items() if isinstance(c, dict) and c.get("ok") is False)
 
 
 def identity(card: dict) -> dict:

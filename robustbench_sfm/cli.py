@@ -159,21 +159,21 @@ def _add_export(sub) -> None:
                         "(kitti_data/<date>/<drive>/image_02/data/<frame>.png for KITTI samples)")
     p.add_argument("--size", default=None, help="HxW the images are resized to before corrupting "
                                                 "(default 192x640; synthetic: 96x320, the demo models' size)")
-    p.add_argument("--processes", "--workers", dest="processes", type=int, default=0, metavar="N",
-                   help="worker processes for corrupting (0: in this process); `run --workers` counts threads, "
-                        "hence the name (--workers is still accepted)")
+    p.add_argument("--processes", type=int, default=0, metavar="N",
+                   help="processes that corrupt the images (0: this one); --workers, in `rbsfm run`, counts "
+                        "threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_export)
 
 
 def _cmd_export(args) -> int:
-    from .data.spec import parse_spec
+    from .data.spec import spec_kind
     from .harness.export import export_corrupted, parse_size
 
-    kind, _ = parse_spec(args.data)
-    size = parse_size(args.size) if args.size else ((96, 320) if kind == "synthetic" else (192, 640))
+    synthetic = spec_kind(args.data) == "synthetic"
+    size = parse_size(args.size) if args.size else ((96, 320) if synthetic else (192, 640))
     res = export_corrupted(args.data, args.out, split=args.split, limit=args.limit, severities=args.severities,
-                           size=size, seed=args.seed, workers=args.processes,
+                           size=size, seed=args.seed, processes=args.processes,
                            names=args.corruptions.split(",") if args.corruptions else None, progress=not args.quiet,
                            layout="kitti-c" if args.suite == "kitti-c" else "rbsfm", split_file=args.split_file)
     print(f"exported {res['written']} images ({res['skipped']} already there) of {res['n_images']} samples to "
@@ -254,11 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ----------------------------------------------------------------- commands
 def _table(rows: list[list[str]], header: list[str]) -> str:
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    lines = [fmt.format(*header), fmt.format(*["-" * w for w in widths])]
-    lines += [fmt.format(*map(str, r)) for r in rows]
-    return "\n".join(lines)
+    from .reporting.text_tables import text_table  # the one plain-text writer (no pandas)
+
+    return text_table(header, rows, rule=True)
 
 
 def _cmd_models(_args) -> int:  # (every command takes the parsed args)
@@ -324,29 +322,22 @@ def _cmd_weights(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .data.spec import parse_spec
-    from .harness.plan import run_suite
-    from .harness.runner import run_benchmark
+    from .harness.plan import plan
+    from .harness.runner import run_plans
     from .options import ExecutionOptions, RunOptions, from_args
-    from .registry import get_spec
+    from .reporting.aggregates import run_summary
 
+    # every value is checked as the options are made, before anything heavy starts (options.py)
     run, execution = from_args(RunOptions, args), from_args(ExecutionOptions, args)
-    # validate every name before anything heavy starts
-    get_spec(run.model)
-    run_suite(run)
-    parse_spec(run.data)
-    execution.validate()
-    df = run_benchmark(run, execution, progress=not args.quiet)
+    local = execution.executor == Executor.LOCAL and execution.jobs == 1
+    planned = plan(run, execution, progress=not args.quiet, plan_device=None if local else "cpu")
+    result = run_plans([planned], execution, progress=not args.quiet)[0]
+    df = result.frame
     cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
                         "fps_depth_b1", "n_images") if c in df.columns]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
-    from .reporting.aggregates import run_summary
-    from .results import ResultsStore
-
-    store = ResultsStore(run.results)
-    cards = [c for c in map(store.by_key, df["key"]) if c is not None] if len(df) else []
-    for line in run_summary(df, cards):  # the suite's aggregates, with their intervals (or what is missing)
+    for line in run_summary(df, result.cards):  # the suite's aggregates, with their intervals (or what is missing)
         print(line)
     print(f"{len(df)} cards in {run.results}/ (render them with `rbsfm report --results {run.results}`)")
     return EXIT_OK
@@ -389,8 +380,7 @@ def _cmd_sweep(args) -> int:
     local = execution.executor == Executor.LOCAL and execution.jobs == 1
     plans = [plan(run, execution, progress=not args.quiet, plan_device=None if local else "cpu", store=store(run))
              for run in sweep.runs]
-    frames = run_plans(plans, execution, progress=not args.quiet)
-    n = sum(len(f) for f in frames)
+    n = sum(len(r.cards) for r in run_plans(plans, execution, progress=not args.quiet))
     print(f"{n} cards of {len(plans)} runs in {sweep.results}/ "
           f"(render them with `rbsfm report --results {sweep.results}`)")
     return EXIT_OK

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 from .errors import InputError
@@ -145,7 +145,16 @@ class RunOptions:
     results: str = option("results", "folder for result cards (default: ./results)", metavar="DIR")
 
     def __post_init__(self):
+        """Every value checked where the options are made, so the CLI, sweep files and benchmark()
+        refuse alike before anything is planned: the declared ranges, the data spec, and the suite
+        with its levels and corruption selection (the model name: `check_model`, where it is read)."""
+        from .data.spec import check_spec
+        from .suites import selected
+
         check_options(self)
+        check_spec(self.data)
+        if self.suite is not None:
+            selected(self.suite, self.severities, self.eps, self.corruptions)
 
 
 @dataclass(frozen=True)
@@ -168,13 +177,21 @@ class ExecutionOptions:
 
     def __post_init__(self):
         check_options(self)
-
-    def validate(self) -> ExecutionOptions:
         validate_executor(self.executor, self.jobs, self.address, self.gpus_per_job, self.cpus_per_job)
-        return self
 
 
-# where the jobs run: checked here with the other options (harness/executors.py runs them)
+def check_model(run: RunOptions) -> RunOptions:
+    """The run's model name resolves in the registry (an unknown one is an InputError with
+    suggestions); called where a name is read: the command line, benchmark()'s arguments, a sweep
+    file. (An adapter object needs no check; RunSetup later names it by its own name.)"""
+    if isinstance(run.model, str):
+        from .registry import get_spec
+
+        get_spec(run.model)
+    return run
+
+
+# where the jobs run: checked when ExecutionOptions are made (harness/executors.py runs them)
 def validate_executor(executor: str, jobs: int = 1, address: str | None = None, gpus_per_job: float = 0.0,
                       cpus_per_job: float = 1.0) -> None:
     """Refuse impossible settings before anything is planned or trained."""
@@ -203,7 +220,6 @@ def import_ray():
     return ray
 
 
-OPTION_CLASSES = (RunOptions, ExecutionOptions)
 
 
 def names(cls) -> tuple[str, ...]:
@@ -227,7 +243,7 @@ def from_kwargs(model, suite, data, kwargs: dict, allowed: tuple[str, ...] = ())
     if unknown:
         raise InputError(f"unknown option {unknown[0]!r}; run options: {', '.join(names(RunOptions))}; "
                          f"execution options: {', '.join(names(ExecutionOptions))}")
-    return RunOptions(model=model, suite=suite, data=data, **run), ExecutionOptions(**execution), rest
+    return check_model(RunOptions(model=model, suite=suite, data=data, **run)), ExecutionOptions(**execution), rest
 
 
 def options_signature(fn: Callable) -> Callable:
@@ -287,12 +303,8 @@ def from_args(cls, args: argparse.Namespace, **overrides):
         if v is not None:
             values[f.name] = v
     values.update(overrides)
-    return cls(**values)
-
-
-def with_overrides(options, **changes):
-    """``options`` with the non-None ``changes`` applied."""
-    return replace(options, **{k: v for k, v in changes.items() if v is not None})
+    options = cls(**values)
+    return check_model(options) if isinstance(options, RunOptions) else options
 
 
 # ----------------------------------------------------------------- sweep files

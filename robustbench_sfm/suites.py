@@ -21,12 +21,17 @@ FLIP_EPSILONS = (1.0, 2.0, 4.0)
 
 @dataclass(frozen=True)
 class Perturbation:
-    """One column of a leaderboard: a corruption at a severity, an attack at an eps."""
+    """One column of a leaderboard: a corruption at a severity, an attack at an eps.
+
+    ``params`` are recorded (on the card; the identity fields among them in its key);
+    ``locators`` say where a job finds its inputs on the machine that runs it (a stored
+    tree's folder, a reference model's checkpoint file): never on a card."""
 
     kind: Kind  # clean | corruption | attack | efficiency (a plain string compares equal)
     name: str  # clean, gaussian_noise, ..., pgd, flip_h, flip_v
     level: float | None = None  # severity (corruption) or eps in 0-255 units (attack)
     params: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
+    locators: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
 
     @property
     def label(self) -> str:
@@ -142,7 +147,6 @@ SUITES: dict[str, Suite] = {
         Suite("corruptions", "1", "clean + the 15 ImageNet-C corruptions at severity 5", (CLEAN, *_corruptions())),
         Suite("corruptions-full", "1", "clean + the 15 corruptions at severities 1-5 (RoboDepth's KITTI-C sweep)",
               (CLEAN, *_corruptions(1, 2, 3, 4, 5))),
-        # v2: the loss compares clean frames; effect checks on every attack card
         Suite("kitti-c", "1", "clean + RoboDepth's 18 KITTI-C corruptions (the 15, dark, color_quant, iso_noise) at "
               "severities 1-5; DEE, mCE and mRR against RoboDepth's published Monodepth2-R18", (CLEAN, *_kitti_c())),
         Suite("corruptions-3d", "1", "clean + depth-aware fog_3d, near/far focus, layered xy/z motion blur (from the "
@@ -153,6 +157,7 @@ SUITES: dict[str, Suite] = {
         Suite("worst-case", "3", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
               "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard|thorough)",
               (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
+        # v2: the loss compares clean frames; effect checks on every attack card
         Suite("pgd", "2", "clean + the paper's untargeted L-inf PGD on the appearance loss, eps 0.25..16",
               (CLEAN, *_pgd())),
         Suite("pgd-gt", "1", "clean + label-based worst-case L-inf PGD on the scale-invariant log error "
@@ -215,7 +220,7 @@ def with_levels(suite: Suite, severities: str | None = None, eps: str | None = N
     for p in suite.perturbations:
         levels = {"corruption": sev, "attack": eps_levels}.get(p.kind)
         for level in (levels if levels is not None else (p.level,)):
-            q = Perturbation(p.kind, p.name, level, p.params)
+            q = Perturbation(p.kind, p.name, level, p.params, p.locators)
             if q.label not in seen:
                 seen.add(q.label)
                 out.append(q)
@@ -243,6 +248,59 @@ def with_corruptions(suite: Suite, names: str | None = None) -> Suite:
             raise InputError(f"--corruptions (suite {suite.name}): {unknown_name('corruption', name, have)}")
     return Suite(suite.name, suite.version, suite.description,
                  tuple(p for p in suite.perturbations if p.kind != Kind.CORRUPTION or p.name in wanted))
+
+
+# ----------------------------------------------------------------- a run's suite, resolved
+# What a run makes of a suite, in one place: the levels and corruptions it selects, the worst-case
+# budget, and the params (and locators) planning looked up for it: the depth-aware corruptions' depth
+# source (measure/scene_depth.resolve_source) and a stored corruption tree (data/stored.stored_params).
+def selected(suite: str | Suite, severities: str | None = None, eps: str | None = None,
+             corruptions: str | None = None) -> Suite:
+    """The suite (a name or a Suite) with its --severities / --eps levels and its --corruptions selection."""
+    suite = get_suite(suite) if isinstance(suite, str) else suite
+    return with_corruptions(with_levels(suite, severities, eps), corruptions)
+
+
+def with_budget(suite: Suite, budget: str) -> Suite:
+    """The suite's worst-case cards at ``budget`` (fast ones are named worst_case_fast)."""
+    from .errors import InputError
+
+    if budget not in BUDGETS:
+        raise InputError(f"--budget: expected one of {', '.join(BUDGETS)}, got {budget!r}")
+    if budget == Budget.STANDARD:
+        return suite
+    return Suite(suite.name, suite.version, suite.description, tuple(
+        worst_case_perturbation(p.level, budget) if p.name == "worst_case" else p for p in suite.perturbations))
+
+
+def needs_depth(suite: Suite) -> bool:
+    """Whether the suite has depth-aware corruptions (they need a depth source)."""
+    return any(p.name in DEPTH_NAMES for p in suite.perturbations)
+
+
+def stored_levels(suite: Suite) -> list[tuple[str, float]]:
+    """The (name, severity) of the suite's 2-D corruptions: what a stored tree must hold."""
+    return [(p.name, float(p.level)) for p in suite.perturbations
+            if p.kind == Kind.CORRUPTION and p.name not in DEPTH_NAMES]
+
+
+def _extended(p: Perturbation, params: dict, locators: dict) -> Perturbation:
+    return Perturbation(p.kind, p.name, p.level, {**p.params, **params}, {**p.locators, **locators})
+
+
+def resolved(suite: Suite, budget: str = Budget.STANDARD, depth: tuple[dict, dict] | None = None,
+             stored: dict[tuple[str, float], tuple[dict, dict]] | None = None) -> Suite:
+    """The suite as a run measures it: its worst case at ``budget``; its depth-aware corruptions with
+    ``depth``'s (params, locators); its 2-D corruptions read from a stored tree with ``stored``'s, per
+    (name, severity)."""
+    perts = []
+    for p in suite.perturbations:
+        if depth is not None and p.name in DEPTH_NAMES:
+            p = _extended(p, *depth)
+        elif stored is not None and (p.name, float(p.level or 0)) in stored and p.kind == Kind.CORRUPTION:
+            p = _extended(p, *stored[(p.name, float(p.level))])
+        perts.append(p)
+    return with_budget(Suite(suite.name, suite.version, suite.description, tuple(perts)), budget)
 
 
 ALL_CORRUPTIONS = frozenset(KITTI_C_NAMES) | frozenset(DEPTH_NAMES)

@@ -8,15 +8,17 @@ import torch
 import attacks
 import robustbench_sfm as rb
 from robustbench_sfm import results as R
+from robustbench_sfm.cards import failed_checks
 from robustbench_sfm.data.sample import relative_pose
 from robustbench_sfm.data.spec import open_dataset
 from robustbench_sfm.errors import InputError
 from robustbench_sfm.harness import benchmark
 from robustbench_sfm.losses import LossConfig, appearance_loss
-from robustbench_sfm.measure.attack_effects import EffectTally, failed_checks, monotone_check
+from robustbench_sfm.measure.attack_effects import EffectTally
 from robustbench_sfm.measure.attack_losses import appearance_closure, gt_error_closure, scale_invariant_log_error
 from robustbench_sfm.measure.depth_scoring import protocol_of
 from robustbench_sfm.measure.inputs import load_batch
+from robustbench_sfm.reporting.monotone import monotone_check, with_monotone_checks
 from robustbench_sfm.suites import CLEAN, FLIP_PARAMS, PGD_GT_PARAMS, PGD_PARAMS, Perturbation, Suite
 
 
@@ -124,9 +126,12 @@ def test_pgd_gt_raises_the_gt_error_monotonically_in_eps(tmp_path):
     df = benchmark(PixelDepth(), suite_of("pgd_gt", [1, 4, 16]), limit=2, results=str(tmp_path), progress=False)
     rmse = df.sort_values("level", na_position="first")["rmse"].tolist()
     assert rmse[0] < rmse[1] < rmse[2] < rmse[3], rmse
-    card = [c for c in R.load_cards_list(tmp_path) if c["perturbation"]["level"] == 16.0][0]
+    on_disk = R.load_cards_list(tmp_path)
+    assert not any("monotone_in_eps" in (c.get("checks") or {}) for c in on_disk), "no card is rewritten"
+    card = [c for c in with_monotone_checks(on_disk) if c["perturbation"]["level"] == 16.0][0]
     assert card["checks"]["attack_effect"]["ok"] and card["checks"]["attack_effect"]["ratio"] > 1.1
     assert card["checks"]["beats_uniform_noise"]["ok"] and card["checks"]["monotone_in_eps"]["ok"]
+    assert card["checks"]["monotone_in_eps"]["eps"] == [0.0, 1.0, 4.0, 16.0]  # clean as eps 0, then every eps
     assert card["perturbation"]["params"]["uses_labels"] and not card["flags"]
 
 
@@ -177,3 +182,36 @@ def test_pgd_gt_suite_hurts_a_demo_model(tmp_path):
     df = R.load_cards(tmp_path)
     clean = df[df.perturbation == "clean"]["rmse"].iloc[0]
     assert df[(df.perturbation == "pgd_gt") & (df.level == 16.0)]["rmse"].iloc[0] > 1.1 * clean
+
+
+def test_monotonicity_in_eps_is_judged_across_every_eps_present_never_on_one_invocation(tmp_path):
+    """Two runs at different eps: the report (and the run's summary) judge the series of all the attack's
+    cards of that model run; a drop beyond 2 % between eps is flagged on every card of the series."""
+    import copy
+
+    benchmark(PixelDepth(), suite_of("pgd_gt", [1]), limit=2, results=str(tmp_path), progress=False)
+    benchmark(PixelDepth(), suite_of("pgd_gt", [4, 16]), limit=2, results=str(tmp_path), progress=False)
+    cards = R.load_cards_list(tmp_path)
+    judged = [c for c in with_monotone_checks(cards) if c["perturbation"]["kind"] == "attack"]
+    assert len(judged) == 3 and all(c["checks"]["monotone_in_eps"]["eps"] == [0.0, 1.0, 4.0, 16.0] for c in judged)
+    # the eps-16 card falls below eps 4: every card of the series says so, in its flags too
+    low = copy.deepcopy(cards)
+    e4 = next(c for c in low if c["perturbation"]["level"] == 4.0)
+    next(c for c in low if c["perturbation"]["level"] == 16.0)["metrics"]["rmse"] = e4["metrics"]["rmse"] * 0.9
+    bad = [c for c in with_monotone_checks(low) if c["perturbation"]["kind"] == "attack"]
+    assert all("monotone_in_eps" in c["flags"] for c in bad)
+    # another image set is another series: one attacked level says nothing
+    alone = [copy.deepcopy(c) for c in cards if c["perturbation"]["level"] == 4.0]
+    assert "monotone_in_eps" not in with_monotone_checks(alone)[0]["checks"]
+
+
+def test_the_judged_monotonicity_agrees_with_every_verdict_the_committed_demo_recorded():
+    """The committed demo's attack cards were written when the run wrote the verdict onto them: judged now
+    from the cards alone, every one of those verdicts comes out the same (and no other card gains one)."""
+    from conftest import ROOT
+
+    cards = R.load_cards_list(ROOT / "reports" / "demo" / "results")
+    recorded = {c["key"]: (c.get("checks") or {}).get("monotone_in_eps") for c in cards}
+    judged = {c["key"]: (c.get("checks") or {}).get("monotone_in_eps") for c in with_monotone_checks(cards)}
+    assert sum(v is not None for v in recorded.values()) >= 100
+    assert judged == recorded

@@ -65,8 +65,8 @@ def test_severity_increases_the_change():
 
 def test_batch_results_do_not_depend_on_workers():
     imgs = np.stack([image(48, 64, s) for s in range(5)])
-    serial = corrupt_batch(imgs, "gaussian_noise", 5, seed=7, workers=0)
-    parallel = corrupt_batch(imgs, "gaussian_noise", 5, seed=7, workers=2)
+    serial = corrupt_batch(imgs, "gaussian_noise", 5, seed=7, processes=0)
+    parallel = corrupt_batch(imgs, "gaussian_noise", 5, seed=7, processes=2)
     assert serial.shape == imgs.shape
     assert np.array_equal(serial, parallel)
     # image i is the same whichever batch it is in

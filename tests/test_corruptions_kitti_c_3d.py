@@ -67,7 +67,7 @@ def test_iso_noise_is_poisson_25_then_gaussian_0_7_sigma(severity):
 def test_extras_same_seed_same_bytes_whatever_the_workers(name):
     imgs = [IMAGE, IMAGE[::-1].copy(), IMAGE[:, ::-1].copy()]
     a = corrupt_batch(imgs, name, 4, seed=3)
-    b = corrupt_batch(imgs, name, 4, seed=3, workers=2)
+    b = corrupt_batch(imgs, name, 4, seed=3, processes=2)
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert np.array_equal(corrupt(IMAGE, name, 4, 11), corrupt(IMAGE, name, 4, 11))
 
@@ -197,9 +197,11 @@ def test_the_model_under_test_is_refused_as_its_own_depth_source_and_no_depth_is
     copy = demo.save(tmp_path / "renamed.safetensors")
     with pytest.raises(InputError, match="weights of the model under test"):
         resolve_source(f"monodepth2:{copy}", {"name": "my_model", "weights_sha256": sha}, NoDepth())
-    other = resolve_source("monodepth2", {"name": "tt_deit", "weights_sha256": "x"}, NoDepth())
-    assert other["depth"] == f"model:monodepth2@{sha[:12]}/median-gt"
-    assert other["depth_model"]["checkpoint"] is None  # the demo checkpoint: no machine's path on the card
+    params, locators = resolve_source("monodepth2", {"name": "tt_deit", "weights_sha256": "x"}, NoDepth())
+    assert params == {"depth": f"model:monodepth2@{sha[:12]}/median-gt"}  # named by its weights: what the card says
+    # resolved at planning like the model under test: where a job opens it is a locator, never on a card
+    assert locators["depth_model"]["origin"] == "demo"
+    assert locators["depth_model"]["checkpoint"] == str(demo_checkpoint("monodepth2", progress=False))
     with pytest.raises(InputError, match="no GT depth"):
         resolve_source("gt", {"name": "tt_deit"}, NoDepth())
 

@@ -57,7 +57,7 @@ def test_jobs_are_plain_picklable_data(checkpoints, tmp_path):
     for job in plan.jobs:
         assert pickle.loads(pickle.dumps(job)) == job
         json.dumps(job.as_dict())  # nothing but plain values
-        assert job.setup.run.checkpoint == checkpoints["monodepth2"] and job.setup.weights_from == "checkpoint"
+        assert job.setup.run.checkpoint == checkpoints["monodepth2"] and job.setup.origin == "checkpoint"
 
 
 def test_two_worker_processes_write_the_cards_one_process_writes(checkpoints, tmp_path):
@@ -203,3 +203,24 @@ def test_a_damaged_copy_under_another_name_is_replaced_not_kept(checkpoints, tmp
         benchmark("monodepth2", "clean", jobs=2, **kw)
     assert R.iter_card_files(tmp_path) == [path]  # the damaged copy is gone, the card is back at its path
     assert R.read_card(path)["metrics"] == pytest.approx(good["metrics"], rel=1e-6)  # (1 thread vs the default)
+
+
+def test_the_in_process_executor_measures_with_the_context_its_plan_opened(checkpoints, tmp_path, monkeypatch):
+    """One forward pass: the plan opens the model and the data once and hands that context to the jobs; a
+    worker process's door (open_context) is never taken in-process, and nothing is kept per process."""
+    from robustbench_sfm.harness import context, job
+    from robustbench_sfm.harness.plan import plan
+    from robustbench_sfm.harness.runner import run_plans
+    from robustbench_sfm.options import ExecutionOptions, RunOptions
+
+    run = RunOptions(model="monodepth2", suite=SMALL, checkpoint=checkpoints["monodepth2"], limit=2,
+                     results=str(tmp_path))
+    planned = plan(run, ExecutionOptions(), progress=False)
+    assert planned.context is not None and planned.context.setup == planned.jobs[0].setup
+    monkeypatch.setattr(job, "open_context", lambda *a, **k: pytest.fail("the in-process pass opened a context"))
+    result = run_plans([planned], progress=False)[0]
+    assert [c["key"] for c in result.cards] == [j.key for j in planned.jobs]
+    assert list(result.frame["key"]) == [j.key for j in planned.jobs] and "rmse_lo" in result.frame
+    on_disk = {c["key"]: c for c in R.load_cards_list(tmp_path)}
+    assert result.cards == [on_disk[j.key] for j in planned.jobs]  # the cards as written: nothing re-read
+    assert all(v is not planned.context for v in context._CONTEXTS.values())

@@ -124,7 +124,7 @@ def test_a_1024x320_model_reads_robodepths_high_resolution_blur_folders(tmp_path
     import shutil
 
     import robustbench_sfm as rb
-    from robustbench_sfm.harness.export import stored_params
+    from robustbench_sfm.data.stored import stored_params
     from robustbench_sfm.suites import Suite
 
     tree = tmp_path / "kc"
@@ -134,8 +134,9 @@ def test_a_1024x320_model_reads_robodepths_high_resolution_blur_folders(tmp_path
         shutil.copytree(tmp_path / size / "glass_blur", tree / folder)
     ids = ["synthetic/" + p.relative_to(tree / "glass_blur" / "1").with_suffix("").as_posix()
            for p in (tree / "glass_blur" / "1").rglob("*.png")]
-    high = stored_params(str(tree), [("glass_blur", 1.0)], ids, (320, 1024))[("glass_blur", 1.0)]
-    low = stored_params(str(tree), [("glass_blur", 1.0)], ids, (192, 640))[("glass_blur", 1.0)]
+    high, where = stored_params(str(tree), [("glass_blur", 1.0)], ids, (320, 1024))[("glass_blur", 1.0)]
+    low, _ = stored_params(str(tree), [("glass_blur", 1.0)], ids, (192, 640))[("glass_blur", 1.0)]
+    assert where == {"stored_root": str(tree.resolve())}  # where a job reads them: a locator, never on a card
     assert high["stored_folder"] == "glass_blur_1024x320" and "stored_folder" not in low
     assert high["stored"] != low["stored"]
 

@@ -128,7 +128,7 @@ def test_two_random_weight_seeds_give_two_cards_and_one_seed_one(tmp_path):
 
 
 def test_a_committed_card_names_shipped_weights_relative_to_the_package(tmp_path):
-    from robustbench_sfm.harness.weights import portable_path
+    from robustbench_sfm.loader import portable_path
     from robustbench_sfm.training import demo_zoo
 
     df = run("monodepth2", tmp_path)
@@ -278,9 +278,14 @@ def test_two_trees_with_one_folder_name_give_two_cards_and_a_replan_rehashes_not
     plan = plan_run("monodepth2", fog_suite(), corrupted_from=str(a), progress=False, **{
         k: v for k, v in kw.items() if k != "progress"})
     assert cache.hashed == before  # an unchanged re-plan reads no file again
-    assert {j.key for j in plan.jobs if j.perturbation["name"] == "fog"} == set(fa["key"])
-    stored = {j.perturbation["params"]["stored"] for j in plan.jobs if j.perturbation["name"] == "fog"}
+    assert {j.key for j in plan.jobs if j.perturbation.name == "fog"} == set(fa["key"])
+    stored = {j.perturbation.params["stored"] for j in plan.jobs if j.perturbation.name == "fog"}
     assert len(stored) == 2 and all(s.startswith("tree:") and "kitti_c" not in s for s in stored)
+    # where a job reads the tree is a locator: the jobs carry it, no card does
+    assert {j.perturbation.locators["stored_root"] for j in plan.jobs if j.perturbation.name == "fog"} == {
+        str(a.resolve())}
+    for path in R.iter_card_files(tmp_path / "r"):
+        assert str(tmp_path) not in path.read_text(), f"{path.name} names a folder of this machine"
 
 
 def test_a_stored_tree_missing_a_sample_is_refused_before_any_compute(tmp_path):
@@ -577,11 +582,11 @@ def test_models_carry_their_metadata_onto_cards_and_the_page(tmp_path):
         unregister_model("meta_plugin")
 
 
-def test_a_bundled_models_cards_written_before_metadata_take_it_from_the_registry_and_say_so(tmp_path):
+def test_the_page_reads_a_models_facts_from_its_cards_alone(tmp_path):
     df = run("monodepth2", tmp_path)
     card = R.read_card(df["path"])
-    del card["model"]["meta"]  # as the cards measured before cards carried metadata
+    del card["model"]["meta"]  # as the cards measured before cards carried metadata: the page says nothing
     R.write_card(card, tmp_path / "r")
     assert main(["report", "--results", str(tmp_path / "r"), "--out", str(tmp_path / "rep")]) == 0
     page = (tmp_path / "rep" / "index.html").read_text()
-    assert "paper (registry; the cards predate it)" in page and "Digging Into Self-Supervised" in page
+    assert "Digging Into Self-Supervised" not in page

@@ -2,6 +2,7 @@
 prepared ahead by worker threads, and cards identical to the sequential path."""
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -27,12 +28,12 @@ def _measure(model, ds, perts, workers, **kw):
                         seed=0, device="cpu", loss_config=LossConfig(), workers=workers, **kw)
 
 
-def _same(a: dict, b: dict):
-    assert a["metrics"] == b["metrics"] and a["n_images"] == b["n_images"]
-    assert a.get("pose") == b.get("pose") and a.get("checks") == b.get("checks")
-    assert sorted(a["preview"]) == sorted(b["preview"])
-    for k in a["preview"]:
-        np.testing.assert_array_equal(a["preview"][k], b["preview"][k])
+def _same(a, b):
+    assert a.metrics == b.metrics and a.n_images == b.n_images
+    assert a.pose == b.pose and a.checks == b.checks
+    assert sorted(a.preview) == sorted(b.preview)
+    for k in a.preview:
+        np.testing.assert_array_equal(a.preview[k], b.preview[k])
 
 
 @pytest.mark.parametrize("name", ["monodepth2", "tt_deit_k"])
@@ -45,12 +46,12 @@ def test_a_pipelined_pass_scores_exactly_what_each_card_alone_scores(name):
     for p, got in zip(CARDS, together, strict=True):
         alone = _measure(model, ds, [p], workers=0)[0]
         _same(got, alone)
-        assert got["pass"]["cards"] == len(CARDS) and got["seconds"] > 0
+        assert got.shared_pass["cards"] == len(CARDS) and got.seconds > 0
     if name.endswith("_k"):
-        assert "fx_err" in together[1]["metrics"]
-        assert together[1]["metrics"]["fx_err"] != together[0]["metrics"]["fx_err"]
+        assert "fx_err" in together[1].metrics
+        assert together[1].metrics["fx_err"] != together[0].metrics["fx_err"]
     # the corruptions changed the input the model saw (the cards are not copies of clean)
-    assert len({r["metrics"]["rmse"] for r in together}) == len(CARDS)
+    assert len({r.metrics["rmse"] for r in together}) == len(CARDS)
 
 
 def test_trajectory_cards_are_the_same_in_a_pass():
@@ -61,10 +62,10 @@ def test_trajectory_cards_are_the_same_in_a_pass():
     together = _measure(model, ds, perts, workers=1, n=48, trajectory="scale")
     for p, got in zip(perts, together, strict=True):
         alone = _measure(model, ds, [p], workers=0, n=48, trajectory="scale")[0]
-        assert got["metrics"]["ate"] == alone["metrics"]["ate"]  # (48 frames: no 100 m segment, t_err is NaN)
-        _same({**got, "metrics": {}}, {**alone, "metrics": {}})
-        assert got["pose"]["pairs"] == 47
-    assert together[0]["metrics"]["ate"] != together[1]["metrics"]["ate"]
+        assert got.metrics["ate"] == alone.metrics["ate"]  # (48 frames: no 100 m segment, t_err is NaN)
+        _same(replace(got, metrics={}), replace(alone, metrics={}))
+        assert got.pose["pairs"] == 47
+    assert together[0].metrics["ate"] != together[1].metrics["ate"]
 
 
 def test_each_chunk_is_loaded_once_and_items_come_in_order():

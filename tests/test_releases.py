@@ -129,10 +129,13 @@ def same_outputs(model, d, p):
 
 
 def test_a_release_is_downloaded_once_verified_unpacked_and_loads_the_released_networks(server, archive):
-    model = rb.create_model("monodepth2", weights="fix_sha256", progress=False)
+    model, provenance = rb.load_model("monodepth2", weights="fix_sha256", progress=False)
     assert same_outputs(model, archive[1], archive[2])
-    assert model.release == {"name": "fix_sha256", "url": f"{server.url}/m/fix.zip", "archive_sha256": server.sha256,
-                             "verified": "sha256", "manifest": str(server.manifest)}
+    assert not hasattr(model, "release"), "the provenance is the loader's record, nothing is patched onto the adapter"
+    assert provenance.origin == "release"
+    assert provenance.release == {"name": "fix_sha256", "url": f"{server.url}/m/fix.zip",
+                                  "archive_sha256": server.sha256, "verified": "sha256",
+                                  "manifest": str(server.manifest)}
     assert len(server.gets("/m/fix.zip")) == 1
     again = rb.create_model("monodepth2", weights="fix_sha256", progress=False)
     assert len(server.gets("/m/fix.zip")) == 1, "a fetched release is read from the cache, not downloaded again"
@@ -196,8 +199,8 @@ def test_a_missing_file_is_named_with_its_http_status_and_url(server):
 
 
 def test_trust_on_first_use_records_the_first_digest_and_refuses_a_later_different_file(server):
-    model = rb.create_model("monodepth2", weights="fix_tofu", progress=False)
-    assert model.release["verified"] == "trust-on-first-use"
+    _, provenance = rb.load_model("monodepth2", weights="fix_tofu", progress=False)
+    assert provenance.release["verified"] == "trust-on-first-use"
     record = R.recorded(R.get_release("fix_tofu"))
     assert record["sha256"] == server.sha256 and record["verified"] == "trust-on-first-use"
     import shutil

@@ -78,7 +78,8 @@ def test_pgd_on_a_depth_only_model_uses_gt_poses(tmp_path):
     checks = cards[4.0]["checks"]
     assert checks["nonzero_gradients"]["ok"] is True and checks["deterministic"]["ok"] is True
     assert {"nonzero_gradients", "deterministic", "beats_random_noise", "attack_effect", "beats_uniform_noise",
-            "loss_rose", "monotone_in_eps"} <= set(checks)
+            "loss_rose"} <= set(checks)
+    assert "monotone_in_eps" not in checks  # judged where it is shown, from the cards of every eps (not stored)
     # judged by the prediction: errors against GT under attack and clean on the same images
     effect = checks["attack_effect"]
     assert effect["rmse_clean"] == pytest.approx(cards[None]["metrics"]["rmse"], rel=1e-6)
@@ -166,20 +167,24 @@ def test_a_worker_opens_what_the_plan_resolved_and_never_trains(tmp_path, monkey
     depth-aware corruptions' reference model) is refused, naming what to do, and the trainer never runs."""
     from robustbench_sfm.errors import InputError
     from robustbench_sfm.harness.context import RunSetup, open_context
+    from robustbench_sfm.loader import Resolved
     from robustbench_sfm.measure import scene_depth
     from robustbench_sfm.options import ExecutionOptions, RunOptions
     from robustbench_sfm.training import trainer
+    from robustbench_sfm.vocabulary import Origin
 
     monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "empty-cache"))
     monkeypatch.setattr(trainer, "train", lambda *a, **k: pytest.fail("a worker started training"))
     setup = RunSetup.of(RunOptions(model="cc", data="synthetic", results=str(tmp_path / "r")), ExecutionOptions())
     with pytest.raises(InputError, match="was not planned .* a worker opens what plan\\(\\) resolved and never trains"):
         open_context(setup)  # a setup no plan resolved
-    planned = setup.resolved(str(tmp_path / "empty-cache" / "demo" / "cc.pt"), "demo")  # resolved elsewhere
+    elsewhere = Resolved(Origin.DEMO, str(tmp_path / "empty-cache" / "demo" / "cc.pt"))  # resolved elsewhere
     with pytest.raises(InputError, match="is not on this machine, and a worker never trains"):
-        open_context(planned)
-    with pytest.raises(InputError, match="a worker never trains"):
-        scene_depth.reference_model("cc", None)
+        open_context(setup.resolved(elsewhere))
+    with pytest.raises(InputError, match="a worker never trains"):  # the reference model as planning located it
+        scene_depth.reference_model({"model": "cc", "origin": elsewhere.origin, "checkpoint": elsewhere.checkpoint})
+    with pytest.raises(InputError, match="'demo' is a name, not a file"):
+        scene_depth.reference_model({"model": "cc", "origin": Origin.DEMO, "checkpoint": "demo"})
 
 
 def test_benchmarks_signature_is_the_option_classes():
@@ -197,3 +202,28 @@ def test_benchmarks_signature_is_the_option_classes():
     assert set(params) == {"model", "suite", "data", "progress"} | set(expected)
     assert all(params[n].default == d for n, d in expected.items() if n not in ("model", "suite", "data"))
     assert params["suite"].default == "clean" and params["weights"].kind is inspect.Parameter.KEYWORD_ONLY
+
+
+def test_every_input_is_checked_once_where_its_options_are_made():
+    """The data spec, the suite with its levels and corruption selection, and the executor are refused as the
+    option objects are made (so the CLI, sweep files and benchmark() refuse alike, before anything loads);
+    the model name where it is read (options.check_model)."""
+    from robustbench_sfm.errors import InputError
+    from robustbench_sfm.options import ExecutionOptions, RunOptions, check_model
+
+    with pytest.raises(InputError, match="unknown dataset 'kiti'"):
+        RunOptions(model="monodepth2", data="kiti:/x")
+    with pytest.raises(InputError, match="synthetic:HxW"):
+        RunOptions(model="monodepth2", data="synthetic:big")
+    with pytest.raises(InputError, match="unknown suite"):
+        RunOptions(model="monodepth2", suite="corruption")
+    with pytest.raises(InputError, match="--eps: suite 'corruptions' has no attacks"):
+        RunOptions(model="monodepth2", suite="corruptions", eps="4")
+    with pytest.raises(InputError, match="--corruptions"):
+        RunOptions(model="monodepth2", suite="corruptions", corruptions="fogg")
+    with pytest.raises(InputError, match="--jobs is for the local executor"):
+        ExecutionOptions(executor="ray", jobs=2)
+    with pytest.raises(InputError, match="--address needs --executor ray"):
+        ExecutionOptions(address="auto")
+    with pytest.raises(InputError, match="unknown model 'monodepth3'"):
+        check_model(RunOptions(model="monodepth3"))

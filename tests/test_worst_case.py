@@ -211,9 +211,8 @@ def test_budget_fast_names_its_cards_and_the_suite_runs_from_the_cli(tmp_path, r
 
 def test_every_budget_names_its_cards_and_its_columns_and_only_the_fast_one_stops_early():
     from robustbench_sfm.errors import InputError
-    from robustbench_sfm.harness.plan import with_budget
     from robustbench_sfm.reporting.table_formats import WORST_CASE_LABEL
-    from robustbench_sfm.suites import BUDGETS, SUITES, WORST_CASE_NAMES
+    from robustbench_sfm.suites import BUDGETS, SUITES, WORST_CASE_NAMES, with_budget
     from robustbench_sfm.vocabulary import Budget
 
     for budget in Budget:

@@ -79,6 +79,19 @@ def parse_spec(spec: str) -> tuple[str, Path | None]:
     return kind, p
 
 
+def check_spec(spec: str) -> str:
+    """The data spec, checked (kind, path, synthetic:HxW): an InputError names what is wrong."""
+    kind, _ = parse_spec(spec)
+    if kind == "synthetic":
+        synthetic_size(spec)
+    return spec
+
+
+def spec_kind(spec: str) -> str:
+    """The kind of a (checked) data spec: synthetic, kitti, kitti-odom, ddad or folder."""
+    return spec.partition(":")[0]
+
+
 def synthetic_size(spec: str) -> tuple[int, int] | None:
     """The HxW of 'synthetic:HxW', or None."""
     _, _, arg = spec.partition(":")
@@ -93,7 +106,7 @@ def synthetic_size(spec: str) -> tuple[int, int] | None:
 
 
 def default_split(spec: str) -> str:
-    kind, _ = parse_spec(spec)
+    kind = spec_kind(spec)
     return {"synthetic": "test", "kitti": "test", "kitti-odom": "test", "ddad": "val", "folder": "test"}[kind]
 
 
@@ -134,3 +147,22 @@ def open_dataset(spec: str, split: str | None = None, *, size: tuple[int, int] |
     from .folder import FolderDataset
 
     return FolderDataset(path, split, **kwargs)
+
+
+def open_split(spec: str, split: str, *, size: tuple[int, int] | None = None, split_file: str | None = None,
+               limit: int | None = None):
+    """(dataset, n): the split as `rbsfm run` and `rbsfm export-corrupted` read it (``size``: the render
+    size of synthetic data, the model's input size; other data come at their own size) and how many of
+    its samples the run takes (the first ``limit``); a split without samples is an InputError."""
+    dataset = open_dataset(spec, split, size=tuple(size) if size else None, split_file=split_file)
+    n = len(dataset) if limit is None else min(int(limit), len(dataset))
+    if n == 0:
+        raise InputError(f"{spec} split {split!r} has no samples")
+    return dataset, n
+
+
+def sample_ids(dataset, indices) -> list[str]:
+    """The ids of these samples (a dataset that knows them without reading images answers `sample_id`)."""
+    if hasattr(dataset, "sample_id"):
+        return [dataset.sample_id(i) for i in indices]
+    return [dataset[i].id for i in indices]

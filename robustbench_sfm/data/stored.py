@@ -49,3 +49,40 @@ def stored_file(root: Path, name: str, level: float, sample_id: str) -> Path | N
         if p.is_file():
             return p
     return None
+
+
+def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str],
+                  input_size: tuple[int, int] | None = None) -> dict[tuple, tuple[dict, dict]]:
+    """Per (corruption, severity), (params, locators) of the perturbation of cards whose
+    corrupted targets are read from ``root`` (an export or RoboDepth's KITTI-C
+    tree), checked before any compute: every <corruption>/<severity>/ folder
+    and the image of every sample (``ids``) must exist. A card names the
+    images it scores by their content: `tree:<digest>` of that folder's files
+    for these samples (relative paths, sizes, bytes; digests.files_sha256,
+    cached), never by the tree's folder name, which RoboDepth's archive
+    always unpacks to. A 1024x320 model (``input_size``) reads RoboDepth's
+    `glass_blur_1024x320/` / `zoom_blur_1024x320/` where the tree has them
+    (`stored_folder`, recorded on the card). The tree's folder on this machine
+    is a locator (``stored_root``): what a job reads, never on a card."""
+    from ..digests import files_sha256
+
+    base = Path(root)
+    if not base.is_dir():
+        raise InputError(f"--corrupted-from {root}: no such folder")
+    out = {}
+    for name, level in names_levels:
+        sub = stored_folder(base, name, input_size)
+        folder = base / sub / f"{level:g}"
+        if not folder.is_dir():
+            raise InputError(f"--corrupted-from {root}: no folder {sub}/{level:g}/ for {name}@{level:g}")
+        files = []
+        for sid in ids:
+            f = stored_file(base, sub, level, sid)
+            if f is None:
+                raise InputError(f"--corrupted-from {root}: {sub}/{level:g}/ has no image of sample {sid} "
+                                 f"(looked for {sample_path(sid, 'kitti-c')} and {sample_path(sid)})")
+            files.append(f)
+        out[(name, float(level))] = ({"stored": f"tree:{files_sha256(folder, files)[:16]}",
+                                      **({"stored_folder": sub} if sub != name else {})},
+                                     {"stored_root": str(base.resolve())})
+    return out

@@ -1,9 +1,11 @@
 """Where jobs run: `local` (this process, one after another), `processes`
 (`--jobs N` worker processes) or `ray` (a Ray cluster, local or remote).
 
-Jobs travel in *passes* (`passes`): the cheap cards of one run (clean and
-corruptions: their cost is mostly loading and corrupting) share one walk
-over the data, so the samples are loaded and resized once for all of them;
+The in-process executor hands each pass the context its plan opened (the
+model and data, already loaded); worker processes and Ray tasks open their
+own from the jobs' setup (context.open_context). Jobs travel in *passes*
+(`passes`): the cheap cards of one run (clean and corruptions: their cost is
+mostly loading and corrupting) share one walk over the data, so the samples are loaded and resized once for all of them;
 every attack card (its compute dwarfs the loading, and a crash should cost
 one card at most) and the efficiency card is a pass of its own. Every
 executor calls `job.run_jobs` on a pass and nothing else, so a card is the
@@ -19,19 +21,19 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..errors import InputError, JobFailedError
-from ..options import ExecutionOptions, import_ray, validate_executor
+from ..options import ExecutionOptions, import_ray
 from ..vocabulary import Executor, Kind
 from .job import run_jobs
-from .plan import Job
+from .plan import Job, Plan
 
-Work = Sequence[tuple[Job, Any]]  # (job, the adapter object of a run given one, else None)
+Work = Sequence[tuple[Job, "Plan | None"]]  # (job, the plan it came from: its context and adapter object)
 OnResult = Callable[[Job, dict], None]
 RAY_CARDS_PER_PASS = 4  # a Ray task measures at most this many cards: a lost node costs little
 
 
 def shares_a_pass(job: Job) -> bool:
     """Cards whose cost is mostly loading and corrupting share a pass."""
-    return job.perturbation["kind"] in (Kind.CLEAN, Kind.CORRUPTION)
+    return job.perturbation.kind in (Kind.CLEAN, Kind.CORRUPTION)
 
 
 def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[list[tuple[Job, Any]]]:
@@ -41,11 +43,11 @@ def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[lis
     most ``max_cards``; every other card alone."""
     groups: dict = {}
     singles = []
-    for job, model in work:
+    for job, planned in work:
         if shares_a_pass(job):
-            groups.setdefault((job.setup.opens, id(model)), []).append((job, model))
+            groups.setdefault((job.setup.opens, id(planned)), []).append((job, planned))
         else:
-            singles.append([(job, model)])
+            singles.append([(job, planned)])
     out = []
     for items in groups.values():
         n = max(1, min(parts, len(items)))
@@ -57,16 +59,23 @@ def passes(work: Work, parts: int = 1, max_cards: int | None = None) -> list[lis
 
 
 def _run_pass(items, progress: bool = False) -> list[dict]:
-    return run_jobs([job for job, _ in items], items[0][1], progress)
+    planned = items[0][1]
+    return run_jobs([job for job, _ in items], planned.context if planned is not None else None, progress)
+
+
+def _refuse_objects(work: Work, where: str) -> None:
+    if any(planned is not None and planned.model is not None for _, planned in work):
+        raise InputError(f"{where} needs a registered model name (or package.module:factory): an adapter object "
+                         "cannot be sent to worker processes; use the local executor with jobs=1")
 
 
 def execute(work: Work, execution: ExecutionOptions | None = None, *, on_result: OnResult | None = None,
             progress: bool = True) -> None:
     """Run every job of ``work`` where ``execution`` says ('local' with
-    ``jobs`` > 1 means that many worker processes)."""
+    ``jobs`` > 1 means that many worker processes). The options were validated
+    when they were made (options.ExecutionOptions)."""
     on_result = on_result or (lambda _job, _result: None)
     ex = execution or ExecutionOptions()
-    validate_executor(ex.executor, ex.jobs, ex.address, ex.gpus_per_job, ex.cpus_per_job)
     jobs = ex.jobs
     if ex.executor == Executor.RAY:
         return run_on_ray(work, on_result, address=ex.address, gpus_per_job=ex.gpus_per_job,
@@ -98,9 +107,7 @@ def run_in_processes(work: Work, on_result: OnResult, n: int) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 
-    if any(model is not None for _, model in work):
-        raise InputError("--jobs N needs a registered model name (or package.module:factory): "
-                         "an adapter object cannot be sent to worker processes; use jobs=1")
+    _refuse_objects(work, "--jobs N")
     ctx = mp.get_context("spawn")
     devices = ctx.Queue()
     gpus = 0
@@ -145,9 +152,7 @@ def run_on_ray(work: Work, on_result: OnResult, *, address: str | None, gpus_per
     running cluster), or to the instance this process already started, or
     starts a local one (and stops it afterwards)."""
     ray = import_ray()
-    if any(model is not None for _, model in work):
-        raise InputError("--executor ray needs a registered model name (or package.module:factory): "
-                         "an adapter object cannot be sent to Ray workers")
+    _refuse_objects(work, "--executor ray")
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, include_dashboard=False, log_to_driver=True)

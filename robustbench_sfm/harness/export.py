@@ -25,9 +25,9 @@ from tqdm import tqdm
 import corruptions
 
 from ..cards import library_versions
-from ..data.stored import LAYOUTS, sample_path, stored_file
+from ..data.stored import LAYOUTS, sample_path
 from ..errors import InputError
-from ..files import atomic_path
+from ..files import atomic_path, write_atomic
 from ..suites import Perturbation, parse_levels
 
 FORMAT, VERSION = "rbsfm-corrupted-export", 1
@@ -44,13 +44,12 @@ def parse_size(spec: str) -> tuple[int, int]:
 
 
 def export_corrupted(data: str, out: str, *, split: str | None = None, limit: int | None = None,
-                     severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, workers: int = 0,
+                     severities: str = "1-5", size: tuple[int, int] = (192, 640), seed: int = 0, processes: int = 0,
                      names: list[str] | None = None, progress: bool = True, layout: str = "rbsfm",
                      split_file: str | None = None) -> dict:
-    from ..data.spec import default_split, open_dataset, parse_spec
+    from ..data.spec import default_split, open_split
     from ..measure.inputs import corrupt_images, load_batch
 
-    kind, _ = parse_spec(data)
     split = split or default_split(data)
     levels = [int(v) for v in parse_levels(severities, "severities")]
     if layout not in LAYOUTS:
@@ -81,14 +80,10 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
         if clash:
             raise InputError(f"{root} holds another export ({', '.join(f'{k}: {old.get(k)!r}' for k in clash)}); "
                              "use an empty folder")
-    dataset = open_dataset(data, split, **({"size": tuple(size)} if kind == "synthetic" else {}),
-                           **({"split_file": split_file} if split_file else {}))
-    n = len(dataset) if limit is None else min(int(limit), len(dataset))
-    if n == 0:
-        raise InputError(f"{data} split {split!r} has no samples")
+    dataset, n = open_split(data, split, size=size, split_file=split_file, limit=limit)
     root.mkdir(parents=True, exist_ok=True)
     manifest.update(severities=levels, corruptions=names, n_images=n, versions=library_versions())
-    mpath.write_text(json.dumps(manifest, indent=1, sort_keys=True))
+    write_atomic(mpath, json.dumps(manifest, indent=1, sort_keys=True))
     written = skipped = 0
     bar = tqdm(total=n * len(levels) * len(names), unit="img", desc="export", disable=not progress)
     for start in range(0, n, 8):
@@ -106,7 +101,7 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
                     batches = load_batch(dataset, chunk, tuple(size))
                 p = Perturbation("corruption", name, float(level))
                 for b in batches:
-                    imgs = corrupt_images(b, p, seed, workers)
+                    imgs = corrupt_images(b, p, seed, processes)
                     for s, img in zip(b.samples, imgs, strict=True):
                         arr = (img.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
                         with atomic_path(root / name / str(level) / sample_path(s.id, layout)) as tmp:
@@ -115,41 +110,3 @@ def export_corrupted(data: str, out: str, *, split: str | None = None, limit: in
                         bar.update(1)
     bar.close()
     return {"written": written, "skipped": skipped, "manifest": str(mpath), "n_images": n}
-
-
-# ----------------------------------------------------------------- reading a stored tree
-def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str],
-                  input_size: tuple[int, int] | None = None) -> dict[tuple, dict]:
-    """Per (corruption, severity), the perturbation params of cards whose
-    corrupted targets are read from ``root`` (an export or RoboDepth's KITTI-C
-    tree), checked before any compute: every <corruption>/<severity>/ folder
-    and the image of every sample (``ids``) must exist. A card names the
-    images it scores by their content: `tree:<digest>` of that folder's files
-    for these samples (relative paths, sizes, bytes; digests.files_sha256,
-    cached), never by the tree's folder name, which RoboDepth's archive
-    always unpacks to. A 1024x320 model (``input_size``) reads RoboDepth's
-    `glass_blur_1024x320/` / `zoom_blur_1024x320/` where the tree has them
-    (`stored_folder`, recorded on the card)."""
-    from ..data.stored import stored_folder
-    from ..digests import files_sha256
-
-    base = Path(root)
-    if not base.is_dir():
-        raise InputError(f"--corrupted-from {root}: no such folder")
-    out = {}
-    for name, level in names_levels:
-        sub = stored_folder(base, name, input_size)
-        folder = base / sub / f"{level:g}"
-        if not folder.is_dir():
-            raise InputError(f"--corrupted-from {root}: no folder {sub}/{level:g}/ for {name}@{level:g}")
-        files = []
-        for sid in ids:
-            f = stored_file(base, sub, level, sid)
-            if f is None:
-                raise InputError(f"--corrupted-from {root}: {sub}/{level:g}/ has no image of sample {sid} "
-                                 f"(looked for {sample_path(sid, 'kitti-c')} and {sample_path(sid)})")
-            files.append(f)
-        out[(name, float(level))] = {"stored": f"tree:{files_sha256(folder, files)[:16]}",
-                                     "stored_root": str(base.resolve()),
-                                     **({"stored_folder": sub} if sub != name else {})}
-    return out

@@ -1,9 +1,9 @@
 """Running jobs: measure their cards and write each (with its preview) atomically.
 
-`run_jobs` is what every executor calls, in-process, in a worker process or
-as a Ray task, with the jobs of one *pass* (executors.passes: cards of one
-run that share one walk over the data; `run_job` is a pass of one). It is
-idempotent: a job whose card already exists (a retry after the worker died
+`run_jobs` is what every executor calls, in-process (with the plan's context),
+in a worker process or as a Ray task (each opens its own: context.open_context),
+with the jobs of one *pass* (executors.passes: cards of one run that share one
+walk over the data). It is idempotent: a job whose card already exists (a retry after the worker died
 just after writing it) returns that card unchanged, and a card is only ever
 written whole (temporary file, then rename), so a killed pass leaves the
 cards it wrote complete and the others absent.
@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-from typing import Any
 
 import numpy as np
 import torch
@@ -26,6 +25,7 @@ from ..errors import InputError
 from ..files import atomic_path
 from ..measure import efficiency
 from ..measure.energy import energy_meter
+from ..measure.measurement import Measurement
 from ..measure.passes import measure_pass
 from ..results import card_path, read_card, write_card
 from ..vocabulary import Kind
@@ -48,31 +48,29 @@ def write_preview(card_file, arrays: dict) -> str:
     return target.name
 
 
-def _card(ctx: Context, job: Job, out: dict, energy: dict) -> dict:
-    """The card of ``job`` from its measurements (not yet written)."""
+def _card(ctx: Context, job: Job, out: Measurement, energy: dict) -> dict:
+    """The card of ``job`` from its measurement (not yet written)."""
     run = ctx.setup.run
-    p = job.as_perturbation()
-    extra = {k: out[k] for k in ("attack", "checks", "flags", "pose", "efficiency", "per_image", "per_segment")
-             if k in out}
+    p = job.perturbation
     pert = p.as_card()
-    if "attack" in out:  # what the attack ran; the worst-case record stays in card["attack"] alone (once)
-        pert["params"] = {**pert["params"], **{k: v for k, v in out["attack"].items() if k != "worst_case"}}
+    if out.attack is not None:  # what the attack ran; the worst-case record stays in card["attack"] alone (once)
+        pert["params"] = {**pert["params"], **{k: v for k, v in out.attack.items() if k != "worst_case"}}
     n = len(ctx.indices)
-    timings = {"seconds": out["seconds"], "ms_per_image": 1000 * out["seconds"] / max(n, 1),
+    timings = {"seconds": out.seconds, "ms_per_image": 1000 * out.seconds / max(n, 1),
                "device": str(run.device), "threads": torch.get_num_threads()}
-    if "stages" in out:
-        timings["stages"] = out["stages"]
-    if "pass" in out:
-        timings["pass"] = out["pass"]
+    if out.stages:
+        timings["stages"] = out.stages
+    if out.shared_pass is not None:
+        timings["pass"] = out.shared_pass
     card = make_card(
         model=ctx.model_card, dataset=dict(ctx.ident),
-        perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=run.seed, metrics=out["metrics"],
-        n_images=out["n_images"], suite={"name": job.suite[0], "version": job.suite[1]},
-        timings=timings, energy={**energy, "n_frames": n}, extra=extra,
+        perturbation=pert, protocol=ctx.protocol_card(job.suite), seed=run.seed, metrics=out.metrics,
+        n_images=out.n_images, suite={"name": job.suite[0], "version": job.suite[1]},
+        timings=timings, energy={**energy, "n_frames": n}, extra=out.card_parts(),
     )
     card["perturbation"]["corruptions_params_hash"] = corruptions.params_hash() if p.kind == Kind.CORRUPTION else None
-    if out.get("preview"):  # written first: a card never names a missing preview
-        card["preview"] = write_preview(card_path(run.results, card), out["preview"])
+    if out.preview:  # written first: a card never names a missing preview
+        card["preview"] = write_preview(card_path(run.results, card), out.preview)
     return card
 
 
@@ -84,7 +82,7 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
     cards: dict[int, dict] = {}
     data_jobs = []
     for i, job in enumerate(jobs):
-        p = job.as_perturbation()
+        p = job.perturbation
         if p.kind != Kind.EFFICIENCY:
             data_jobs.append((i, job))
             continue
@@ -93,10 +91,10 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
         t0 = time.perf_counter()
         metrics, details = efficiency.measure(adapter, run.device, batch=p.params["throughput_batch"],
                                               min_seconds=p.params["min_seconds"])
-        out = {"metrics": metrics, "n_images": 0, "seconds": time.perf_counter() - t0, "efficiency": details}
+        out = Measurement(metrics, 0, time.perf_counter() - t0, efficiency=details)
         cards[i] = _card(ctx, job, out, meter.stop())
     if data_jobs:
-        perts = [job.as_perturbation() for _, job in data_jobs]
+        perts = [job.perturbation for _, job in data_jobs]
         quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
         desc = perts[0].label if len(perts) == 1 else f"{len(perts)} cards"
         meter = energy_meter(run.device)
@@ -112,11 +110,6 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
         for (i, job), out in zip(data_jobs, outs, strict=True):
             cards[i] = _card(ctx, job, out, energy)
     return [cards[i] for i in range(len(jobs))]
-
-
-def measure_card(ctx: Context, job: Job, progress: bool = False) -> dict:
-    """The card of one ``job`` (not yet written)."""
-    return measure_cards(ctx, [job], progress)[0]
 
 
 def summary_line(job: Job, card: dict) -> str:
@@ -143,22 +136,23 @@ def finished_card(job: Job, stub: dict) -> dict | None:
     return card if card.get("key") == job.key else None
 
 
-def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list[dict]:
+def run_jobs(jobs: list[Job], context: Context | None = None, progress: bool = False) -> list[dict]:
     """Measure the cards of ``jobs`` (jobs of one run: the same setup) in one
     pass and write each; returns, per job, {key, path, line, flags, skipped,
-    pid} (plain data, for any executor). A job whose card is already on disk
-    is skipped. ``model``: the adapter object of a run given one."""
+    pid, card} (plain data, for any executor). A job whose card is already on
+    disk is skipped (its card returned as it is). ``context``: the one the plan
+    opened (the in-process executor's); a worker process opens its own."""
     setup = jobs[0].setup
     if any(j.setup != setup for j in jobs):
         raise ValueError("run_jobs: the jobs of one pass must share their setup")
     if setup.execution.threads:
         torch.set_num_threads(int(setup.execution.threads))
-    ctx = open_context(setup, model, progress)
+    ctx = context if context is not None else open_context(setup, progress)
     results_dir = setup.run.results
     results: dict[int, dict] = {}
     todo = []
     for i, job in enumerate(jobs):
-        stub = ctx.stub(job.suite, job.as_perturbation())
+        stub = ctx.stub(job.suite, job.perturbation)
         if stub["key"] != job.key:  # e.g. a node whose checkpoint file or data differ from the planner's
             raise InputError(f"job {job.label} of {setup.run.model}: this worker computes card key {stub['key']}, "
                              f"the plan said {job.key}; the checkpoint ({ctx.model_card['checkpoint']}) or the data "
@@ -166,17 +160,12 @@ def run_jobs(jobs: list[Job], model: Any = None, progress: bool = False) -> list
         done = finished_card(job, stub) if ctx.verified else None  # an unverified model is always measured
         if done is not None:
             results[i] = {"key": job.key, "path": str(card_path(results_dir, done)), "line": None,
-                          "flags": done.get("flags", []), "skipped": True, "pid": os.getpid()}
+                          "flags": done.get("flags", []), "skipped": True, "pid": os.getpid(), "card": done}
         else:
             todo.append((i, job))
     if todo:
         for (i, job), card in zip(todo, measure_cards(ctx, [j for _, j in todo], progress), strict=True):
             path = write_card(card, results_dir)
             results[i] = {"key": job.key, "path": str(path), "line": summary_line(job, card),
-                          "flags": card.get("flags", []), "skipped": False, "pid": os.getpid()}
+                          "flags": card.get("flags", []), "skipped": False, "pid": os.getpid(), "card": card}
     return [results[i] for i in range(len(jobs))]
-
-
-def run_job(job: Job, model: Any = None, progress: bool = False) -> dict:
-    """Measure one ``job``'s card and write it (`run_jobs` of one job)."""
-    return run_jobs([job], model, progress)[0]

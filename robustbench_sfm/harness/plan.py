@@ -2,28 +2,27 @@
 
 A `Job` is a plain, picklable description of one card: the run's `RunSetup`
 (harness/context.py: the options, the resolved weights, where it executes),
-the suite and the perturbation. It holds no tensors and no open files, so it
-can cross a process or a Ray node; the worker rebuilds the run's shared
+the suite and the `Perturbation`. It holds no tensors and no open files, so it
+can cross a process or a Ray node; a worker process rebuilds the run's shared
 parts from it (context.open_context), once per process, and never trains.
 
 `plan` is the only step that resolves: the weights (a missing demo
 checkpoint is trained here, once, before any job is submitted), the depth
-source of the depth-aware corruptions and stored corruption trees; it
-computes every card's identity and marks the cards the results folder
-already holds.
+source of the depth-aware corruptions and stored corruption trees (the
+suite's resolution: suites.resolved); it computes every card's identity and
+marks the cards the results folder already holds. It returns the context it
+opened, which the in-process executor hands to the jobs as it is.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from ..errors import InputError
 from ..options import ExecutionOptions, RunOptions, from_kwargs
 from ..results import ResultsStore
-from ..suites import Perturbation, Suite, get_suite, with_corruptions, with_levels
-from ..vocabulary import Budget, Kind
-from .context import HARNESS_VERSION, Context, RunSetup, keep, planned_context
-from .weights import warn_unverified
+from ..suites import Perturbation, Suite, needs_depth, resolved, selected, stored_levels
+from .context import HARNESS_VERSION, Context, RunSetup, planned_context
 
 __all__ = ["HARNESS_VERSION", "Job", "Plan", "plan", "plan_run", "run_suite"]
 
@@ -34,34 +33,33 @@ class Job:
 
     setup: RunSetup
     suite: tuple[str, str]  # (name, version)
-    perturbation: dict  # Perturbation.as_card()
+    perturbation: Perturbation  # with its locators: where this job finds its inputs (never on the card)
     key: str  # the card's key: a finished job is a card with this key
     index: int  # position in its suite (for progress lines)
     of: int  # the suite's size
 
     @property
     def label(self) -> str:
-        return self.as_perturbation().label
-
-    def as_perturbation(self) -> Perturbation:
-        p = self.perturbation
-        return Perturbation(p["kind"], p["name"], p["level"], dict(p["params"]))
+        return self.perturbation.label
 
     def as_dict(self) -> dict:
-        return {"key": self.key, "suite": list(self.suite), "perturbation": self.perturbation,
+        return {"key": self.key, "suite": list(self.suite), "perturbation": self.perturbation.as_card(),
                 "setup": asdict(self.setup)}
 
 
 @dataclass
 class Plan:
-    """The jobs of one (model, suite, data, seed) run, in suite order, and
-    which of them the results folder already holds."""
+    """The jobs of one (model, suite, data, seed) run, in suite order, which of
+    them the results folder already holds, and the context planning opened."""
 
     jobs: list[Job]
     done: set[str]
     stubs: list[dict]
     model: Any = None  # the adapter object of a run given one (local executor only)
     store: ResultsStore | None = None  # the results folder, listed once per run
+    #: the model and data planning opened, on the run's device: what the in-process executor measures
+    #: with (None when planning ran elsewhere than the jobs will, e.g. a Ray driver without a GPU)
+    context: Context | None = None
 
     @property
     def todo(self) -> list[Job]:
@@ -78,89 +76,49 @@ def plan_run(model, suite: str | Suite = "clean", data: str = "synthetic", *, pr
 
 def run_suite(run: RunOptions) -> Suite:
     """The run's suite, with its --severities / --eps levels and its --corruptions selection."""
-    suite = get_suite(run.suite) if isinstance(run.suite, str) else run.suite
-    return with_corruptions(with_levels(suite, run.severities, run.eps), run.corruptions)
+    return selected(run.suite, run.severities, run.eps, run.corruptions)
 
 
-def with_depth_source(suite: Suite, spec: str, ctx: Context) -> Suite:
-    """The suite with its depth-aware corruptions naming their depth source
-    (checked here, before any compute: a split without depth, or the model
-    under test as its own source, is an input error)."""
-    import corruptions
+def resolve_suite(run: RunOptions, ctx: Context) -> Suite:
+    """The run's suite as its jobs measure it (suites.resolved), with what planning looks up for it,
+    checked before any compute: the depth-aware corruptions' source (a split without depth, or the
+    model under test as its own source, is an input error) and the stored tree's images."""
+    suite = run_suite(run)
+    depth = stored = None
+    if needs_depth(suite):
+        from ..measure.scene_depth import resolve_source
 
-    if not any(p.name in corruptions.DEPTH_NAMES for p in suite.perturbations):
-        return suite
-    from ..measure.scene_depth import resolve_source
+        depth = resolve_source(run.corruption_depth, ctx.model_card, ctx.dataset, ctx.indices[0])
+    if run.corrupted_from is not None:
+        from ..data.spec import sample_ids
+        from ..data.stored import stored_params
 
-    params = resolve_source(spec, ctx.model_card, ctx.dataset, ctx.indices[0])
-    return replace(suite, perturbations=tuple(
-        replace(p, params={**p.params, **params}) if p.name in corruptions.DEPTH_NAMES else p
-        for p in suite.perturbations))
-
-
-def with_stored_corruptions(suite: Suite, root: str | None, ctx: Context) -> Suite:
-    """The suite with its (2D) corruptions read from a stored tree (checked here, before any compute)."""
-    import corruptions
-
-    if root is None:
-        return suite
-    from .export import stored_params
-
-    wanted = [p for p in suite.perturbations if p.kind == Kind.CORRUPTION and p.name not in corruptions.DEPTH_NAMES]
-    if not wanted:
-        raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
-    params = stored_params(root, [(p.name, float(p.level)) for p in wanted], sample_ids(ctx),
-                           tuple(ctx.adapter.input_size))
-    return replace(suite, perturbations=tuple(
-        replace(p, params={**p.params, **params[(p.name, float(p.level))]}) if p in wanted else p
-        for p in suite.perturbations))
-
-
-def sample_ids(ctx: Context) -> list[str]:
-    """The ids of the run's samples (datasets that know them without reading images answer `sample_id`)."""
-    ds = ctx.dataset
-    if hasattr(ds, "sample_id"):
-        return [ds.sample_id(i) for i in ctx.indices]
-    return [ds[i].id for i in ctx.indices]
-
-
-def with_budget(suite: Suite, budget: str) -> Suite:
-    """The suite's worst-case cards at ``budget`` (fast ones are named worst_case_fast)."""
-    from ..suites import BUDGETS, worst_case_perturbation
-
-    if budget not in BUDGETS:
-        raise InputError(f"--budget: expected one of {', '.join(BUDGETS)}, got {budget!r}")
-    if budget == Budget.STANDARD:
-        return suite
-    return replace(suite, perturbations=tuple(
-        worst_case_perturbation(p.level, budget) if p.name == "worst_case" else p for p in suite.perturbations))
+        wanted = stored_levels(suite)
+        if not wanted:
+            raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
+        stored = stored_params(run.corrupted_from, wanted, sample_ids(ctx.dataset, ctx.indices),
+                               tuple(ctx.adapter.input_size))
+    return resolved(suite, run.budget, depth, stored)
 
 
 def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True,
          store: ResultsStore | None = None, plan_device: str | None = None) -> Plan:
     """The jobs of a run. Resolves the weights here (trains a missing demo
-    checkpoint once). ``plan_device``: where to build the model for planning
-    (default the run's device; a Ray driver without a GPU plans on 'cpu')."""
-    from ..data.spec import parse_spec
-
+    checkpoint once). ``plan_device``: where to open the model for planning
+    (default the run's device; a Ray driver without a GPU plans on 'cpu': its
+    context is then not handed to the jobs)."""
     execution = execution or ExecutionOptions()
-    suite = run_suite(run)
-    parse_spec(run.data)
     obj = None if isinstance(run.model, str) else run.model
-    setup = RunSetup.of(run, execution)
-    device = run.device
-    ctx = planned_context(replace(setup, run=replace(setup.run, device=plan_device or device)), obj, progress)
-    setup = replace(ctx.setup, run=replace(ctx.setup.run, device=device))  # the resolved weights, the run's device
-    suite = with_depth_source(suite, run.corruption_depth, ctx)
-    suite = with_stored_corruptions(suite, run.corrupted_from, ctx)
-    suite = with_budget(suite, run.budget)
+    device = plan_device or run.device
+    ctx = planned_context(RunSetup.of(run, execution), obj, progress, device=device)
+    suite = resolve_suite(run, ctx)
     suite_card = (suite.name, suite.version)
-    store = store or ResultsStore(setup.run.results)
+    store = store or ResultsStore(ctx.setup.run.results)
     jobs, stubs, done = [], [], set()
     for i, p in enumerate(suite.perturbations, 1):
         stub = ctx.stub(suite_card, p)
         stubs.append(stub)
-        jobs.append(Job(setup, suite_card, p.as_card(), stub["key"], i, len(suite.perturbations)))
+        jobs.append(Job(ctx.setup, suite_card, p, stub["key"], i, len(suite.perturbations)))
         if ctx.verified and store.lookup(stub) is not None:
             done.add(stub["key"])
     if not ctx.verified:
@@ -169,6 +127,20 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
         from ..measure.contract import probe
 
         probe(ctx.adapter, ctx.dataset, ctx.indices)
-    if (plan_device or device) == device:  # the local executor reuses this context under the jobs' setup
-        keep(replace(ctx, setup=setup), obj)
-    return Plan(jobs, done, stubs, obj, store)
+    return Plan(jobs, done, stubs, obj, store, ctx if device == run.device else None)
+
+
+_WARNED_UNVERIFIED: set[str] = set()
+
+
+def warn_unverified(name: str) -> None:
+    """Once per model name and process: its cards cannot be found again."""
+    if name in _WARNED_UNVERIFIED:
+        return
+    _WARNED_UNVERIFIED.add(name)
+    import warnings
+
+    warnings.warn(f"model {name!r} has no tensors to identify it by and declares no fingerprint: its cards are "
+                  "marked identity 'unverified' and measured again on every run. Give it one: "
+                  "CallableAdapter(..., modules=[net]) or CallableAdapter(..., fingerprint='my-model-v3') "
+                  "(an adapter attribute `fingerprint` for entry points)", UserWarning, stacklevel=3)

@@ -4,9 +4,9 @@ The flow, one file per step:
   plan.py      (model, suite, data, options) -> Jobs, one per card, and which exist
   executors.py where the jobs run: local, --jobs N processes, or Ray tasks
   job.py       one job: measure (the measure/ package) and write its card atomically
-  runner.py    this file: the above for one run or a sweep, then the checks
-               across a suite's cards (attack RMSE monotone in eps) and the
-               DataFrame of the cards
+  runner.py    this file: the above for one run or a sweep; the cards each run
+               measured (or found), and their DataFrame (reporting builds its
+               interval columns and judges the attacks' monotonicity in eps)
 
 Cards are skipped when they exist, so a killed run resumes; the same cards
 come out whichever executor ran them.
@@ -14,46 +14,28 @@ come out whichever executor ran them.
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 
 import pandas as pd
 from tqdm import tqdm
 
-from ..cards import flatten_card
-from ..measure.attack_effects import failed_checks, monotone_check
 from ..options import ExecutionOptions, RunOptions, from_kwargs, options_signature
-from ..results import ResultsStore
 from ..suites import Suite
-from ..vocabulary import Executor, Kind
+from ..vocabulary import Executor
 from .executors import execute
 from .plan import HARNESS_VERSION, Plan, plan
 
-__all__ = ["benchmark", "run_benchmark", "run_plans", "add_monotone_checks", "HARNESS_VERSION"]
+__all__ = ["benchmark", "run_benchmark", "run_plans", "RunResult", "HARNESS_VERSION"]
 
 
-def add_monotone_checks(store: ResultsStore, stubs: list[dict]) -> list[dict]:
-    """Across the suite's cards: is each attack's RMSE monotone in eps (clean
-    as eps 0)? Recorded on every attack card of that attack (rewritten
-    atomically); returns the suite's cards."""
-    cards = [c for c in map(store.lookup, stubs) if c is not None]
-    clean = [c for c in cards if c["perturbation"]["kind"] == Kind.CLEAN]
-    clean_rmse = clean[0]["metrics"].get("rmse") if clean else None
-    by_attack: dict[str, list[dict]] = {}
-    for c in cards:
-        if c["perturbation"]["kind"] == Kind.ATTACK:
-            by_attack.setdefault(c["perturbation"]["name"], []).append(c)
-    for group in by_attack.values():
-        points = [(c["perturbation"]["level"], c["metrics"].get("rmse")) for c in group]
-        if clean_rmse is not None:
-            points.append((0.0, clean_rmse))
-        check = monotone_check(points)
-        if len(check["eps"]) < 3:  # fewer than two attacked levels (or no GT): nothing to say
-            continue
-        for c in group:
-            if c.get("checks", {}).get("monotone_in_eps") != check:
-                c.setdefault("checks", {})["monotone_in_eps"] = check
-                c["flags"] = failed_checks(c["checks"])
-                store.write(c)
-    return cards
+@dataclass
+class RunResult:
+    """One run's outcome: its suite's cards, in suite order (measured now or found), as written,
+    and their rows (reporting.evidence.cards_frame: with 95 % intervals and the attacks' monotonicity
+    in eps judged across these cards)."""
+
+    cards: list[dict]
+    frame: pd.DataFrame
 
 
 class CardBar(tqdm):
@@ -93,11 +75,14 @@ def warn_flags(cards: list[dict]) -> None:
 
 
 def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
-              progress: bool = True) -> list[pd.DataFrame]:
+              progress: bool = True) -> list[RunResult]:
     """Execute the jobs the plans still need (all plans' jobs at once, so
-    they spread over the workers), then check each run's suite across its
-    cards; one DataFrame of cards per plan."""
-    execution = (execution or ExecutionOptions()).validate()
+    they spread over the workers); one RunResult per plan. The in-process
+    executor measures with each plan's own context."""
+    from ..reporting.evidence import cards_frame
+    from ..reporting.monotone import with_monotone_checks
+
+    execution = execution or ExecutionOptions()
     work, queued = [], set()
     for planned in plans:
         for job in planned.jobs:
@@ -106,43 +91,28 @@ def run_plans(plans: list[Plan], execution: ExecutionOptions | None = None, *,
                     _say(f"rbsfm: [{job.index}/{job.of}] {job.label}: card exists, skipped")
             elif job.key not in queued:  # two suites of a sweep may share a card (their clean one)
                 queued.add(job.key)
-                work.append((job, planned.model))
+                work.append((job, planned))
     quiet = not progress or not sys.stderr.isatty()  # bars only on a terminal
     name = plans[0].jobs[0].setup.run.model if len(plans) == 1 and plans[0].jobs else "sweep"
+    measured: dict[str, dict] = {}
     with CardBar(total=len(work), desc=name, unit="card", disable=quiet) as bar:
         def on_result(_job, result):
+            measured[result["key"]] = result["card"]
             bar.update(1)
             if progress and result.get("line"):
                 _say(result["line"])
 
         execute(work, execution, on_result=on_result, progress=progress)
-    frames = []
+    out = []
     for planned in plans:
-        store = planned.store or ResultsStore(planned.jobs[0].setup.run.results) if planned.jobs else None
+        store = planned.store
         if store is not None:
             store.drop_replaced_damaged()  # a damaged copy under another name, now measured again
-        cards = add_monotone_checks(store, planned.stubs) if store is not None else []
+        found = [measured.get(s["key"]) or (store.lookup(s) if store is not None else None) for s in planned.stubs]
+        cards = with_monotone_checks([c for c in found if c is not None])
         warn_flags(cards)
-        frames.append(with_intervals(pd.DataFrame([flatten_card(c) for c in cards]), cards))
-    return frames
-
-
-def with_intervals(df: pd.DataFrame, cards: list[dict]) -> pd.DataFrame:
-    """The cards' rows with `<metric>_lo` / `<metric>_hi`: each per-image metric's 95 % interval
-    (BCa over the card's images, as the report computes it; NaN where there is none, e.g. n < 5)."""
-    from ..reporting.evidence import Evidence
-
-    if df.empty:
-        return df
-    metrics = sorted({m for c in cards for m in (c.get("per_image") or {}).get("metrics", {})})
-    ev = Evidence(cards)
-    ev.precompute([(c["key"], m) for c in cards for m in metrics if c["metrics"].get(m) is not None])
-    by_key = {c["key"]: c for c in cards}
-    for m in metrics:
-        ivs = [ev.metric(k, m) if by_key[k]["metrics"].get(m) is not None else None for k in df["key"]]
-        df[f"{m}_lo"] = [iv.lo if iv is not None and iv.available else float("nan") for iv in ivs]
-        df[f"{m}_hi"] = [iv.hi if iv is not None and iv.available else float("nan") for iv in ivs]
-    return df
+        out.append(RunResult(cards, cards_frame(cards)))
+    return out
 
 
 @options_signature
@@ -176,7 +146,7 @@ def run_benchmark(run: RunOptions, execution: ExecutionOptions | None = None, *,
                   ) -> pd.DataFrame:
     """`benchmark` on option objects (the CLI's door: its flags are already a
     RunOptions and an ExecutionOptions): plan the run, execute what is missing."""
-    execution = (execution or ExecutionOptions()).validate()
+    execution = execution or ExecutionOptions()
     local = execution.executor == Executor.LOCAL and execution.jobs == 1
     p = plan(run, execution, progress=progress, plan_device=run.device if local else "cpu")
-    return run_plans([p], execution, progress=progress)[0]
+    return run_plans([p], execution, progress=progress)[0].frame

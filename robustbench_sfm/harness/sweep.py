@@ -138,15 +138,12 @@ def _model_entry(m: dict, i: int, base: Path, source: Path) -> dict:
 
 
 def _dataset_entry(d: dict, j: int, base: Path, source: Path) -> dict:
-    """One [[datasets]] entry as RunOptions fields (paths relative to the file)."""
-    from ..data.spec import parse_spec
-
+    """One [[datasets]] entry as RunOptions fields (paths relative to the file; RunOptions checks the spec)."""
     _check_entry(d, DATASET_KEYS, f"datasets[{j}]", "data", source)
     dataset = {sweep_field(RunOptions, "dataset", k): v for k, v in d.items()}
     dataset["data"] = _data_spec(d["data"], base)
     if dataset.get("split_file"):
         dataset["split_file"] = _relative(dataset["split_file"], base)
-    parse_spec(dataset["data"])
     return dataset
 
 
@@ -182,12 +179,8 @@ def read_sweep(path: str | Path) -> Sweep:
                     try:
                         runs.append(RunOptions(**{**common, **model, **dataset, **levels, "suite": suite,
                                                   "seed": seed, "results": results}))
-                    except InputError as exc:  # a value outside its declared range: name the file
+                    except InputError as exc:  # a value RunOptions refuses (a range, a spec, a level): name the file
                         raise InputError(f"{source}: {exc}") from None
-    for run in runs:  # every level list readable before anything runs
-        from .plan import run_suite
-
-        run_suite(run)
     return Sweep(source, results, runs, executor)
 
 
@@ -195,20 +188,19 @@ def executor_options(sweep: Sweep, overrides: dict[str, Any]) -> ExecutionOption
     """The execution options: the file's [executor] table (and top-level
     threads), then the command line's (non-None) flags."""
     values = {**sweep.executor, **{k: v for k, v in overrides.items() if v is not None}}
-    return ExecutionOptions(**values).validate()
+    return ExecutionOptions(**values)
 
 
 def describe_pending(run: RunOptions) -> str | None:
     """Why a run cannot be planned without side effects (its demo checkpoint is
     not trained yet), or None. A dry run lists such runs without training."""
-    from ..data.spec import parse_spec
+    from ..data.spec import spec_kind
+    from ..loader import uses_demo_checkpoint
     from ..registry import get_spec
     from ..training.demo_zoo import demo_available
-    from .weights import uses_demo_checkpoint
 
     spec = get_spec(run.model)
-    kind, _ = parse_spec(run.data)
-    if uses_demo_checkpoint(spec, run.checkpoint, kind, run.random_weights) \
-            and spec.source == "bundled" and not demo_available(spec.name):
+    if uses_demo_checkpoint(spec, run.checkpoint, spec_kind(run.data), run.random_weights) \
+            and spec.demo_weights and not demo_available(spec.name):
         return f"demo checkpoint of {spec.name} not trained yet"
     return None

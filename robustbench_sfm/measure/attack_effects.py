@@ -11,19 +11,19 @@ Per card, over all its images:
   depth error did not, the card says so (`loss_rose_depth_did_not`): the
   self-supervised loss is a proxy, and that is a finding about the model;
 - `reaches_target` (flips): RMSE to the mirrored clean prediction fell.
-Across a suite run, `monotone_in_eps`: the error does not fall as eps grows
-(beyond MONOTONE_TOLERANCE). A failed check names itself in the card's `flags`.
+A failed check names itself in the card's `flags` (cards.failed_checks).
+Across a model's cards of one attack, `monotone_in_eps` (the error does not
+fall as eps grows) is judged where it is shown, from the cards of every eps
+present (reporting/monotone.py), never written onto a card.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..suites import WORST_CASE_NAMES
 
-MONOTONE_TOLERANCE = 0.02  # relative: the error at a larger eps may be at most 2% below the previous one
 TARGETED = ("flip_h", "flip_v")
 
 
@@ -73,16 +73,3 @@ class EffectTally:
                         "ok": False, "finding": "the appearance loss rose but the depth error against GT did not: "
                                                 "its self-supervised loss is a poor proxy for this model's error"}
         return out
-
-
-def monotone_check(points: Iterable[tuple[float, float]], tolerance: float = MONOTONE_TOLERANCE) -> dict:
-    """(eps, error) points, clean as eps 0: ok when no step to a larger eps
-    lowers the error by more than `tolerance` (relative)."""
-    pts = sorted((float(e), float(v)) for e, v in points if v is not None and np.isfinite(v))
-    drops = [(b[0], a[1], b[1]) for a, b in zip(pts, pts[1:], strict=False) if b[1] < a[1] * (1 - tolerance)]
-    return {"tolerance": tolerance, "eps": [p[0] for p in pts], "rmse": [p[1] for p in pts],
-            "drops": [{"eps": e, "from": f, "to": t} for e, f, t in drops], "ok": not drops}
-
-
-def failed_checks(checks: dict) -> list[str]:
-    return sorted(name for name, c in checks.items() if isinstance(c, dict) and c.get("ok") is False)

@@ -58,13 +58,13 @@ def load_batch(dataset, idx: list[int], size, first: int = 0) -> list[Batch]:
             for off, g in groups.items()]
 
 
-def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, offset: int = 0) -> torch.Tensor:
+def corrupt_images(batch: Batch, p: Perturbation, seed: int, processes: int = 0, offset: int = 0) -> torch.Tensor:
     """The batch's targets (offset 0), or their neighbours at `offset`,
     corrupted. A target is drawn from its own id; a neighbour from the
     target's id and the offset (ids of neighbours are not known to every
     dataset; trajectories use each frame as a target, so there every frame
-    is drawn from its own id). ``workers``: processes (corruptions.corrupt_batch)."""
-    if offset == 0 and "stored_root" in p.params:
+    is drawn from its own id). ``processes``: corruptions.corrupt_batch's."""
+    if offset == 0 and "stored_root" in p.locators:
         return stored_images(batch, p)
     if offset:
         imgs = [s.image_uint8(s.context[offset]) for s in batch.samples]
@@ -76,8 +76,8 @@ def corrupt_images(batch: Batch, p: Perturbation, seed: int, workers: int = 0, o
     if p.name in corruptions.DEPTH_NAMES:  # a neighbour is corrupted with its target's depth (frames are close)
         from .scene_depth import depth_maps
 
-        depths = depth_maps(batch, p.params)
-    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, workers=workers, depths=depths)
+        depths = depth_maps(batch, p)
+    out = corruptions.corrupt_batch(imgs, p.name, int(p.level), rngs=rngs, processes=processes, depths=depths)
     return torch.stack([torch.from_numpy(o).permute(2, 0, 1).float() / 255.0 for o in out])
 
 
@@ -95,9 +95,10 @@ def stored_images(batch: Batch, p: Perturbation) -> torch.Tensor:
     out = []
     size = tuple(batch.images.shape[-2:])
     for s in batch.samples:
-        path = stored_file(Path(p.params["stored_root"]), p.params.get("stored_folder", p.name), float(p.level), s.id)
+        path = stored_file(Path(p.locators["stored_root"]), p.params.get("stored_folder", p.name), float(p.level),
+                           s.id)
         if path is None:
-            raise InputError(f"--corrupted-from {p.params['stored_root']}: no image of sample {s.id} under "
+            raise InputError(f"--corrupted-from {p.locators['stored_root']}: no image of sample {s.id} under "
                              f"{p.name}/{p.level:g}/")
         out.append(resize_image(to_tensor_image(read_rgb(path)), size))
     return torch.stack(out)

@@ -8,11 +8,14 @@ card perturbs it (clean, a corruption at a severity, an attack at an eps),
 predicts, brings the prediction to GT size by the dataset's protocol and
 scores it per image (`CardTally`). pipeline.py prepares the chunks and the
 corrupted images in worker threads while the model works on earlier ones.
-Nothing here writes files or knows about jobs; job.py turns the result into
-a card.
+Nothing here writes files or knows about jobs; each card's result is a
+`Measurement` (measurement.py), which job.py turns into a card.
 
 Randomness: every corruption draw comes from its sample's own generator
-(inputs.py); attacks are deterministic (no random start). Attack losses (attack_losses.py): `pgd`
+(inputs.py); PGD, pgd_gt, APGD-equal and the flips start from the clean image
+and draw nothing; the worst case's random starts and square-search draws come
+from per-batch generators (inputs.batch_generator: the seed, the batch's sample
+ids and the component). Attack losses (attack_losses.py): `pgd`
 ascends the appearance loss with the networks reading the perturbed target
 and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
 error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
@@ -34,15 +37,17 @@ import torch
 import attacks
 
 from ..adapter import ModelAdapter
-from ..cards import ENCODING, encode, ids_sha256
+from ..cards import ENCODING, encode, failed_checks, ids_sha256
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
+from ..metrics.intrinsics import K_TERMS, k_percent_errors
 from ..suites import EQUAL_GRADIENTS_OF, WORST_CASE_NAMES, Perturbation, equal_gradient_iterations
 from ..vocabulary import Kind
-from .attack_effects import EffectTally, failed_checks
+from .attack_effects import EffectTally
 from .attack_losses import attack_loss, gt_rmse_closure
 from .depth_scoring import mean_metrics, predict_depth, score_depth
 from .inputs import Batch, batch_generator, card_inputs, load_batch, uniform_noise
+from .measurement import Measurement
 from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
 from .worst_case import ensemble
@@ -50,7 +55,6 @@ from .worst_case import ensemble
 WORST_CASE = WORST_CASE_NAMES
 
 PREVIEW_IMAGES = 2  # per card: inputs and disparities saved beside it for the report
-K_TERMS = {"fx": (0, 0), "cx": (0, 2), "fy": (1, 1), "cy": (1, 2)}  # metrics/intrinsics.py's terms
 
 
 def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, loss_config: LossConfig,
@@ -191,12 +195,11 @@ class CardTally:
                 full[list(pos)] = r
             values.update({m: full[:, j] for j, m in enumerate(METRIC_NAMES)})
         if self.k_rows:
-            for term, (r, c) in K_TERMS.items():
-                full = np.full(n, np.nan)
-                for pos, (gt, pred) in zip(self.k_positions, self.k_rows, strict=True):
-                    g, q = gt[:, r, c].double().numpy(), pred[:, r, c].double().numpy()
-                    full[list(pos)] = 100.0 * (q - g) / g
-                values[f"{term}_err"] = full
+            for term in K_TERMS:
+                values[f"{term}_err"] = np.full(n, np.nan)
+            for pos, (gt, pred) in zip(self.k_positions, self.k_rows, strict=True):
+                for term, e in k_percent_errors(gt.double().numpy(), pred.double().numpy()).items():
+                    values[f"{term}_err"][list(pos)] = e
         return {"encoding": ENCODING, "n": n, "ids_sha256": ids_sha256([self.ids[i] for i in range(n)]),
                 "metrics": {m: encode(v) for m, v in values.items()}}
 
@@ -219,42 +222,40 @@ class CardTally:
                 "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",
                                                              "square_queries", "apgd_extend")}}
 
-    def result(self, n_indices: int) -> dict:
+    def result(self, n_indices: int) -> Measurement:
         p = self.p
         rows = [r.result() if isinstance(r, Future) else r for r in self.rows]  # in batch order
         metrics, n = mean_metrics(rows)
         if self.k_rows:
             metrics.update(intrinsics_errors(torch.cat([a for a, _ in self.k_rows]),
                                              torch.cat([b for _, b in self.k_rows])))
-        out = {"metrics": metrics, "n_images": n or n_indices, "stages": dict(self.clock.seconds)}
+        out = Measurement(metrics, n or n_indices, stages=dict(self.clock.seconds))
         if self.ids:
-            out["per_image"] = self.per_image(rows)
+            out.per_image = self.per_image(rows)
         if self.traj is not None:
             pose = self.traj.metrics()
             if pose:
                 metrics.update(pose["metrics"])
-                out["pose"] = pose["info"]
-                out["per_segment"] = pose["per_segment"]
+                out.pose, out.per_segment = pose["info"], pose["per_segment"]
                 self.preview.update(self.traj.preview() or {})
-        out["preview"] = self.preview
+        out.preview = self.preview
         if self.iterations:
-            out["attack"] = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
-                             "eps_01": p.level / 255.0}
+            out.attack = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
+                          "eps_01": p.level / 255.0}
             if self.worst["winners"]:
-                out["attack"]["worst_case"] = self.worst_case_record()
+                out.attack["worst_case"] = self.worst_case_record()
         if self.checks:
             self.checks.update(self.effect.checks(p.name))
-            out["checks"] = self.checks
-            out["flags"] = failed_checks(self.checks)
+            out.checks, out.flags = self.checks, failed_checks(self.checks)
         return out
 
 
 def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,
                  protocol, batch_size: int, seed: int, device, loss_config, trajectory: str | None = None,
-                 workers: int = 1, bar=None) -> list[dict]:
+                 workers: int = 1, bar=None) -> list[Measurement]:
     """The measurements of several cards (one per perturbation) in one walk
-    over ``indices``; one result dict per perturbation, as `run_perturbation`
-    returns. ``workers``: threads preparing chunks and corruptions ahead of
+    over ``indices``; one per perturbation, as `run_perturbation` returns.
+    ``workers``: threads preparing chunks and corruptions ahead of
     the model, plus one scoring its predictions behind it (0: everything
     inline, the sequential path). ``bar``: advanced by images
     per card. Each result's ``seconds`` is the card's own work (its
@@ -295,15 +296,15 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
     load_share = load_clock.seconds.get("load", 0.0) / max(len(perturbations), 1)
     out = []
     for res in results:
-        res["stages"]["load"] = load_share
-        res["seconds"] = sum(res["stages"].values())
-        res["pass"] = {"seconds": wall, "cards": len(perturbations), "workers": workers}
+        res.stages["load"] = load_share
+        res.seconds = sum(res.stages.values())
+        res.shared_pass = {"seconds": wall, "cards": len(perturbations), "workers": workers}
         out.append(res)
     return out
 
 
 def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
-                     workers: int = 0, loss_config, trajectory: str | None = None, bar=None) -> dict:
+                     workers: int = 0, loss_config, trajectory: str | None = None, bar=None) -> Measurement:
     """One card's measurements (a pass of one card, prepared inline)."""
     return measure_pass(model, dataset, indices, [p], protocol=protocol, batch_size=batch_size, seed=seed,
                         device=device, loss_config=loss_config, trajectory=trajectory, workers=workers, bar=bar)[0]

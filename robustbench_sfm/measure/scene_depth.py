@@ -70,28 +70,22 @@ def parse_model_source(spec: str) -> tuple[str, str | None]:
     return name, checkpoint or None
 
 
-def reference_model(name: str, checkpoint: str | None, *, train: bool = False):
-    """The reference depth model (built once per process; threads share it);
-    ``checkpoint`` None: its demo checkpoint, trained here only when ``train``
-    (planning, resolve_source); a worker finds it or is refused."""
+def reference_model(locator: dict):
+    """The reference depth model planning resolved (``locator``: its name and the loader's
+    `Resolved` fields), opened once per process (threads share it); never trains or resolves."""
+    from ..loader import Resolved, open_model
+
     with _LOCK:
-        key = (name, checkpoint)
+        key = (locator["model"], locator["origin"], locator.get("checkpoint"))
         if key not in _MODELS:
-            from ..registry import create_model
-
-            path = checkpoint
-            if path is None:
-                from ..training.demo_zoo import demo_checkpoint
-
-                path = str(demo_checkpoint(name, progress=False, train=train))
-            _MODELS[key] = create_model(name, checkpoint=path).eval()
+            _MODELS[key], _ = open_model(locator["model"], Resolved(locator["origin"], locator.get("checkpoint")))
         return _MODELS[key]
 
 
-def model_depth(batch, spec: dict) -> list[np.ndarray]:
+def model_depth(batch, locator: dict) -> list[np.ndarray]:
     """The reference model's depth of each clean target, at the batch's size,
     median-scaled to the sample's GT where it has some."""
-    adapter = reference_model(spec["model"], spec.get("checkpoint"))
+    adapter = reference_model(locator)
     h, w = batch.images.shape[-2:]
     x = torch.nn.functional.interpolate(batch.images, size=tuple(adapter.input_size), mode="bilinear",
                                         align_corners=False)
@@ -109,34 +103,35 @@ def model_depth(batch, spec: dict) -> list[np.ndarray]:
     return out
 
 
-def depth_maps(batch, params: dict) -> list[np.ndarray]:
+def depth_maps(batch, p) -> list[np.ndarray]:
     """One dense HxW depth map in metres per target of the batch, from the
-    perturbation's source (``params['depth']``, ``params['depth_model']``)."""
+    perturbation's source (``p.params['depth']``; a model's: ``p.locators['depth_model']``)."""
     size = tuple(batch.images.shape[-2:])
-    if params.get("depth") == GT_SOURCE:
+    if p.params.get("depth") == GT_SOURCE:
         return [gt_depth(s, size) for s in batch.samples]
-    if "depth_model" in params:
-        return model_depth(batch, params["depth_model"])
-    raise InputError(f"unknown corruption depth source {params.get('depth')!r}")
+    if "depth_model" in p.locators:
+        return model_depth(batch, p.locators["depth_model"])
+    raise InputError(f"unknown corruption depth source {p.params.get('depth')!r}")
 
 
-def resolve_source(spec: str, model_card: dict, dataset, first: int = 0) -> dict:
-    """The perturbation params that name a run's depth source, checked before
-    any compute: GT must exist on the split; a model must not be the one under test."""
+def resolve_source(spec: str, model_card: dict, dataset, first: int = 0) -> tuple[dict, dict]:
+    """(params, locators) of the perturbations that name a run's depth source, checked before
+    any compute: GT must exist on the split; a model must not be the one under test. A model
+    source is resolved here, like the model under test (its demo checkpoint trained once if
+    missing): the params name it by its weights, the locators say where a job opens it."""
     if spec in (None, "", "gt"):
         sample = dataset[first]
         if sample.depth_gt is None or not bool((sample.depth_gt > 0).any()):
             raise InputError("the depth-aware corruptions need depth, and this split has no GT depth "
                              f"(sample {sample.id}); use --corruption-depth MODEL[:CHECKPOINT]")
-        return {"depth": GT_SOURCE}
+        return {"depth": GT_SOURCE}, {}
     name, checkpoint = parse_model_source(spec)
-    from ..registry import get_spec
-
-    get_spec(name)  # an unknown name is an InputError listing the registered ones
     from ..digests import weights_sha256
+    from ..loader import DEMO_CHECKPOINT, open_model, resolve_weights
 
-    # built here, before any job: a checkpoint that does not load fails now; identified by its weights
-    ref = reference_model(name, checkpoint, train=True)
+    # resolved and built here, before any job: a checkpoint that does not load fails now; identified by its weights
+    resolved = resolve_weights(name, checkpoint or DEMO_CHECKPOINT, progress=False)
+    ref, _ = open_model(name, resolved)
     sha, _ = weights_sha256(ref.modules(), getattr(ref, "fingerprint", None))
     if sha is None:
         raise InputError(f"--corruption-depth {spec}: {name} has no tensors to identify it by")
@@ -144,5 +139,7 @@ def resolve_source(spec: str, model_card: dict, dataset, first: int = 0) -> dict
         raise InputError(f"--corruption-depth {spec}: those are the weights of the model under test "
                          f"({model_card.get('name')}, weights {sha[:12]}); its own prediction would shape the "
                          "corruption it is scored on. Name a fixed reference model (or gt)")
-    # checkpoint None: the model's demo checkpoint, resolved again where the job runs (no machine's path on the card)
-    return {"depth": f"model:{name}@{sha[:12]}/median-gt", "depth_model": {"model": name, "checkpoint": checkpoint}}
+    with _LOCK:
+        _MODELS.setdefault((name, resolved.origin, resolved.checkpoint), ref)
+    return ({"depth": f"model:{name}@{sha[:12]}/median-gt"},
+            {"depth_model": {"model": name, "origin": resolved.origin, "checkpoint": resolved.checkpoint}})

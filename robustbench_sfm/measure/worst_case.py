@@ -54,9 +54,10 @@ def select_worst(scores: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def ensemble(model, batch, eps: float, params: dict, device, loss_config, protocol, seed: int):
-    """(adversarial batch, its depth prediction, record): per image the
-    component with the largest RMSE to GT; the record has the winners, each
-    component's per-image RMSE and losses, and forward / backward counts."""
+    """(adversarial batch, its depth prediction, record, the SILog closure the
+    sanity checks reuse): per image the component with the largest RMSE to GT;
+    the record has the winners, each component's per-image RMSE, whether it was
+    still improving, and forward / backward counts."""
     x = batch.images.to(device)
     silog = gt_error_closure(model, batch, device, protocol)
     rmse = gt_rmse_closure(model, batch, device, protocol)

@@ -203,3 +203,25 @@ def _label(card: dict) -> str:
     p = card["perturbation"]
     lvl = "" if p.get("level") is None else f"@{p['level']:g}"
     return f"{card['model']['name']} {p['name']}{lvl}"
+
+
+def cards_frame(cards: list[dict]):
+    """The cards' rows (cards.flatten_card) with `<metric>_lo` / `<metric>_hi`: each per-image metric's
+    95 % interval (BCa over the card's images, as the report computes it; NaN where there is none,
+    e.g. n < 5): what `benchmark()` returns."""
+    import pandas as pd
+
+    from ..cards import flatten_card
+
+    df = pd.DataFrame([flatten_card(c) for c in cards])
+    if df.empty:
+        return df
+    metrics = sorted({m for c in cards for m in (c.get("per_image") or {}).get("metrics", {})})
+    ev = Evidence(cards)
+    ev.precompute([(c["key"], m) for c in cards for m in metrics if c["metrics"].get(m) is not None])
+    by_key = {c["key"]: c for c in cards}
+    for m in metrics:
+        ivs = [ev.metric(k, m) if by_key[k]["metrics"].get(m) is not None else None for k in df["key"]]
+        df[f"{m}_lo"] = [iv.lo if iv is not None and iv.available else float("nan") for iv in ivs]
+        df[f"{m}_hi"] = [iv.hi if iv is not None and iv.available else float("nan") for iv in ivs]
+    return df

@@ -15,11 +15,13 @@ import numpy as np
 import pandas as pd
 
 from ..cards import flatten_card
+from ..files import write_atomic
 from ..results import load_cards_list
-from ..vocabulary import Weights
+from ..vocabulary import Origin
 from . import figures
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
+from .monotone import with_monotone_checks
 from .published import load_published
 from .table_formats import (
     NO_INTERVAL,
@@ -218,14 +220,15 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
     if not cards:
         damaged = f"; {len(errors)} unreadable" if errors else ""
         raise InputError(f"no result cards under {results}/{damaged} (run `rbsfm run` first)")
+    cards = with_monotone_checks(cards)  # judged across every eps present (monotone.py), never stored
     df = pd.DataFrame([flatten_card(c) for c in cards])
     # cards of randomly initialised bundled models are listed, never ranked
-    unranked = df[df["weights"] == Weights.RANDOM]
+    unranked = df[df["weights"] == Origin.RANDOM]
     ranked = df.drop(unranked.index)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "cards.csv"]
-    df.to_csv(written[0], index=False)
+    write_atomic(written[0], df.to_csv(index=False))  # every file another program reads: whole or not at all
     md = ["# robustbench-sfm report", "",
           f"Rendered from {len(df)} result cards in `{md_escape(results)}/`; cells are RMSE in metres unless named, "
           f"each with its 95 % interval in brackets ({INTERVALS_NOTE.format(resamples=resamples)}); "
@@ -251,8 +254,8 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         ordered = ordered_tables(t)
         for name, note, table in ordered:
             stem = out_dir / f"{name}_{safe}"
-            with_interval_columns(table).to_csv(stem.with_suffix(".csv"))
-            stem.with_suffix(".tex").write_text(latex(table))
+            write_atomic(stem.with_suffix(".csv"), with_interval_columns(table).to_csv())
+            write_atomic(stem.with_suffix(".tex"), latex(table))
             written += [stem.with_suffix(".csv"), stem.with_suffix(".tex")]
             md += [f"### {name}", "", *([note, ""] if note else []), markdown(table), ""]
             reasons = why_no_interval(table)
@@ -272,9 +275,9 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         names = sorted(set(unranked["model"].astype(str)))
         md += ["## Not ranked", "", f"{len(unranked)} card(s) of {md_escape(', '.join(names))} ran with random weights "
                "(`--random-weights`): listed here, never ranked.", ""]
-    (out_dir / "leaderboard.md").write_text("\n".join(md))
+    write_atomic(out_dir / "leaderboard.md", "\n".join(md))
     page = render_page(sections, unranked, load_published(), results=str(results), errors=errors)
-    (out_dir / "index.html").write_text(page)
+    write_atomic(out_dir / "index.html", page)
     written += [out_dir / "leaderboard.md", out_dir / "index.html"]
     remove_stale(out_dir, written)
     return written
@@ -290,7 +293,6 @@ def remove_stale(out_dir: Path, written: list[Path]) -> list[Path]:
     (the cards of `reports/demo/results/`, a user's own notes). Returns the removed."""
     import json
 
-    from ..files import write_atomic
 
     manifest = out_dir / MANIFEST
     now = sorted({p.resolve().relative_to(out_dir.resolve()).as_posix() for p in written})

@@ -2,7 +2,9 @@
 concludes from the measured errors, per attack family."""
 import math
 
-from robustbench_sfm.measure.attack_effects import EffectTally, failed_checks, monotone_check
+from robustbench_sfm.cards import failed_checks
+from robustbench_sfm.measure.attack_effects import EffectTally
+from robustbench_sfm.reporting.monotone import monotone_check
 
 
 def tally(**kw):
