@@ -216,16 +216,32 @@ def create_model(name: str, checkpoint: str | None = None, *, weights: str | Non
         checkpoint, _ = release_checkpoint(spec, weights, progress)
     try:
         obj = spec.factory(checkpoint=checkpoint, **kwargs)
+    except InputError:
+        raise
     except TypeError as exc:
         if "checkpoint" in str(exc) and "unexpected keyword" in str(exc):
             raise InputError(
                 f"model factory {name!r} must accept a `checkpoint` keyword argument"
             ) from exc
-        raise
+        if checkpoint is None:
+            raise
+        raise _checkpoint_error(spec.name, checkpoint, exc) from exc
+    except Exception as exc:  # noqa: BLE001 - a plugin's own loader failing on a file: name the file, exit 2
+        if checkpoint is None:
+            raise
+        raise _checkpoint_error(spec.name, checkpoint, exc) from exc
     adapter = as_adapter(obj, name=spec.name)
     if adapter.name in ("model", None):
         adapter.name = spec.name
     return adapter
+
+
+def _checkpoint_error(name: str, checkpoint: str, exc: Exception) -> InputError:
+    """A model's factory failed on its checkpoint: one line naming the model, the file and the error (as a
+    bundled model's damaged checkpoint is named; `--debug` shows the traceback)."""
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return InputError(f"model {name}: cannot load checkpoint {checkpoint}: {type(exc).__name__}"
+                      + (f": {first}" if first else ""))
 
 
 def release_checkpoint(spec: ModelSpec, weights: str, progress: bool = True) -> tuple[str, dict]:

@@ -54,15 +54,33 @@ def iter_card_files(results_dir: str | os.PathLike) -> Iterable[Path]:
     return sorted(p for p in root.rglob(f"*{CARD_SUFFIX}") if not p.name.startswith("."))
 
 
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number a card can hold (a card writes NaN as null)")
+
+
 def read_card(path: str | os.PathLike) -> dict:
+    """The card in ``path``, or CardError (the card is damaged: it counts as missing, and a run measures it
+    again): not UTF-8 JSON, a NaN / Infinity constant (no rbsfm writes one: an edit), a schema break, a
+    card that disagrees with itself, or one whose key is not the one its file name carries (another card
+    copied over it)."""
     try:
-        with open(path) as f:
-            card = json.load(f)
-    except json.JSONDecodeError as exc:
-        raise CardError(f"{path}: not valid JSON ({exc})") from exc
+        with open(path, "rb") as f:
+            card = json.loads(f.read().decode("utf-8"), parse_constant=_no_constant)
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError and a NaN constant alike
+        raise CardError(f"{path}: not a card's JSON ({exc})") from None
     except OSError as exc:
         raise CardError(f"{path}: cannot read ({exc})") from exc
-    return validate_card(card, str(path))
+    card = validate_card(card, str(path))
+    named = key_of_path(Path(path))
+    if is_key(named) and card.get("key") != named:
+        raise CardError(f"{path}: holds the card {card.get('key')!r} under the name of card {named!r} (copied over "
+                        "it?)")
+    return card
+
+
+def is_key(text: str) -> bool:
+    """Whether ``text`` is a job key (24 hex digits)."""
+    return len(text) == 24 and all(c in "0123456789abcdef" for c in text)
 
 
 def load_cards_list(results_dir: str | os.PathLike, errors: list | None = None,
@@ -100,7 +118,10 @@ class ResultsStore:
     again and the new card replaces it); a card of a newer schema is refused."""
 
     def __init__(self, root: str | os.PathLike):
+        from .files import remove_dead_temporaries
+
         self.root = Path(root)
+        remove_dead_temporaries(self.root)  # a killed writer's leftovers (never a live one's)
         self._listed = {key_of_path(p): p for p in iter_card_files(self.root)}
         self._damaged: dict[str, Path] = {}
 

@@ -27,6 +27,20 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 KITTI_NORMALISED_K = (0.58, 1.92, 0.5, 0.5)
 
 
+def image_sizes(paths: list[Path]) -> dict[tuple[int, int], Path]:
+    """(W, H) -> the first image of that size (PIL reads only the header)."""
+    from PIL import Image
+
+    out: dict[tuple[int, int], Path] = {}
+    for p in paths:
+        try:
+            with Image.open(p) as img:
+                out.setdefault(img.size, p)
+        except Exception as exc:  # noqa: BLE001 - PIL raises many types for bad files
+            raise InputError(f"cannot read image {p}: {exc}") from exc
+    return out
+
+
 def read_K(path: Path) -> np.ndarray:
     try:
         values = [float(v) for v in path.read_text().split()]
@@ -63,6 +77,14 @@ class FolderDataset(torch.utils.data.Dataset):
         self.K = read_K(k_path) if k_path.exists() else None
         if self.K is None:
             warnings.warn(f"{self.root}: no K.txt, using KITTI's average intrinsics", stacklevel=2)
+        else:  # one K in pixels fits one image size: mixed sizes would each be scaled from the wrong one
+            sizes = image_sizes(self.images)
+            if len(sizes) > 1:
+                (w1, h1), (w2, h2) = list(sizes)[:2]
+                raise InputError(f"{k_path}: one K in pixels, but images/ holds images of {len(sizes)} sizes "
+                                 f"({sizes[(w1, h1)].name} is {w1}x{h1}, {sizes[(w2, h2)].name} {w2}x{h2}); give "
+                                 "every image one size, or remove K.txt (each image then takes KITTI's average "
+                                 "intrinsics at its own size)")
         pose_path = self.root / "poses.txt"
         self.poses = read_pose_rows(pose_path) if pose_path.exists() else None
         if self.poses is not None and len(self.poses) != len(self.images):
@@ -84,6 +106,11 @@ class FolderDataset(torch.utils.data.Dataset):
 
     def __len__(self) -> int:
         return len(self.images)
+
+    def has_depth_gt(self, indices) -> bool:
+        """Whether any of these samples has a depth map (a look at the files, nothing read)."""
+        d = self.root / "depth"
+        return any((d / f"{self.images[i].stem}{ext}").is_file() for i in indices for ext in (".npy", ".png"))
 
     def sample_id(self, idx: int) -> str:
         return f"folder/{self.root.name}/{self.images[idx].stem}"

@@ -59,8 +59,8 @@ def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
     scaled (row 0 by W'/W, row 1 by H'/H); GT depth stays at its own resolution."""
     h0, w0 = sample.size
     h, w = int(size[0]), int(size[1])
-    if (h0, w0) == (h, w):
-        return sample
+    if (h0, w0) == (h, w) and all(tuple(c.shape[1:]) == (h, w) for c in sample.context.values()):
+        return sample  # (a neighbour of another size, in a folder of mixed sizes, is resized all the same)
     K = sample.K.clone()
     K[0] *= w / w0
     K[1] *= h / h0

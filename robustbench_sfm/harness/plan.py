@@ -22,6 +22,7 @@ from ..errors import InputError
 from ..options import ExecutionOptions, RunOptions, from_kwargs
 from ..results import ResultsStore
 from ..suites import Perturbation, Suite, needs_depth, resolved, selected, stored_levels
+from ..vocabulary import Kind
 from .context import HARNESS_VERSION, Context, RunSetup, planned_context
 
 __all__ = ["HARNESS_VERSION", "Job", "Plan", "plan", "plan_run", "run_suite"]
@@ -112,6 +113,7 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     device = plan_device or run.device
     ctx = planned_context(RunSetup.of(run, execution), obj, progress, device=device)
     suite = resolve_suite(run, ctx)
+    check_scorable(suite, ctx)
     suite_card = (suite.name, suite.version)
     store = store or ResultsStore(ctx.setup.run.results)
     jobs, stubs, done = [], [], set()
@@ -128,6 +130,32 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
 
         probe(ctx.adapter, ctx.dataset, ctx.indices)
     return Plan(jobs, done, stubs, obj, store, ctx if device == run.device else None)
+
+
+def has_depth_gt(dataset, indices: list[int]) -> bool:
+    """Whether the run's samples have GT depth: the dataset's own answer where it can tell from its files
+    (folder), else the first sample's."""
+    if hasattr(dataset, "has_depth_gt"):
+        return bool(dataset.has_depth_gt(indices))
+    gt = dataset[indices[0]].depth_gt
+    return gt is not None and bool((gt > 0).any())
+
+
+def check_scorable(suite: Suite, ctx: Context) -> None:
+    """A run whose cards would hold no number is refused before anything is measured: depth cards need GT
+    depth (or a trajectory with GT poses, scored for pose); only the efficiency card needs neither."""
+    if all(p.kind == Kind.EFFICIENCY for p in suite.perturbations) or ctx.trajectory:
+        return
+    if has_depth_gt(ctx.dataset, ctx.indices):
+        return
+    run = ctx.setup.run
+    where = ("add depth/<image stem>.npy (metres) or .png (16-bit, depth_scale) beside images/"
+             if run.data.startswith("folder:") else "use a split with GT depth")
+    raise InputError(f"{run.data} split {run.split!r} has no ground-truth depth for its {len(ctx.indices)} "
+                     f"sample(s): suite {suite.name!r} would write cards without a number. To score depth, {where}; "
+                     "poses.txt with a model that predicts pose scores the trajectory instead; --suite efficiency "
+                     "needs no labels. (Scoring against the model's own clean prediction, label-free, is not "
+                     "built yet.)")
 
 
 _WARNED_UNVERIFIED: set[str] = set()

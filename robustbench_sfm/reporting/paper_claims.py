@@ -39,8 +39,8 @@ def paper_claims_table(df: pd.DataFrame, metric: str = "rmse") -> pd.DataFrame:
     cards' paired difference A − B (attrs cells), the paper's sign in attrs 'paper_sign'."""
     from corruptions import GROUPS
 
-    if metric != "rmse" or not len(df):
-        return pd.DataFrame()  # the paper reports RMSE
+    if metric != "rmse" or not len(df) or metric not in df:
+        return pd.DataFrame()  # the paper reports RMSE (cards without it: nothing to compare)
     published = {r["model"]: r for r in load_published()["rows"]}
     rows_of = first_row_of_model(df)
     present = [m for m in PAPER_ROWS if m in rows_of and PAPER_ROWS[m] in published]

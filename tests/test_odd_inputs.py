@@ -1,0 +1,193 @@
+"""Odd files are read right or refused at the door, naming the file: the photos, depth maps and results
+folders users really have (16-bit and palette images, mixed sizes, NaN depth, no depth at all, damaged
+or swapped cards, a killed writer's leftovers, a plugin whose checkpoint does not load)."""
+import json
+import os
+
+import numpy as np
+import pytest
+from conftest import run_cli
+from PIL import Image
+
+from robustbench_sfm import results as R
+from robustbench_sfm.cli import main
+from robustbench_sfm.data.spec import open_dataset
+from robustbench_sfm.errors import InputError
+from robustbench_sfm.harness import benchmark
+
+H, W = 96, 320
+
+
+def photos(rng, n=2, size=(H, W)):
+    return [rng.integers(0, 256, (*size, 3), dtype=np.uint8) for _ in range(n)]
+
+
+def folder(root, images, depths=None, save=None, k=False):
+    """A folder dataset: images/ (saved by ``save`` or as RGB PNG), depth/ in metres, K.txt if ``k``."""
+    (root / "images").mkdir(parents=True)
+    for i, img in enumerate(images):
+        (save or (lambda a, p: Image.fromarray(a).save(p)))(img, root / "images" / f"{i:03d}.png")
+    if depths is not None:
+        (root / "depth").mkdir()
+        for i, d in enumerate(depths):
+            np.save(root / "depth" / f"{i:03d}.npy", d.astype(np.float32))
+    if k:
+        (root / "K.txt").write_text("200 0 160 0 200 48 0 0 1")
+    return root
+
+
+def depths_for(rng, images):
+    return [rng.uniform(3.0, 40.0, img.shape[:2]) for img in images]
+
+
+def rmse_of(root, tmp_path, name):
+    df = benchmark("monodepth2", "clean", f"folder:{root}", checkpoint="demo", results=str(tmp_path / name),
+                   progress=False)
+    return float(df["rmse"].iloc[0])
+
+
+@pytest.mark.filterwarnings("ignore:.*grey-scale")
+def test_a_16_bit_grey_photo_scores_as_its_8_bit_twin_and_a_palette_one_as_its_rgb(tmp_path):
+    rng = np.random.default_rng(0)
+    grey = [rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in range(2)]
+    rgb = [np.repeat(g[..., None], 3, axis=2) for g in grey]
+    depths = depths_for(rng, rgb)
+    eight = folder(tmp_path / "eight", rgb, depths)
+    sixteen = folder(tmp_path / "sixteen", [g.astype(np.uint16) * 257 for g in grey], depths,
+                     save=lambda a, p: Image.fromarray(a).save(p))
+    assert Image.open(next((sixteen / "images").iterdir())).mode == "I;16"
+    np.testing.assert_array_equal(open_dataset(f"folder:{sixteen}")[0].image_uint8(),
+                                  open_dataset(f"folder:{eight}")[0].image_uint8())
+    assert rmse_of(sixteen, tmp_path, "r16") == rmse_of(eight, tmp_path, "r8")  # read as near white before
+    palette = folder(tmp_path / "palette", rgb, depths, save=lambda a, p: Image.fromarray(a).convert("P").save(p))
+    np.testing.assert_array_equal(open_dataset(f"folder:{palette}")[1].image_uint8(),
+                                  np.asarray(Image.fromarray(rgb[1]).convert("P").convert("RGB")))
+
+
+def test_grey_photos_are_said_once_and_a_float_image_is_refused_naming_it(tmp_path):
+    rng = np.random.default_rng(1)
+    grey = folder(tmp_path / "grey", [rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in range(3)])
+    ds = open_dataset(f"folder:{grey}")
+    with pytest.warns(UserWarning, match="grey-scale images .* read as RGB with three equal channels") as seen:
+        for i in range(3):
+            ds[i]
+    assert sum("grey-scale" in str(w.message) for w in seen) == 1
+    floats = folder(tmp_path / "float", [rng.uniform(0, 1, (H, W)).astype(np.float32)],
+                    save=lambda a, p: Image.fromarray(a, mode="F").save(p.with_suffix(".png").with_name("000.tif")))
+    (floats / "images" / "000.tif").rename(floats / "images" / "000.png")
+    with pytest.raises(InputError, match=r"000\.png: a floating-point image"):
+        open_dataset(f"folder:{floats}")[0]
+
+
+@pytest.mark.parametrize("bad, what", [(np.nan, "NaN"), (np.inf, "infinite"), (-2.0, "negative")])
+def test_gt_depth_with_nan_inf_or_negative_values_is_refused_naming_the_file(tmp_path, bad, what):
+    rng = np.random.default_rng(2)
+    images = photos(rng)
+    depths = depths_for(rng, images)
+    depths[1][10:20, 10:20] = bad  # a block of them: silently dropped before, moving the image's RMSE
+    root = folder(tmp_path / "d", images, depths)
+    with pytest.raises(InputError, match=rf"depth/001\.npy: 100 {what} value\(s\)"):
+        benchmark("monodepth2", "clean", f"folder:{root}", checkpoint="demo", results=str(tmp_path / "r"),
+                  progress=False)
+    assert not (tmp_path / "r").exists()
+
+
+def test_images_of_two_sizes_each_take_their_own_k_or_are_refused_with_one_k(tmp_path):
+    rng = np.random.default_rng(3)
+    images = [*photos(rng, 1), *photos(rng, 1, (120, 360)), *photos(rng, 1)]
+    depths = depths_for(rng, images)
+    mixed = folder(tmp_path / "mixed", images, depths)
+    df = benchmark("monodepth2", "clean", f"folder:{mixed}", checkpoint="demo", results=str(tmp_path / "r"),
+                   progress=False)  # a traceback from the contract probe before
+    assert int(df["n_images"].iloc[0]) == 3
+    ds = open_dataset(f"folder:{mixed}")
+    assert float(ds[1].K[0, 0]) == pytest.approx(0.58 * 360) and float(ds[0].K[0, 0]) == pytest.approx(0.58 * W)
+    one_k = folder(tmp_path / "one_k", images, depths, k=True)
+    with pytest.raises(InputError, match=r"K\.txt: one K in pixels, but images/ holds images of 2 sizes"):
+        open_dataset(f"folder:{one_k}")
+
+
+def test_a_folder_without_depth_is_refused_before_anything_and_a_report_renders_cards_without_rmse(tmp_path):
+    rng = np.random.default_rng(4)
+    root = folder(tmp_path / "photos", photos(rng))
+    r = run_cli(["run", "--model", "monodepth2", "--checkpoint", "demo", "--data", f"folder:{root}",
+                 "--suite", "corruptions", "--results", str(tmp_path / "r"), "--quiet"])
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert "has no ground-truth depth for its 2 sample(s)" in last and "depth/<image stem>.npy" in last
+    assert not (tmp_path / "r").exists()  # 16 cards without a number before
+    # cards that hold no depth metric (an older rbsfm wrote such cards): the report renders what they hold
+    assert main(["run", "--model", "monodepth2", "--suite", "efficiency", "--results", str(tmp_path / "e"),
+                 "--quiet"]) == 0
+    assert main(["report", "--results", str(tmp_path / "e"), "--out", str(tmp_path / "rep")]) == 0
+
+
+@pytest.fixture
+def measured(tmp_path):
+    df = benchmark("monodepth2", "corruptions", corruptions="fog,gaussian_noise", limit=4,
+                   results=str(tmp_path / "r"), progress=False)
+    return tmp_path / "r", {p: R.find_card(tmp_path / "r", k) for p, k in zip(df["perturbation"], df["key"],
+                                                                             strict=True)}
+
+
+def test_damaged_cards_count_as_missing_everywhere_and_a_run_measures_them_again(tmp_path, measured):
+    results, paths = measured
+    before = {p: json.loads(path.read_text()) for p, path in paths.items()}
+    paths["clean"].write_bytes(os.urandom(300) + b"\xff\xfe")  # random bytes: a UnicodeDecodeError before
+    text = paths["fog"].read_text()
+    card = json.loads(text)
+    card["metrics"]["rmse"] = float("nan")
+    paths["fog"].write_text(json.dumps(card))  # a NaN headline: skipped forever before
+    for path in (paths["clean"], paths["fog"]):
+        with pytest.raises(R.CardError):
+            R.read_card(path)
+    assert main(["report", "--results", str(results), "--out", str(tmp_path / "rep")]) == 0
+    r = run_cli(["compare", "--results", str(results), "monodepth2", "tt_deit"])
+    assert "Traceback" not in r.stderr
+    r = run_cli(["check", "--results", str(results), "--save-baseline", str(tmp_path / "b.json")])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "cannot read card" in r.stderr
+    benchmark("monodepth2", "corruptions", corruptions="fog,gaussian_noise", limit=4, results=str(results),
+              progress=False)
+    for p, path in paths.items():
+        assert json.loads(path.read_text())["metrics"] == before[p]["metrics"], p
+
+
+def test_a_card_copied_over_another_is_damaged_and_measured_again(tmp_path, measured):
+    results, paths = measured
+    fog = json.loads(paths["fog"].read_text())
+    paths["fog"].write_text(paths["gaussian_noise"].read_text())  # the fog card overwritten by the gaussian one
+    with pytest.raises(R.CardError, match="under the name of card"):
+        R.read_card(paths["fog"])
+    errors = []
+    cards = R.load_cards_list(results, errors)
+    assert sorted(c["perturbation"]["name"] for c in cards) == ["clean", "gaussian_noise"] and len(errors) == 1
+    benchmark("monodepth2", "corruptions", corruptions="fog,gaussian_noise", limit=4, results=str(results),
+              progress=False)
+    assert json.loads(paths["fog"].read_text())["metrics"] == fog["metrics"]
+
+
+def test_a_killed_writers_temporary_files_go_on_the_next_run_a_live_writers_stay(tmp_path, measured):
+    from robustbench_sfm import files
+
+    results, paths = measured
+    host = files._OWNER.rsplit("-", 1)[0]
+    dead = paths["fog"].with_name(f".{paths['fog'].name}.{host}-999999.a1b2c3.tmp")
+    live = paths["fog"].with_name(f".{paths['fog'].name}.{files._OWNER}.d4e5f6.tmp")
+    dead.write_text("{half a card")
+    live.write_text("{a card being written")
+    benchmark("monodepth2", "corruptions", corruptions="fog,gaussian_noise", limit=4, results=str(results),
+              progress=False)
+    assert not dead.exists() and live.exists()
+
+
+def test_a_plugin_whose_checkpoint_does_not_load_is_one_line_and_exit_2(tmp_path):
+    plugin = tmp_path / "myplugin.py"
+    plugin.write_text("import torch\n\ndef make(checkpoint=None):\n"
+                      "    torch.load(checkpoint, weights_only=True)\n    raise AssertionError('unreachable')\n")
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint at all")
+    r = run_cli(["run", "--model", f"{plugin}:make", "--checkpoint", str(broken), "--suite", "clean",
+                 "--results", str(tmp_path / "r"), "--quiet"], cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"cannot load checkpoint {broken}" in lines[0], r.stderr
