@@ -7,10 +7,10 @@ from .flip import flip_horizontal, flip_target_loss, flip_vertical, rmse_per_sam
 from .pgd import PGDRecord, PGDResult, eval_mode, kurakin_iterations, pgd
 from .sanity import check_beats_random_noise, check_deterministic, check_nonzero_gradients
 from .square import SquareRecord, SquareResult, square_search
-from .starts import project
+from .starts import project, uniform_start
 
 __all__ = [
-    "kurakin_iterations", "pgd", "PGDResult", "PGDRecord", "project", "eval_mode",
+    "kurakin_iterations", "pgd", "PGDResult", "PGDRecord", "project", "uniform_start", "eval_mode",
     "apgd", "APGDResult", "APGDRecord", "still_improving", "square_search", "SquareResult", "SquareRecord",
     "flip_horizontal", "flip_vertical", "flip_target_loss", "rmse_per_sample",
     "check_nonzero_gradients", "check_deterministic", "check_beats_random_noise",

@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from .pgd import _check_input, eval_mode, per_sample_loss
-from .starts import BestOfRuns, autoattack_start, project
+from .starts import BestOfRuns, Generators, autoattack_start, project
 
 MOMENTUM = 0.75
 RHO = 0.75
@@ -85,7 +85,11 @@ class APGDRecord:
     #: per sample, its best run among the runs before any continuation (the chain's first link)
     first_best: list[int] = field(default_factory=list)
     continuations: list[int] = field(default_factory=list)  # the iterations of each continuation run
-
+    #: per continuation run, per sample: did it take it (only a sample still improving when it began does, so a
+    #: sample's result never depends on the others in its batch)
+    continued: list[list[bool]] = field(default_factory=list)
+    #: per start (clean, random<i>), per sample: the best loss that run reached (how far apart the starts ended)
+    start_loss: list[list[float]] = field(default_factory=list)
     def best_curve(self, run: int, sample: int) -> list[float]:
         """The best (ascent-sign) loss so far of one sample in one run, iteration 0 .. N."""
         sign = -1.0 if self.targeted else 1.0
@@ -99,7 +103,10 @@ class APGDRecord:
         """A sample's best-so-far curve: its best run, then each continuation (which starts at that best)."""
         first = self.first_best[sample] if self.first_best else self.best_restart[sample]
         out = self.best_curve(first, sample)
-        for run in range(len(self.starts) - len(self.continuations), len(self.starts)):
+        base = len(self.starts) - len(self.continuations)
+        for j, run in enumerate(range(base, len(self.starts))):
+            if self.continued and not self.continued[j][sample]:
+                break  # it stopped improving before this continuation: its chain ends there
             out += [max(out[-1], v) for v in self.best_curve(run, sample)[1:]]
         return out
 
@@ -186,15 +193,17 @@ def apgd(
     restarts: int = 1,
     clean_start: bool = False,
     targeted: bool = False,
-    generator: torch.Generator | None = None,
+    generator: Generators = None,
     models: Iterable[nn.Module] = (),
     extend: int = 0,
 ) -> APGDResult:
     """Attack the batch ``x`` (BxCxHxW in [0, 1]) on ``loss_fn(x_adv) -> (B,)``
     with APGD; each sample's best iterate over ``restarts`` runs from random
-    points of the ball (drawn from ``generator``), after one from the clean
-    input when ``clean_start``, continued for up to ``extend`` iterations
-    while a sample is still improving. targeted: minimise the loss."""
+    points of the ball (drawn from ``generator``: one for the batch, or one per
+    sample), after one from the clean input when ``clean_start``, continued for
+    up to ``extend`` iterations while a sample is still improving (each
+    continuation is taken only by the samples still improving when it begins).
+    targeted: minimise the loss."""
     _check_input(x)
     if eps < 0 or iterations < 1 or restarts < 0 or restarts + int(clean_start) < 1 or extend < 0:
         raise ValueError(f"eps must be >= 0, iterations >= 1, extend >= 0 and at least one run; got {eps}, "
@@ -210,14 +219,16 @@ def apgd(
             start = x.clone() if name == "clean" or radius == 0 else autoattack_start(x, radius, generator)
             bx, bf = _one_run(x, loss_fn, radius, int(iterations), sign, start, record)
             best.offer(bx, bf, run)
+            record.start_loss.append((sign * bf).tolist())
         record.starts, record.best_restart = list(starts), best.run.tolist()
         record.first_best = list(record.best_restart)
         left, n = int(extend), 2 * int(iterations)
-        while left > 0 and radius > 0 and any(record.still_improving()):
+        while left > 0 and radius > 0 and any(rising := record.still_improving()):
             bx, bf = _one_run(x, loss_fn, radius, min(n, left), sign, best.x.clone(), record)
-            best.offer(bx, bf, len(record.starts))
+            best.offer(bx, bf, len(record.starts), only=torch.tensor(rising, device=bf.device))
             record.starts.append(f"continue{len(record.continuations)}")
             record.continuations.append(min(n, left))
+            record.continued.append(list(rising))
             record.best_restart = best.run.tolist()
             left, n = left - min(n, left), 2 * n
     record.best_loss = (sign * best.loss).tolist()

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from .starts import BestOfRuns, project, uniform_start
+from .starts import BestOfRuns, Generators, project, uniform_start
 
 
 def kurakin_iterations(eps: float) -> int:
@@ -98,7 +98,7 @@ def pgd(
     iterations: int | None = None,
     targeted: bool = False,
     random_start: bool = False,
-    generator: torch.Generator | None = None,
+    generator: Generators = None,
     models: Iterable[nn.Module] = (),
     restarts: int = 1,
 ) -> PGDResult:
@@ -107,7 +107,7 @@ def pgd(
     eps, step: 0-255 units. iterations: default ``kurakin_iterations(eps)``.
     targeted: descend the loss (it measures distance to a target) instead of
     ascending it. random_start: start from x + U(-eps, eps), drawn from
-    ``generator``. models: modules behind loss_fn, held in eval mode during
+    ``generator`` (one for the batch, or one per sample). models: modules behind loss_fn, held in eval mode during
     the attack. Samples are attacked independently (the summed loss has
     per-sample gradients), parameter gradients are never computed or stored,
     and no graph survives an iteration, so memory stays flat.

@@ -9,7 +9,8 @@ channel (redrawn while the window would equal the current best one: a query
 that changes nothing is never spent, as in AutoAttack's code), kept for a
 sample only if its loss rose. p starts at AutoAttack's 0.8 and halves at its
 iteration marks (10, 50, 200, ... of 10,000), scaled to the query budget.
-Every draw comes from ``generator``. Units as `pgd`.
+Every draw comes from ``generator``: one for the batch, or one per sample (then each sample's draws come
+from its own, whatever else is in the batch). Units as `pgd`.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import torch
 from torch import nn
 
 from .pgd import _check_input, eval_mode, per_sample_loss
-from .starts import project
+from .starts import per_sample, project
 
 P_INIT = 0.8  # AutoAttack's p_init for L-inf
 MARKS = (10, 50, 200, 500, 1000, 2000, 4000, 6000, 8000)  # of 10,000 queries
@@ -62,17 +63,23 @@ def square_search(x: torch.Tensor, loss_fn: Callable[[torch.Tensor], torch.Tenso
     _check_input(x)
     if eps < 0 or queries < 0:
         raise ValueError(f"eps and queries must be >= 0, got {eps}, {queries}")
-    gen = generator if generator is not None else torch.Generator().manual_seed(0)
-    radius = eps / 255.0
     b, c, h, w = x.shape
+    # one generator per sample: each sample's squares and signs come from its own (the same whatever else is
+    # in the batch); one generator: the batch's draws in turn
+    gens = per_sample(generator, b) or [generator if generator is not None else torch.Generator().manual_seed(0)] * b
+    radius = eps / 255.0
     x = x.detach()
     record = SquareRecord(float(eps), int(queries))
 
-    def sign(*shape):
+    def sign(gen, *shape):
         return (torch.randint(0, 2, shape, generator=gen) * 2 - 1).to(x.dtype).to(x.device)
 
     with eval_mode(models), torch.no_grad():
-        delta = radius * sign(b, c, 1, w).expand(b, c, h, w).clone()
+        if per_sample(generator, b) is None:  # (one generator: the whole batch's stripes in one draw)
+            stripes = sign(gens[0], b, c, 1, w)
+        else:
+            stripes = torch.stack([sign(g, c, 1, w) for g in gens])
+        delta = radius * stripes.expand(b, c, h, w).clone()
         x_best = project(x + delta, x, radius)
         f_best = per_sample_loss(loss_fn, x_best)
         f_clean = per_sample_loss(loss_fn, x)  # start from whichever is worse for the model: never below clean
@@ -85,11 +92,11 @@ def square_search(x: torch.Tensor, loss_fn: Callable[[torch.Tensor], torch.Tenso
             side = max(1, min(h - 1 if h > 1 else 1, w, round(math.sqrt(fraction(q, queries) * h * w))))
             cand = x_best.clone()
             for i in range(b):
-                r0 = int(torch.randint(0, h - side + 1, (1,), generator=gen))
-                c0 = int(torch.randint(0, w - side + 1, (1,), generator=gen))
+                r0 = int(torch.randint(0, h - side + 1, (1,), generator=gens[i]))
+                c0 = int(torch.randint(0, w - side + 1, (1,), generator=gens[i]))
                 window = (slice(None), slice(r0, r0 + side), slice(c0, c0 + side))
                 for _ in range(REDRAWS):
-                    new = (x[i][window] + radius * sign(c, 1, 1)).clamp(0.0, 1.0)
+                    new = (x[i][window] + radius * sign(gens[i], c, 1, 1)).clamp(0.0, 1.0)
                     if (new - x_best[i][window]).abs().max() >= 1e-7:
                         break
                 cand[i][window] = new

@@ -11,9 +11,12 @@ the default name, a tree that always unpacks to `kitti_c`), contents do:
   neither, there is nothing to identify it by (None: `unverified`).
 - `files_sha256(root, paths)`: sha256 over (relative path, size, sha256 of the
   bytes) of a set of files. Each file's sha256 is remembered in the cache
-  (`FileHashCache`, SQLite) under its (path, size, mtime_ns), as DVC's state
-  database does, so planning a run over unchanged files hashes nothing
-  twice. `FileHashCache.hashed` counts the files actually read.
+  (`FileHashCache`, SQLite) under its (path, size, mtime_ns, ctime_ns), as
+  DVC's state database does, so planning a run over unchanged files hashes
+  nothing twice. The ctime is there because a user can set an mtime back
+  (`touch -d`, `cp -p`, an archive) but not a ctime: a file rewritten to the
+  same size under a restored mtime is read again. `rehash` reads every file.
+  `FileHashCache.hashed` counts the files actually read.
 """
 from __future__ import annotations
 
@@ -57,17 +60,28 @@ def module_tensors(modules) -> list[tuple[str, object]]:
     return out
 
 
-def weights_sha256(modules, fingerprint: str | None = None) -> tuple[str | None, str]:
+def weights_sha256(modules, fingerprint: str | None = None, *, config: dict | None = None,
+                   code: str | None = None) -> tuple[str | None, str]:
     """(digest, how it was made) of a model: 'weights' (its tensors), 'fingerprint'
     (a declared fingerprint, no tensors), 'weights+fingerprint', or (None,
-    'unverified') when it has neither."""
+    'unverified') when it has neither. ``config`` (what the adapter declares of its
+    sizes and architecture, where its tensors do not pin it) and ``code`` (the digest
+    of a plugin's source) enter the digest too, and are named in 'how' ('+config',
+    '+code'); alone they identify nothing."""
     tensors = module_tensors(modules)
     if not tensors and not fingerprint:
         return None, "unverified"
-    how = "+".join(w for w, have in (("weights", tensors), ("fingerprint", fingerprint)) if have)
+    how = "+".join(w for w, have in (("weights", tensors), ("fingerprint", fingerprint), ("config", config),
+                                      ("code", code)) if have)
     h = hashlib.sha256(tensors_sha256(tensors).encode() if tensors else b"")
     if fingerprint:
         h.update(f"\0fingerprint\0{fingerprint}".encode())
+    if config:
+        import json
+
+        h.update(f"\0config\0{json.dumps(config, sort_keys=True, default=str)}".encode())
+    if code:
+        h.update(f"\0code\0{code}".encode())
     return h.hexdigest(), how
 
 
@@ -77,19 +91,21 @@ class FileHashCache:
     SQLite file; safe across threads and processes (SQLite's own locking; a
     cache that cannot be written only costs re-hashing)."""
 
-    def __init__(self, path: str | os.PathLike | None = None):
+    def __init__(self, path: str | os.PathLike | None = None, rehash: bool = False):
         if path is None:
             from .cache import cache_dir
 
             path = cache_dir("digests") / "files.sqlite"
         self.path = Path(path)
         self.hashed = 0  # files read and hashed by this object (not found in the cache)
+        self.rehash = rehash  # read every file, whatever the cache says (and remember what was read)
         self._lock = threading.Lock()
 
     def _connect(self) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, timeout=30)
-        db.execute("CREATE TABLE IF NOT EXISTS files (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, "
-                   "sha256 TEXT)")
+        # files_v2: keyed on ctime too (the v1 table, without it, is left unread)
+        db.execute("CREATE TABLE IF NOT EXISTS files_v2 (path TEXT PRIMARY KEY, size INTEGER, mtime_ns INTEGER, "
+                   "ctime_ns INTEGER, sha256 TEXT)")
         return db
 
     def sha256_many(self, paths: list[str]) -> list[tuple[str, int]]:
@@ -99,7 +115,7 @@ class FileHashCache:
         stats = []
         for p in paths:
             st = os.stat(p)
-            stats.append((p, st.st_size, st.st_mtime_ns))
+            stats.append((p, st.st_size, st.st_mtime_ns, st.st_ctime_ns))
         with self._lock:
             try:
                 db = self._connect()
@@ -107,19 +123,19 @@ class FileHashCache:
             except sqlite3.Error:
                 db, known = None, {}
             out, fresh = [], []
-            for path, size, mtime in stats:
+            for path, size, mtime, ctime in stats:
                 row = known.get(path)
-                if row is not None and row[0] == size and row[1] == mtime:
-                    out.append((row[2], size))
+                if not self.rehash and row is not None and tuple(row[:3]) == (size, mtime, ctime):
+                    out.append((row[3], size))
                     continue
                 digest = file_sha256(path)
                 self.hashed += 1
-                fresh.append((path, size, mtime, digest))
+                fresh.append((path, size, mtime, ctime, digest))
                 out.append((digest, size))
             if db is not None:
                 try:
                     with db:
-                        db.executemany("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?)", fresh)
+                        db.executemany("INSERT OR REPLACE INTO files_v2 VALUES (?, ?, ?, ?, ?)", fresh)
                 except sqlite3.Error:
                     pass  # a read-only cache: the digests are right, only not remembered
                 db.close()
@@ -127,11 +143,13 @@ class FileHashCache:
 
 
 def _rows(db: sqlite3.Connection, paths: list[str], chunk: int = 500) -> dict[str, tuple]:
-    """path -> (size, mtime_ns, sha256) of the known paths (queried in chunks: SQLite caps a query's parameters)."""
+    """path -> (size, mtime_ns, ctime_ns, sha256) of the known paths (queried in chunks: SQLite caps a
+    query's parameters)."""
     out = {}
     for i in range(0, len(paths), chunk):
         part = paths[i : i + chunk]
-        query = f"SELECT path, size, mtime_ns, sha256 FROM files WHERE path IN ({','.join('?' * len(part))})"
+        query = (f"SELECT path, size, mtime_ns, ctime_ns, sha256 FROM files_v2 WHERE path IN "
+                 f"({','.join('?' * len(part))})")
         out.update({r[0]: r[1:] for r in db.execute(query, part)})
     return out
 
@@ -139,12 +157,15 @@ def _rows(db: sqlite3.Connection, paths: list[str], chunk: int = 500) -> dict[st
 _DEFAULT: FileHashCache | None = None
 
 
-def default_cache() -> FileHashCache:
-    """The process's cache object (over $RBSFM_CACHE/digests/files.sqlite)."""
+def default_cache(rehash: bool = False) -> FileHashCache:
+    """The process's cache object (over $RBSFM_CACHE/digests/files.sqlite); ``rehash``: one that reads
+    every file (`--rehash`) and remembers what it read."""
     global _DEFAULT
     from .cache import cache_dir
 
     path = cache_dir("digests") / "files.sqlite"
+    if rehash:
+        return FileHashCache(path, rehash=True)
     if _DEFAULT is None or _DEFAULT.path != path:
         _DEFAULT = FileHashCache(path)
     return _DEFAULT

@@ -47,10 +47,12 @@ class Provenance:
     file_sha256: str | None = None  # its sha256 (a folder: of its files)
     release: dict | None = None  # models/releases.py: name, url, digests, how it was verified
     meta: dict | None = None  # what its registry entry (or the adapter) says of the model: paper, venue, ...
+    code_sha256: str | None = None  # a plugin loaded from a file or module: the digest of its source (identity)
 
     def card(self) -> dict:
         """The provenance fields of a card's `model` part (a path as `portable_path` names it)."""
         return {"weights": self.origin, "checkpoint_sha256": self.file_sha256,
+                **({"code_sha256": self.code_sha256} if self.code_sha256 else {}),
                 "checkpoint": None if self.path is None else portable_path(self.path),
                 **({"release": dict(self.release)} if self.release else {}),
                 **({"meta": dict(self.meta)} if self.meta else {})}
@@ -122,12 +124,13 @@ def open_model(model: Any, resolved: Resolved, device: str = "cpu", *, progress:
         raise InputError(f"the checkpoint resolved for {getattr(model, 'name', model)} ({path}) is not on this "
                          "machine, and a worker never trains: share $RBSFM_CACHE with the workers, or pass "
                          "--checkpoint PATH to a file every machine has")
-    meta = None
+    meta = code = None
     if not isinstance(model, str):
         adapter = as_adapter(model)
     else:
         spec = get_spec(model)
         meta = dict(spec.meta) or None
+        code = source_digest(spec.module) if spec.module else None
         if origin == Origin.RELEASE:
             path, release = release_checkpoint(spec, resolved.release, progress)
         if origin == Origin.RANDOM:
@@ -139,8 +142,25 @@ def open_model(model: Any, resolved: Resolved, device: str = "cpu", *, progress:
     adapter = adapter.to(device).eval()
     own_meta = getattr(adapter, "meta", None)
     provenance = Provenance(origin, None if path is None else str(path), file_digest(adapter, path), release,
-                            dict(own_meta) if own_meta else meta)
+                            dict(own_meta) if own_meta else meta, code)
     return adapter, provenance
+
+
+def source_digest(module_name: str) -> str:
+    """The digest of a plugin's source: its module's file, or every .py file of its package (relative
+    paths, sizes, bytes: digests.files_sha256): a changed forward pass is another model."""
+    import importlib
+    import sys
+
+    from .digests import files_sha256
+
+    module = sys.modules.get(module_name) or importlib.import_module(module_name)
+    file = Path(getattr(module, "__file__", "") or "")
+    if not file.is_file():
+        raise InputError(f"plugin module {module_name} has no source file to identify it by")
+    if file.name == "__init__.py":
+        return files_sha256(file.parent, sorted(file.parent.rglob("*.py")))
+    return files_sha256(file.parent, [file])
 
 
 def load_model(model: Any, checkpoint: str | None = None, *, weights: str | None = None,
@@ -172,7 +192,11 @@ def model_identity(adapter, provenance: Provenance) -> dict:
     provenance record says where they came from."""
     from .digests import weights_sha256
 
-    digest, how = weights_sha256(adapter.modules(), getattr(adapter, "fingerprint", None))
+    # rbsfm's own networks build their config from the checkpoint they load and check the tensors against it;
+    # any other adapter declares sizes and config its tensors do not pin: those are identity too
+    pinned = getattr(adapter, "config_from_tensors", False)
+    digest, how = weights_sha256(adapter.modules(), getattr(adapter, "fingerprint", None),
+                                 config=None if pinned else adapter.config(), code=provenance.code_sha256)
     return {"name": adapter.name, "weights_sha256": digest, "identity": how, **provenance.card(),
             "config": adapter.config(), "capabilities": sorted(adapter.capabilities)}
 

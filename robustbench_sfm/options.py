@@ -174,6 +174,8 @@ class ExecutionOptions:
                                  check=at_least(0, float))
     max_retries: int = option(3, "ray: times a job is re-run after its worker or node died (default 3)",
                               type=int, sweep="executor", check=at_least(0))
+    rehash: bool = option(False, "re-read every data file to digest it, whatever the digest cache says (it "
+                          "trusts a file's size, mtime and ctime)", sweep=None)
 
     def __post_init__(self):
         check_options(self)

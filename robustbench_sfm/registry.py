@@ -40,6 +40,9 @@ class ModelSpec:
     #: the model has a demo checkpoint trained on the synthetic world (training/demo_zoo.py): it runs on it by
     #: default on synthetic data, and elsewhere needs its weights named (its random initialisation means nothing)
     demo_weights: bool = False
+    #: the module whose source builds the model, for a plugin loaded from a file, a module or an entry point:
+    #: its digest is part of the model's identity (loader.source_digest)
+    module: str | None = None
 
 
 _REGISTRY: dict[str, ModelSpec] = {}
@@ -109,6 +112,7 @@ def _discover() -> None:
         register_model(
             _lazy_entry_point(ep), name=ep.name, description=f"plugin {ep.value}", source="entry-point"
         )
+        _REGISTRY[ep.name].module = ep.module
 
 
 def _lazy_entry_point(ep: importlib.metadata.EntryPoint) -> Callable:
@@ -142,7 +146,8 @@ def get_spec(name: str) -> ModelSpec:
     if name in _ALIASES:
         return _REGISTRY[_ALIASES[name]]
     if ":" in name:
-        return ModelSpec(name, _import_factory(name), source="path")
+        factory = _import_factory(name)
+        return ModelSpec(name, factory, source="path", module=getattr(factory, "__module__", None))
     raise unknown_name("model", name, list(_REGISTRY) + list(_ALIASES))
 
 

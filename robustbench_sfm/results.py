@@ -66,8 +66,10 @@ def read_card(path: str | os.PathLike) -> dict:
     try:
         with open(path, "rb") as f:
             card = json.loads(f.read().decode("utf-8"), parse_constant=_no_constant)
-    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError and a NaN constant alike
-        raise CardError(f"{path}: not a card's JSON ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise CardError(f"{path}: not valid JSON: not UTF-8 text ({exc})") from None
+    except ValueError as exc:  # JSONDecodeError, and a NaN constant
+        raise CardError(f"{path}: not valid JSON ({exc})") from None
     except OSError as exc:
         raise CardError(f"{path}: cannot read ({exc})") from exc
     card = validate_card(card, str(path))

@@ -153,8 +153,10 @@ SUITES: dict[str, Suite] = {
               "scene's depth, --corruption-depth), each beside its 2D counterpart, severity 5",
               (CLEAN, *_corruptions_3d())),
         # v2: APGD as AutoAttack runs it (+ a clean start), the paper's PGD as a component, square p_init 0.8,
-        # convergence evidence (still_improving) per image; v3: the standard budget (100 iterations, extend 700)
-        Suite("worst-case", "3", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
+        # convergence evidence (still_improving) per image; v3: the standard budget (100 iterations, extend 700);
+        # v4: every random draw from the image's own generator (not the batch's), a continuation taken only by
+        # the images still improving: an image's worst case no longer depends on its batch
+        Suite("worst-case", "4", "clean + the worst-case ensemble per image (PGD, PGD-GT, APGD on SILog, RMSE and "
               "the appearance loss, a square search), eps 1, 4, 16 (--budget fast|standard|thorough)",
               (CLEAN, *(worst_case_perturbation(e) for e in WORST_CASE_EPSILONS))),
         # v2: the loss compares clean frames; effect checks on every attack card

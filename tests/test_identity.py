@@ -2,12 +2,14 @@
 files), cards that agree with themselves, one paired difference, options
 and adapter outputs checked at the door."""
 import json
+import os
 import sys
 import warnings
 
 import numpy as np
 import pytest
 import torch
+from conftest import run_cli
 from PIL import Image
 from test_data_ddad_folder import POINTS as DDAD_POINTS
 from test_data_ddad_folder import write_ddad, write_folder
@@ -97,7 +99,7 @@ def test_a_declared_fingerprint_identifies_a_callable(tmp_path):
         v2 = run(rb.CallableAdapter(depth=fn, input_size=(96, 320), fingerprint="v2"), tmp_path)
     assert again["skipped"] and not v2["skipped"]
     card = next(c for c in R.load_cards_list(tmp_path / "r") if c["key"] == v1["key"])
-    assert card["model"]["identity"] == "fingerprint"
+    assert card["model"]["identity"] == "fingerprint+config"  # what it declares of its sizes is identity too
 
 
 def test_the_weights_digest_covers_names_dtypes_shapes_bytes_and_buffers():
@@ -366,9 +368,10 @@ def test_the_paired_difference_is_the_mean_over_the_images_both_scored():
     assert Evidence([ca, cb]).difference(ca["key"], cb["key"], "rmse").estimate == pytest.approx(3.75)  # not 3.0 - 1.0
 
 
-def test_compare_pairs_cards_on_the_full_identity(tmp_path):
-    """Clean cards of two suite versions on the same images: each pairs with its own version's twin."""
-    from robustbench_sfm.reporting.compare import compare_models, render
+def test_compare_pairs_cards_of_one_suite_version_one_pair_per_question(tmp_path):
+    """Clean cards of two suite versions on the same images answer one question: compare pairs A's and B's of
+    the same version (never across versions), one pair (the rule of reporting/choice.py), as the report would."""
+    from robustbench_sfm.reporting.compare import compare_models
 
     out = []
     for model, shift in (("aa", 0.0), ("bb", 1.0)):
@@ -378,13 +381,11 @@ def test_compare_pairs_cards_on_the_full_identity(tmp_path):
             c["suite"] = {"name": f"s{version}", "version": version}
             c["key"] = cards.job_key(**cards.identity(c))
             out.append(c)
-    for c in out:
+    for c in out[:3]:  # bb has only its suite-1 card: the pair is of suite 1
         R.write_card(c, tmp_path)
     result = compare_models(str(tmp_path), "aa", "bb", resamples=200)
-    assert len(result["rows"]) == 2
-    assert all(r["difference"].estimate == pytest.approx(-1.0) for r in result["rows"])
-    text = render(result)
-    assert "clean (s1 v1)" in text and "clean (s2 v2)" in text
+    assert len(result["rows"]) == 1 and result["rows"][0]["suite"] == "s1 v1"
+    assert result["rows"][0]["difference"].estimate == pytest.approx(-1.0)
 
 
 # ------------------------------------------------------------------ options checked at parse time
@@ -508,7 +509,7 @@ def test_the_guides_own_model_runs_as_written_from_its_folder_without_pythonpath
                             "--quiet"], env=env, cwd=folder, capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr
     cs = R.load_cards_list(folder / "r")
-    assert len(cs) == 1 and cs[0]["model"]["name"] == "mymodel" and cs[0]["model"]["identity"] == "weights"
+    assert len(cs) == 1 and cs[0]["model"]["name"] == "mymodel" and cs[0]["model"]["identity"] == "weights+config+code"
     r = run_cli(["run", "--model", "nothere.py:factory", "--results", "r"], env=env, cwd=folder)
     assert r.returncode == 2 and "no file" in r.stderr and str(folder) in r.stderr
 
@@ -590,3 +591,79 @@ def test_the_page_reads_a_models_facts_from_its_cards_alone(tmp_path):
     assert main(["report", "--results", str(tmp_path / "r"), "--out", str(tmp_path / "rep")]) == 0
     page = (tmp_path / "rep" / "index.html").read_text()
     assert "Digging Into Self-Supervised" not in page
+
+
+# ------------------------------------------------------------------ identity covers what computes (issue 44.4)
+PLUGIN = '''import torch
+
+import robustbench_sfm as rb
+
+
+def make(checkpoint=None):
+    torch.manual_seed(0)
+    net = torch.nn.Conv2d(3, 1, 3, padding=1)
+
+    def depth(x):
+        return 1.0 + 20.0 * torch.sigmoid(net(x)) * SCALE
+
+    return rb.CallableAdapter(depth=depth, modules=[net], input_size=SIZE)
+
+
+SCALE = {scale}
+SIZE = {size}
+'''
+
+
+def test_a_plugins_source_and_its_declared_sizes_are_part_of_its_identity(tmp_path):
+    """A plugin loaded from a file: its forward pass changed (same tensors) or its input size changed (same
+    tensors) is another model, measured again; the same file again is the same model, found again."""
+    plugin = tmp_path / "plug.py"
+    results = str(tmp_path / "r")
+
+    def measure(scale, size):
+        plugin.write_text(PLUGIN.format(scale=scale, size=size))
+        import sys
+
+        sys.modules.pop("rbsfm_plugin_plug", None)
+        return run(f"{plugin}:make", tmp_path, results=results)
+
+    first = measure(1.0, (96, 320))
+    assert R.read_card(first["path"])["model"]["identity"] == "weights+config+code"
+    assert measure(1.0, (96, 320))["skipped"]  # the same source, the same tensors: found again
+    other_code = measure(0.5, (96, 320))
+    assert not other_code["skipped"] and other_code["key"] != first["key"] and other_code["rmse"] != first["rmse"]
+    other_size = measure(1.0, (64, 192))
+    assert not other_size["skipped"] and len({first["key"], other_code["key"], other_size["key"]}) == 3
+
+
+def test_a_synthetic_render_size_is_measured_as_named_and_the_card_says_so(tmp_path):
+    """`--data synthetic:192x640` for a 96x320 model: the world is rendered at 192x640 and read resized (as
+    any data of another size), and the card says 192x640: before it recorded 192x640 and held 96x320 data."""
+    named = run("monodepth2", tmp_path, data="synthetic:192x640")
+    card = R.read_card(named["path"])
+    assert card["dataset"]["size"] == [192, 640] and card["dataset"]["name"].endswith("@192x640")
+    default = run("monodepth2", tmp_path)
+    assert default["key"] != named["key"] and default["rmse"] != named["rmse"]
+    assert R.read_card(default["path"])["dataset"]["size"] == [96, 320]
+
+
+def test_a_file_rewritten_with_its_size_and_mtime_restored_is_read_again_and_rehash_reads_all(tmp_path):
+    root = write_folder(tmp_path / "mine")
+    first = run("monodepth2", tmp_path, data=f"folder:{root}", checkpoint="demo")
+    depth = next((root / "depth").iterdir())
+    st = depth.stat()
+    arr = np.load(depth)
+    arr[0, 0] += 1.0  # the same size, other bytes
+    np.save(depth, arr)
+    os.utime(depth, ns=(st.st_atime_ns, st.st_mtime_ns))  # the mtime set back; the ctime cannot be
+    assert depth.stat().st_size == st.st_size and depth.stat().st_mtime_ns == st.st_mtime_ns
+    again = run("monodepth2", tmp_path, data=f"folder:{root}", checkpoint="demo")
+    assert not again["skipped"] and again["key"] != first["key"]  # the stale card was served before
+    cache = FileHashCache(tmp_path / "digests.sqlite")
+    ds = open_dataset(f"folder:{root}")
+    files_sha256(root, ds.files(), cache)
+    rehashing = FileHashCache(tmp_path / "digests.sqlite", rehash=True)
+    files_sha256(root, ds.files(), rehashing)
+    assert rehashing.hashed == len(ds.files())  # --rehash: every file read, whatever the cache says
+    r = run_cli(["run", "--help"])
+    assert "--rehash" in r.stdout

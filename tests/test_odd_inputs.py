@@ -191,3 +191,82 @@ def test_a_plugin_whose_checkpoint_does_not_load_is_one_line_and_exit_2(tmp_path
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and f"cannot load checkpoint {broken}" in lines[0], r.stderr
+
+
+# ------------------------------------------------------------------ every comparison paired (issue 44.1)
+def test_a_drop_beside_a_clean_card_of_another_run_is_paired_on_the_images_both_scored(tmp_path):
+    """Corruption cards on 2 images beside a clean card on 4 (another suite's run): the report's drop is the
+    paired one on the 2 shared images (as compare computes it), and it says on how many it rests."""
+    from robustbench_sfm.reporting.evidence import Evidence, shared_images
+
+    results = str(tmp_path / "r")
+    benchmark("monodepth2", "corruptions", corruptions="gaussian_noise,fog", limit=2, results=results,
+              progress=False)
+    benchmark("monodepth2", "clean", limit=4, results=results, progress=False)
+    cards = R.load_cards_list(results)
+    clean4 = next(c for c in cards if c["perturbation"]["name"] == "clean" and c["n_images"] == 4)
+    clean2 = next(c for c in cards if c["perturbation"]["name"] == "clean" and c["n_images"] == 2)
+    gauss = next(c for c in cards if c["perturbation"]["name"] == "gaussian_noise")
+    assert shared_images(gauss, clean4) == 2 and shared_images(clean2, clean4) == 2
+    ev = Evidence(cards, 2000)
+    on_shared = ev.difference(gauss["key"], clean4["key"], "rmse")
+    same_images = ev.difference(gauss["key"], clean2["key"], "rmse")
+    assert on_shared.estimate == pytest.approx(same_images.estimate, rel=1e-12) and on_shared.of == (2, 4)
+    unpaired = gauss["metrics"]["rmse"] - clean4["metrics"]["rmse"]
+    assert abs(unpaired - on_shared.estimate) > 1e-3  # what the drop table showed before
+    out = tmp_path / "rep"
+    assert main(["report", "--results", results, "--out", str(out)]) == 0
+    md = (out / "leaderboard.md").read_text()
+    drop = md[md.index("### drop"):]
+    row = next(line for line in drop.splitlines() if line.startswith("| monodepth2"))
+    header = next(line for line in drop.splitlines() if line.startswith("| model"))
+    gauss_col = [c.strip() for c in header.strip("|").split("|")].index("gaussian\\_noise")
+    cell = [c.strip() for c in row.strip("|").split("|")][gauss_col]
+    assert cell.startswith(f"{on_shared.estimate:.3f}") and "∩2" in cell, cell
+    assert "∩N after an interval: a comparison on the N images both its cards scored" in md
+
+
+# ------------------------------------------------------------------ one rule picks a card (issue 44.2)
+def _as_older_version(card: dict) -> dict:
+    """The card as the previous version of its suite would have written it (an older rbsfm's run)."""
+    from robustbench_sfm import cards as C
+
+    old = json.loads(json.dumps(card))
+    old["suite"]["version"] = str(int(old["suite"]["version"]) - 1)
+    old["protocol"]["version"] = old["protocol"]["version"].replace(f"suite:{card['suite']['version']}",
+                                                                    f"suite:{old['suite']['version']}")
+    for m in old["metrics"]:  # other numbers, as another version measures another thing
+        old["metrics"][m] = None if old["metrics"][m] is None else old["metrics"][m] * 1.05
+    old.pop("per_image", None)
+    old["key"] = C.job_key(**C.identity(old))
+    return old
+
+
+def test_the_current_suite_version_answers_and_an_older_one_only_where_none_is_current_marked_stale(tmp_path):
+    from robustbench_sfm.reporting.compare import compare_models
+
+    results = tmp_path / "r"
+    benchmark("monodepth2", "pgd", eps="4", limit=2, results=str(results), progress=False)
+    benchmark("tt_deit", "pgd", eps="4", limit=2, results=str(results), progress=False)
+    cards = R.load_cards_list(results)
+    current = {c["model"]["name"]: c for c in cards if c["perturbation"]["name"] == "pgd"}
+    older = _as_older_version(current["monodepth2"])
+    R.write_card(older, results)  # file-name order put the older one first before
+    out = tmp_path / "rep"
+    assert main(["report", "--results", str(results), "--out", str(out)]) == 0
+    md = (out / "leaderboard.md").read_text()
+    pgd = md[md.index("### pgd"):]
+    row = next(line for line in pgd.splitlines() if line.startswith("| monodepth2"))
+    assert f"{current['monodepth2']['metrics']['rmse']:.3f}" in row and "°" not in row
+    rows = compare_models(str(results), "monodepth2", "tt_deit", resamples=200)["rows"]
+    at4 = [r for r in rows if r["perturbation"] == "pgd"]
+    assert len(at4) == 1 and at4[0]["a"] == current["monodepth2"]["metrics"]["rmse"]
+    # only the older card: it answers, marked stale in the report, the page and compare
+    R.find_card(results, current["monodepth2"]["key"]).unlink()
+    assert main(["report", "--results", str(results), "--out", str(out)]) == 0
+    md = (out / "leaderboard.md").read_text()
+    pgd = md[md.index("### pgd"):]
+    row = next(line for line in pgd.splitlines() if line.startswith("| monodepth2"))
+    assert f"{older['metrics']['rmse']:.3f}°" in row
+    assert "° after a number: its card is from an older version of its suite" in md
+    assert "&#176; after a number" in (out / "index.html").read_text()

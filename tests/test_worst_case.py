@@ -248,3 +248,57 @@ def test_the_committed_demo_attack_columns_rest_on_at_least_32_images():
         for col in columns:
             fewest = min(n[k] for k, _ in board.attrs["cells"][(row, col)].sources)
             assert fewest >= 32, (model, col, fewest)
+
+
+def _worst_of_each_image(results, limit, **kw):
+    from robustbench_sfm import results as R
+    from robustbench_sfm.cards import per_image
+    from robustbench_sfm.harness import benchmark
+
+    benchmark("monodepth2", "worst-case", eps="4", budget="fast", limit=limit, results=str(results), progress=False,
+              **kw)
+    card = next(c for c in R.load_cards_list(results) if c["perturbation"]["name"] == "worst_case_fast")
+    return card, per_image(card, "rmse")
+
+
+def _same_worst_cases(cards: dict) -> None:
+    import numpy as np
+
+    first = min(cards)
+    for b in cards:  # the draws are the same bits (tests/core/test_attacks.py); a batched convolution's round-off,
+        # which sign gradients amplify, is what is left: measured 0.12 % at most (the gate allows attack cards 1 %)
+        np.testing.assert_allclose(cards[b][1], cards[first][1], rtol=5e-3)
+    assert len({c["key"] for c, _ in cards.values()}) == 1  # the batch size is not in the key: rightly so now
+
+
+def test_an_images_worst_case_depends_on_nothing_but_the_image(tmp_path):
+    """Random starts and square-search draws come from each image's own stream: the per-image worst case is
+    the same at batch sizes 1 and 2 (it differed by up to 4.5 % per image when the draws were the batch's;
+    1, 2 and 4: the slow twin below), and the same images under two folder names give the same card (it
+    differed by up to 3.9 %); the card says how far apart its APGD starts ended."""
+    import shutil
+
+    import numpy as np
+    from PIL import Image
+
+    cards = {b: _worst_of_each_image(tmp_path / f"b{b}", 2, batch_size=b) for b in (1, 2)}
+    _same_worst_cases(cards)
+    spread = cards[2][0]["attack"]["worst_case"]["start_spread"]["apgd_rmse"]
+    assert len(spread["per_image"]) == 2 and 0 <= spread["mean"] <= spread["max"]
+    mine, rng = tmp_path / "mine", np.random.default_rng(0)
+    for sub in ("images", "depth"):
+        (mine / sub).mkdir(parents=True)
+    for i in range(2):
+        Image.fromarray(rng.integers(0, 256, (96, 320, 3), dtype=np.uint8)).save(mine / "images" / f"{i:03d}.png")
+        np.save(mine / "depth" / f"{i:03d}.npy", rng.uniform(3.0, 40.0, (96, 320)).astype(np.float32))
+    theirs = tmp_path / "theirs"
+    shutil.copytree(mine, theirs)
+    a, va = _worst_of_each_image(tmp_path / "fa", 2, data=f"folder:{mine}", checkpoint="demo")
+    b, vb = _worst_of_each_image(tmp_path / "fb", 2, data=f"folder:{theirs}", checkpoint="demo")
+    assert a["key"] == b["key"]
+    np.testing.assert_array_equal(va, vb)
+
+
+@pytest.mark.slow
+def test_an_images_worst_case_is_the_same_at_batch_sizes_1_2_and_4(tmp_path):
+    _same_worst_cases({b: _worst_of_each_image(tmp_path / f"b{b}", 4, batch_size=b) for b in (1, 2, 4)})

@@ -113,7 +113,9 @@ class FolderDataset(torch.utils.data.Dataset):
         return any((d / f"{self.images[i].stem}{ext}").is_file() for i in indices for ext in (".npy", ".png"))
 
     def sample_id(self, idx: int) -> str:
-        return f"folder/{self.root.name}/{self.images[idx].stem}"
+        """`folder/<image stem>`: the image's name within the dataset, not the folder's (the same images under
+        another folder name are the same samples: their draws, their pairing and their cards agree)."""
+        return f"folder/{self.images[idx].stem}"
 
     def files(self) -> list[Path]:
         """Every file the split's samples read (images, depth, config, K, poses)."""

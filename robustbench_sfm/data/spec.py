@@ -151,9 +151,14 @@ def open_dataset(spec: str, split: str | None = None, *, size: tuple[int, int] |
 
 def open_split(spec: str, split: str, *, size: tuple[int, int] | None = None, split_file: str | None = None,
                limit: int | None = None):
-    """(dataset, n): the split as `rbsfm run` and `rbsfm export-corrupted` read it (``size``: the render
-    size of synthetic data, the model's input size; other data come at their own size) and how many of
-    its samples the run takes (the first ``limit``); a split without samples is an InputError."""
+    """(dataset, n): the split as `rbsfm run` and `rbsfm export-corrupted` read it and how many of its
+    samples the run takes (the first ``limit``); a split without samples is an InputError. ``size``: the
+    render size of synthetic data where the spec names none (the model's input size: rendered there, no
+    resize); a spec's own size is honoured (``synthetic:192x640`` renders at 192x640, and a 96x320 model
+    reads it resized, like any other data: the card's dataset says 192x640, as measured). Other data
+    come at their own size."""
+    if spec_kind(spec) == "synthetic" and synthetic_size(spec):
+        size = None
     dataset = open_dataset(spec, split, size=tuple(size) if size else None, split_file=split_file)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     if n == 0:

@@ -52,7 +52,7 @@ def stored_file(root: Path, name: str, level: float, sample_id: str) -> Path | N
 
 
 def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[str],
-                  input_size: tuple[int, int] | None = None) -> dict[tuple, tuple[dict, dict]]:
+                  input_size: tuple[int, int] | None = None, rehash: bool = False) -> dict[tuple, tuple[dict, dict]]:
     """Per (corruption, severity), (params, locators) of the perturbation of cards whose
     corrupted targets are read from ``root`` (an export or RoboDepth's KITTI-C
     tree), checked before any compute: every <corruption>/<severity>/ folder
@@ -64,7 +64,7 @@ def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[st
     `glass_blur_1024x320/` / `zoom_blur_1024x320/` where the tree has them
     (`stored_folder`, recorded on the card). The tree's folder on this machine
     is a locator (``stored_root``): what a job reads, never on a card."""
-    from ..digests import files_sha256
+    from ..digests import default_cache, files_sha256
 
     base = Path(root)
     if not base.is_dir():
@@ -82,7 +82,7 @@ def stored_params(root: str, names_levels: list[tuple[str, float]], ids: list[st
                 raise InputError(f"--corrupted-from {root}: {sub}/{level:g}/ has no image of sample {sid} "
                                  f"(looked for {sample_path(sid, 'kitti-c')} and {sample_path(sid)})")
             files.append(f)
-        out[(name, float(level))] = ({"stored": f"tree:{files_sha256(folder, files)[:16]}",
+        out[(name, float(level))] = ({"stored": f"tree:{files_sha256(folder, files, default_cache(rehash))[:16]}",
                                       **({"stored_folder": sub} if sub != name else {})},
                                      {"stored_root": str(base.resolve())})
     return out

@@ -171,10 +171,11 @@ def planned_context(setup: RunSetup, model: Any = None, progress: bool = False, 
     weights = resolve_weights(subject, run.checkpoint, release=run.weights, random_weights=run.random_weights,
                               seed=run.seed, data_kind=spec_kind(run.data), progress=progress)
     adapter, provenance = open_model(subject, weights, device or run.device, progress=progress)
-    return build_context(setup.resolved(weights), adapter, provenance, progress)
+    return build_context(setup.resolved(weights), adapter, provenance, progress, rehash=setup.execution.rehash)
 
 
-def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bool) -> Context:
+def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bool, rehash: bool = False
+                  ) -> Context:
     """The data, protocol, trajectory and card identity of a run whose model is open."""
     from ..data.spec import open_split
 
@@ -192,14 +193,15 @@ def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bo
         raise InputError(f"--alignment {run.alignment}: pose metrics need a trajectory, but {why}")
     model_card = model_identity(adapter, provenance)
     mt_depth = adapter.config().get("depth", {}).get("type") == "mt"
-    ident = dataset_identity(dataset, run.data, run.split, run.split_file, progress)
+    ident = dataset_identity(dataset, run.data, run.split, run.split_file, progress, rehash)
     if n < len(dataset):  # a limited run measures other images than the whole split: part of the identity
         ident["images"] = f"first{n}"
     return Context(setup, adapter, provenance, dataset, proto, list(range(n)), trajectory, ident, model_card,
                    LossConfig(upsample="nearest" if mt_depth else "bilinear"))
 
 
-def dataset_identity(dataset, data: str, split: str, split_file: str | None, progress: bool = False) -> dict:
+def dataset_identity(dataset, data: str, split: str, split_file: str | None, progress: bool = False,
+                     rehash: bool = False) -> dict:
     """What the card says about the data, and the key string that separates
     different data under the same name (generator version, split file, and
     for data read from disk the digest of every file its split reads:
@@ -221,7 +223,7 @@ def dataset_identity(dataset, data: str, split: str, split_file: str | None, pro
 
         from ..digests import default_cache, files_sha256
 
-        files, cache = dataset.files(), default_cache()
+        files, cache = dataset.files(), default_cache(rehash)
         before, t0 = cache.hashed, time.perf_counter()
         ident["files_sha256"] = files_sha256(dataset.root, files, cache)
         ident["n_files"] = len(files)

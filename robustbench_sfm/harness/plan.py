@@ -98,7 +98,7 @@ def resolve_suite(run: RunOptions, ctx: Context) -> Suite:
         if not wanted:
             raise InputError(f"--corrupted-from: suite {suite.name!r} has no corruptions to read")
         stored = stored_params(run.corrupted_from, wanted, sample_ids(ctx.dataset, ctx.indices),
-                               tuple(ctx.adapter.input_size))
+                               tuple(ctx.adapter.input_size), ctx.setup.execution.rehash)
     return resolved(suite, run.budget, depth, stored)
 
 

@@ -30,12 +30,16 @@ def sample_rng(seed: int, sample_id: str, perturbation: Perturbation) -> np.rand
     return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
 
 
-def batch_generator(seed: int, batch, *tags) -> torch.Generator:
-    """A torch generator for one batch of one card's draws (attack noise, a
-    worst-case component), seeded by (seed, the batch's sample ids, tags)."""
-    ids = ",".join(s.id for s in batch.samples)
-    digest = hashlib.sha256("|".join([str(seed), ids, *map(str, tags)]).encode()).digest()
-    return torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") >> 1)
+def sample_generators(seed: int, batch, *tags) -> list[torch.Generator]:
+    """One torch generator per sample of the batch for one card's draws (a random start, a square search's
+    squares, the uniform noise of the effect checks), seeded by (seed, the sample's id, tags): an image's
+    draws depend on nothing but itself, not on the batch size, the batch's other images, their order or
+    the number of workers. (A sample id names no folder of the user's: datasets/folder.py.)"""
+    out = []
+    for s in batch.samples:
+        digest = hashlib.sha256("|".join([str(seed), s.id, *map(str, tags)]).encode()).digest()
+        out.append(torch.Generator().manual_seed(int.from_bytes(digest[:8], "little") >> 1))
+    return out
 
 
 @dataclass
@@ -125,7 +129,6 @@ def card_inputs(batch: Batch, p: Perturbation, seed: int, with_source: bool) -> 
     return {"x": x, "source": source}
 
 
-def uniform_noise(x: torch.Tensor, eps: float, generator: torch.Generator) -> torch.Tensor:
-    radius = eps / 255.0
-    noise = torch.rand(x.shape, generator=generator, dtype=x.dtype).to(x.device)
-    return attacks.project(x + (2 * noise - 1) * radius, x, radius)
+def uniform_noise(x: torch.Tensor, eps: float, generators: list[torch.Generator]) -> torch.Tensor:
+    """x + U(-eps, eps) per pixel, each sample's noise from its own generator, projected."""
+    return attacks.uniform_start(x, eps / 255.0, generators)

@@ -13,9 +13,10 @@ Nothing here writes files or knows about jobs; each card's result is a
 
 Randomness: every corruption draw comes from its sample's own generator
 (inputs.py); PGD, pgd_gt, APGD-equal and the flips start from the clean image
-and draw nothing; the worst case's random starts and square-search draws come
-from per-batch generators (inputs.batch_generator: the seed, the batch's sample
-ids and the component). Attack losses (attack_losses.py): `pgd`
+and draw nothing; the worst case's random starts and square-search draws, and
+the effect checks' noise, come from per-image generators (inputs.sample_generators:
+the seed, the sample's id and the component), so an image's numbers do not depend
+on the batch it was in. Attack losses (attack_losses.py): `pgd`
 ascends the appearance loss with the networks reading the perturbed target
 and the loss comparing clean frames; `pgd_gt` ascends the scale-invariant log
 error to GT; `flip_h` / `flip_v` descend the RMSE to the mirrored clean
@@ -46,7 +47,7 @@ from ..vocabulary import Kind
 from .attack_effects import EffectTally
 from .attack_losses import attack_loss, gt_rmse_closure
 from .depth_scoring import mean_metrics, predict_depth, score_depth
-from .inputs import Batch, batch_generator, card_inputs, load_batch, uniform_noise
+from .inputs import Batch, card_inputs, load_batch, sample_generators, uniform_noise
 from .measurement import Measurement
 from .pipeline import StageClock, chunk_bounds, prepared
 from .trajectory import TrajectoryTally
@@ -84,7 +85,7 @@ def attack_images(model: ModelAdapter, batch: Batch, p: Perturbation, device, lo
             loss_fn, x, adv, p.level, targeted=targeted, generator=torch.Generator().manual_seed(0))
         for c in checks.values():
             c.pop("pgd_loss", None), c.pop("random_loss", None)
-    noisy = uniform_noise(x, p.level, batch_generator(seed, batch, "noise", p.label))
+    noisy = uniform_noise(x, p.level, sample_generators(seed, batch, "noise", p.label))
     with torch.no_grad():
         tally.loss_clean += loss_fn(x).tolist()
         tally.loss_attacked += loss_fn(adv).tolist()
@@ -116,7 +117,7 @@ class CardTally:
         self.ids: dict[int, str] = {}  # run position -> sample id, of every sample seen
         self.iterations: list[int] = []
         self.worst: dict = {"winners": {}, "component_rmse": {}, "still_improving": {}, "forward": 0, "backward": 0,
-                            "skipped": {}, "continued": {}, "component_passes": {}}
+                            "skipped": {}, "continued": {}, "component_passes": {}, "start_spread": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
         self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
@@ -137,6 +138,8 @@ class CardTally:
                 self.worst["still_improving"].update(zip(batch.positions, rec["still_improving"], strict=True))
                 for n, v in rec["component_rmse"].items():
                     self.worst["component_rmse"].setdefault(n, {}).update(zip(batch.positions, v, strict=True))
+                for n, v in rec.get("start_spread", {}).items():
+                    self.worst["start_spread"].setdefault(n, {}).update(zip(batch.positions, v, strict=True))
                 # a pass over the batch is a pass for each of its images
                 self.worst["forward"] += rec["passes"]["forward"] * len(batch.samples)
                 self.worst["backward"] += rec["passes"]["backward"] * len(batch.samples)
@@ -218,6 +221,8 @@ class CardTally:
                 "component_rmse": comps, "skipped": w["skipped"],
                 "passes_per_image": {"forward": w["forward"] / n, "backward": w["backward"] / n},
                 "continued_per_batch": w["continued"],
+                # per APGD component: how far apart its starts (clean, random) ended, relative, over the images
+                "start_spread": {c: _spread_summary([v.get(i) for i in order]) for c, v in w["start_spread"].items()},
                 "component_passes_per_image": {c: v / n for c, v in w["component_passes"].items()},
                 "budget": {k: self.p.params.get(k) for k in ("budget", "apgd_iterations", "restarts",
                                                              "square_queries", "apgd_extend")}}
@@ -248,6 +253,13 @@ class CardTally:
             self.checks.update(self.effect.checks(p.name))
             out.checks, out.flags = self.checks, failed_checks(self.checks)
         return out
+
+
+def _spread_summary(values: list) -> dict:
+    """Mean, max and the per-image values (run order) of a component's start spread."""
+    finite = [v for v in values if v is not None and np.isfinite(v)]
+    return {"mean": float(np.mean(finite)) if finite else None, "max": float(max(finite)) if finite else None,
+            "per_image": values}
 
 
 def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,

@@ -39,7 +39,7 @@ import attacks
 from ..metrics import METRIC_NAMES
 from .attack_losses import appearance_closure, depth_direction_closure, gt_error_closure, gt_rmse_closure
 from .depth_scoring import predict_depth, score_depth
-from .inputs import batch_generator
+from .inputs import sample_generators
 
 COMPONENTS = ("pgd", "pgd_gt", "apgd_silog", "apgd_rmse", "apgd_appearance", "square_rmse")
 TARGETED = ("apgd_far", "apgd_near")  # optional components (see above)
@@ -51,6 +51,19 @@ def select_worst(scores: dict[str, np.ndarray]) -> np.ndarray:
     largest error; ties go to the earlier one, NaN (no valid GT) never wins."""
     table = np.stack([np.nan_to_num(np.asarray(v, dtype=float), nan=-np.inf) for v in scores.values()], axis=1)
     return table.argmax(axis=1)
+
+
+def start_spread(start_loss: list[list[float]]) -> list[float | None]:
+    """Per image, how far apart the final losses of its APGD starts (the clean image, random points of the
+    ball) ended: (best - worst) / |best|; None with fewer than two starts or no finite loss."""
+    if len(start_loss) < 2:
+        return [None] * (len(start_loss[0]) if start_loss else 0)
+    losses = np.array(start_loss, dtype=float)  # starts x images
+    out = []
+    for col in losses.T:
+        col = col[np.isfinite(col)]
+        out.append(float((col.max() - col.min()) / abs(col.max())) if len(col) > 1 and col.max() != 0 else None)
+    return out
 
 
 def ensemble(model, batch, eps: float, params: dict, device, loss_config, protocol, seed: int):
@@ -68,12 +81,13 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     mods = list(model.modules())  # a list: a generator would leave every component after the first in train mode
     out: dict[str, torch.Tensor] = {}
     improving: dict[str, list] = {}  # component -> per image: was its best loss still rising at the end?
+    spread: dict[str, list] = {}  # APGD component -> per image: how far apart its starts ended (relative)
     passes = {"forward": 0, "backward": 0}
     skipped: dict[str, str] = {}
     continued: dict[str, int] = {}  # APGD component -> iterations its batch was continued for (extend)
     component_passes: dict[str, int] = {}  # component -> forward + backward passes over the batch
     for name in params.get("components", COMPONENTS):
-        gen = batch_generator(seed, batch, name, eps)
+        gen = sample_generators(seed, batch, name, eps)  # per image: its draws depend on nothing but itself
         if name in ("pgd", "pgd_gt"):
             if name == "pgd" and not batch.offsets:
                 skipped[name] = "no neighbouring frames"
@@ -97,6 +111,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
             component_passes[name] = 2 * res.record.gradient_evaluations
             continued[name] = sum(res.record.continuations)
             improving[name] = res.record.still_improving()
+            spread[name] = start_spread(res.record.start_loss)
         elif name == "square_rmse":
             res = attacks.square_search(x, rmse, eps, queries=queries, generator=gen, models=mods)
             component_passes[name] = res.record.forward_evaluations
@@ -117,7 +132,7 @@ def ensemble(model, batch, eps: float, params: dict, device, loss_config, protoc
     record = {"winners": [names[w] for w in win], "component_rmse": {n: scores[n].tolist() for n in names},
               "still_improving": [improving.get(names[w], [None] * len(win))[i] for i, w in enumerate(win)],
               "passes": passes, "skipped": skipped, "iterations": its, "continued": continued,
-              "component_passes": component_passes}
+              "component_passes": component_passes, "start_spread": spread}
     return adv.cpu(), pred, record, silog
 
 

@@ -88,6 +88,10 @@ class SfMModel(ModelAdapter):
     pose net (with its own frame-order convention), K when it learns intrinsics.
     With config ``input_filter`` ({"gaussian_sigma": s}) every image is blurred first."""
 
+    #: its config is built from the checkpoint it loads, and its tensors are checked against it (load_checkpoint):
+    #: the tensors' digest identifies it (loader.model_identity adds any other adapter's declared config)
+    config_from_tensors = True
+
     pose_uses_offset = True  # pose(target, source, offset=...) accepts the frame offset
 
     def __init__(self, config: dict):

@@ -19,6 +19,7 @@ from ..errors import InputError
 from ..metrics.table import HIGHER, better, metric
 from ..results import load_cards_list
 from ..vocabulary import Kind, Origin
+from .choice import STALE, chosen_cards, chosen_pairs
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 from .text_tables import markdown_table, text_table
@@ -38,10 +39,12 @@ def _pick(cards: list[dict], name: str) -> list[dict]:
     return [c for c in mine if c["model"].get("weights") != Origin.RANDOM]
 
 
-#: what a card of A and one of B must share to be compared: the whole identity but the model's
-WHERE = tuple(k for k in IDENTITY if k not in ("model", "weights_sha256"))
-#: what a perturbed card and the clean card it drops from share
-BASE = tuple(k for k in WHERE if k not in ("perturbation", "level", "corruption_depth", "corrupted_from"))
+#: what a card of A and one of B must share to be compared: the whole identity but the model's and the images
+#: (two cards on other images of one split are compared on the images both scored: evidence.shared_images)
+WHERE = tuple(k for k in IDENTITY if k not in ("model", "weights_sha256", "images"))
+#: what a perturbed card and the clean card it drops from share (the clean card: of any suite)
+BASE = tuple(k for k in WHERE if k not in ("perturbation", "level", "corruption_depth", "corrupted_from",
+                                           "protocol_version"))
 
 
 def _where(c: dict, fields: tuple = WHERE) -> tuple:
@@ -75,7 +78,6 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
 
         raise unknown_name("metric", metric_name, known)
     ev = Evidence(ca + cb, resamples)
-    by_b = {_where(c): c for c in cb}
     rows = []
 
     def order(c):  # data, then the suite's own order of its perturbations (clean first), then the rest
@@ -83,25 +85,30 @@ def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resa
         return (i["dataset"], i["split"], i["images"] or "", _suite_position(c), i["level"] or 0.0,
                 str(i["corruption_depth"]), str(i["corrupted_from"]), i["protocol_version"], i["seed"])
 
-    for c in sorted(ca, key=order):
-        other = by_b.get(_where(c))
-        if other is None or c["metrics"].get(metric_name) is None or other["metrics"].get(metric_name) is None:
+    # one pair of cards per question both answer (choice.chosen_pairs: one suite version, current first,
+    # the most shared images)
+    for c, other in sorted(chosen_pairs(ca, cb), key=lambda pair: order(pair[0])):
+        if c["metrics"].get(metric_name) is None or other["metrics"].get(metric_name) is None:
             continue
         d = ev.difference(c["key"], other["key"], metric_name)
         rows.append({"dataset": c["dataset"]["name"], "split": c["dataset"]["split"],
                      "perturbation": c["perturbation"]["name"], "level": c["perturbation"].get("level"),
-                     "suite": _suite(c), "n": c["n_images"], "a": c["metrics"][metric_name],
-                     "b": other["metrics"][metric_name], "difference": d})
+                     "suite": _suite(c), "n": d.n or c["n_images"], "a": c["metrics"][metric_name],
+                     "b": other["metrics"][metric_name], "difference": d,
+                     "stale": bool(c.get("_stale") or other.get("_stale"))})
     drops = []
-    for name, mine in ((a, ca), (b, cb)):
-        clean = {_where(c, BASE): c for c in mine if c["perturbation"]["name"] == "clean"}
+    for name, mine in ((a, chosen_cards(ca)), (b, chosen_cards(cb))):
+        clean: dict = {}
+        for c in sorted(mine, key=lambda c: -int(c.get("n_images") or 0)):  # the clean card on the most images
+            if c["perturbation"]["name"] == "clean":
+                clean.setdefault(_where(c, BASE), c)
         for c in mine:
             base = clean.get(_where(c, BASE))
             if c["perturbation"]["kind"] == Kind.CLEAN or base is None or c["metrics"].get(metric_name) is None:
                 continue
             drops.append({"model": name, "perturbation": c["perturbation"]["name"],
                           "level": c["perturbation"].get("level"),
-                          "drop": ev.difference(c["key"], base["key"], metric_name)})
+                          "drop": ev.difference(c["key"], base["key"], metric_name), "stale": bool(c.get("_stale"))})
     if not rows:
         raise InputError(f"{a} and {b} have no cards on the same images and perturbations in {results}")
     return {"a": a, "b": b, "metric": metric_name, "rows": rows, "drops": drops}
@@ -133,8 +140,10 @@ def render(result: dict, fmt: str = "text") -> str:
     for r in result["rows"]:
         d = r["difference"]
         lvl = "" if r["level"] is None else f"@{r['level']:g}"
-        if len(seen[(r["dataset"], r["split"], r["perturbation"], r["level"])]) > 1:
+        if len(seen[(r["dataset"], r["split"], r["perturbation"], r["level"])]) > 1 or r.get("stale"):
             lvl += f" ({r['suite']})"  # the same perturbation under several suite versions: say which
+        if r.get("stale"):
+            lvl += f" {STALE}stale: no card of the current version"
         body.append([f"{r['dataset']}/{r['split']}", r["perturbation"] + lvl, str(r["n"]), f"{r['a']:.4f}",
                      f"{r['b']:.4f}", f"{d.estimate:+.4f}",
                      f"{APPROXIMATE if d.approximate else ''}[{d.lo:+.4f}, {d.hi:+.4f}]" if d.available else "-",

@@ -13,6 +13,7 @@ them has no interval (and `paired_difference` refuses, naming both cards).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -78,6 +79,25 @@ def units_of(card: dict, metric: str) -> Units | str:
     return Units(card["per_image"]["ids_sha256"], len(values), [Part.of(values)], values=values)
 
 
+def shared_images(card_a: dict, card_b: dict) -> int:
+    """How many images two cards both scored, at the head of their per-image values: the one place that
+    decides it. All of them where they scored the same samples (the same digest of ids); else, for two
+    cards of the same data and split that each scored the split's first N samples (`images` 'firstN', or
+    absent: all of it; per-image values come in the split's order), the first min(N) are the same
+    samples; cards of other data, or without per-image values, share none (0)."""
+    pa, pb = card_a.get("per_image") or {}, card_b.get("per_image") or {}
+    if not pa or not pb:
+        return 0
+    if pa.get("ids_sha256") == pb.get("ids_sha256"):
+        return int(pa.get("n", 0))
+    da, db = card_a["dataset"], card_b["dataset"]
+    prefix = all(d.get("images") is None or str(d["images"]).startswith("first") for d in (da, db))
+    subset = any(d.get("images") is not None for d in (da, db))  # two whole splits with other ids share nothing
+    if (da["name"], da["split"]) != (db["name"], db["split"]) or not prefix or not subset:
+        return 0
+    return min(int(pa.get("n", 0)), int(pb.get("n", 0)))
+
+
 class Evidence:
     """Intervals from a set of cards (one report section, or any cards)."""
 
@@ -111,11 +131,14 @@ class Evidence:
             return self._cache[cache_key]
         units = [self._units(k, m) for k, m in sources]
         why = next((u for u in units if isinstance(u, str)), None)
+        of = None
         if why is None and len({(u.key, u.n) for u in units}) > 1:
-            why = "its cards were measured on different images"
+            units, of, why = self._on_shared_images(sources, units)
         if why is not None:
             out = none(estimate if estimate is not None else float("nan"), why)
             return (out, None) if replicates else out
+        if of is not None:
+            estimate = None  # the cards' own means are over other images: the estimate is the shared images'
         unit_set = UnitSet(units[0].n, units[0].key, self.resamples)
         parts, spans = [], []
         for u in units:
@@ -129,9 +152,24 @@ class Evidence:
         iv = unit_set.intervals()[h]
         if estimate is not None:
             iv = Interval(float(estimate), iv.lo, iv.hi, iv.se, iv.n, iv.why)
+        if of is not None:
+            iv = replace(iv, of=of)
         out = (iv, unit_set.replicates(h)) if replicates else iv
         self._cache[cache_key] = out
         return out
+
+    def _on_shared_images(self, sources, units) -> tuple[list, tuple | None, str | None]:
+        """The units of ``sources`` cut to the images all their cards scored (shared_images), for plain
+        per-image means; (units, the fewest and most images a card scored, None) or why they cannot be."""
+        cards = [self.cards[k] for k, _ in sources]
+        k = min(shared_images(cards[0], c) for c in cards[1:])
+        if k == 0 or any(u.values is None for u in units):
+            return units, None, "its cards were measured on different images"
+        first = cards[0]["dataset"]
+        key = f"{first['name']}|{first['split']}|first{k}"
+        cut = [Units(key, k, [Part.of(u.values[:k])], values=u.values[:k]) for u in units]
+        counts = [u.n for u in units]
+        return cut, (min(counts), max(counts)), None
 
     def metric(self, key: str, metric: str) -> Interval:
         """The interval of one card metric (its estimate: the card's value)."""
@@ -163,19 +201,25 @@ class Evidence:
         self._done.update((p, _identity) for p in pairs)
 
     def difference(self, key_a: str, key_b: str, metric: str) -> Interval:
-        """mean(a - b) over the images both cards scored (intervals.paired_differences),
-        or none, when they scored other images. Pose metrics (means over the
-        segments of 100 m stretches, one layout for a run's cards): the
-        difference of the two means, resampled by stretch."""
+        """mean(a - b) over the images both cards scored (shared_images; intervals.paired_differences),
+        its estimate and interval both; none, when they share no image. On fewer images than either card
+        scored, the interval says how many each scored (`Interval.of`). Pose metrics (means over the
+        segments of 100 m stretches, one layout for a run's cards): the difference of the two means,
+        resampled by stretch."""
         cache_key = ("difference", key_a, key_b, metric)
         if cache_key in self._cache:
             return self._cache[cache_key]
         ua, ub = self._units(key_a, metric), self._units(key_b, metric)
         if isinstance(ua, Units) and isinstance(ub, Units) and ua.values is not None and ub.values is not None:
-            if (ua.key, ua.n) != (ub.key, ub.n):
-                out = none(float("nan"), "its cards were measured on different images")
-            else:
+            k = shared_images(self.cards[key_a], self.cards[key_b])
+            if k == 0:
+                out = none(float("nan"), "its cards share no image")
+            elif (ua.key, ua.n) == (ub.key, ub.n):
                 out = paired_interval(ua.values, ub.values, ua.key, self.resamples)
+            else:
+                a, b = self.cards[key_a], self.cards[key_b]
+                key = f"{a['dataset']['name']}|{a['dataset']['split']}|first{k}"
+                out = replace(paired_interval(ua.values[:k], ub.values[:k], key, self.resamples), of=(ua.n, ub.n))
         else:
             a, b = self.cards[key_a]["metrics"].get(metric), self.cards[key_b]["metrics"].get(metric)
             out = self.combine([(key_a, metric), (key_b, metric)], _minus,
@@ -192,10 +236,9 @@ def paired_difference(card_a: dict, card_b: dict, metric: str, resamples: int = 
     for card, u in ((card_a, ua), (card_b, ub)):
         if isinstance(u, str):
             raise InputError(f"card {_label(card)} ({card['key']}) has {u}: nothing to pair on {metric}")
-    if (ua.key, ua.n) != (ub.key, ub.n):
+    if (ua.key, ua.n) != (ub.key, ub.n) and (ua.values is None or shared_images(card_a, card_b) == 0):
         raise InputError(f"cannot pair {metric} of card {_label(card_a)} ({card_a['key']}, {ua.n} {ua.what}) with "
-                         f"card {_label(card_b)} ({card_b['key']}, {ub.n} {ub.what}): they were measured on "
-                         "different samples")
+                         f"card {_label(card_b)} ({card_b['key']}, {ub.n} {ub.what}): they share no sample")
     return Evidence([card_a, card_b], resamples).difference(card_a["key"], card_b["key"], metric)
 
 

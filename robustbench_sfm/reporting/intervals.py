@@ -62,6 +62,14 @@ class Interval:
     se: float | None = None
     n: int = 0  # units resampled
     why: str = ""  # why there is no interval
+    #: a paired difference of cards that scored more images than they share: how many each scored (it rests on
+    #: the n they share: evidence.shared_images)
+    of: tuple[int, int] | None = None
+
+    @property
+    def partial(self) -> str:
+        """'' or what a cell says of a number that rests on fewer images than its cards scored."""
+        return f"on the {self.n} images both cards scored ({self.of[0]} and {self.of[1]})" if self.of else ""
 
     @property
     def available(self) -> bool:
@@ -81,7 +89,8 @@ class Interval:
 
     def as_dict(self) -> dict:
         return {"estimate": self.estimate, "lo": self.lo, "hi": self.hi, "se": self.se, "n": self.n,
-                **({"approximate": True} if self.approximate else {}), **({"why": self.why} if self.why else {})}
+                **({"approximate": True} if self.approximate else {}), **({"why": self.why} if self.why else {}),
+                **({"of": list(self.of)} if self.of else {})}
 
 
 def none(estimate: float, why: str, n: int = 0) -> Interval:

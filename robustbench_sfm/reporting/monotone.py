@@ -15,6 +15,7 @@ from collections.abc import Iterable
 
 from ..cards import failed_checks
 from ..vocabulary import Kind
+from .choice import protocol_of_question
 
 MONOTONE_TOLERANCE = 0.02  # relative: the error at a larger eps may be at most 2% below the previous one
 CHECK = "monotone_in_eps"
@@ -33,7 +34,7 @@ def _run(card: dict) -> tuple:
     """The model run a card belongs to: the same weights, data, images, seed and protocol, whatever suite
     asked for it (a clean card's numbers do not depend on the suite's version)."""
     m, d = card["model"], card["dataset"]
-    protocol = ";".join(p for p in str(card["protocol"]["version"]).split(";") if not p.startswith("suite:"))
+    protocol = protocol_of_question(card["protocol"]["version"])
     return (m["name"], m.get("weights_sha256"), d["name"], d["split"], d.get("images"), protocol, card["seed"])
 
 

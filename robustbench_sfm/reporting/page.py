@@ -19,9 +19,10 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.table import label, metric
+from .choice import STALE
 from .intervals import APPROXIMATE, SMALL_SAMPLE
 from .table_cells import row_label
-from .table_formats import NOT_CONVERGED, best_marks, col_label, column_metric
+from .table_formats import NOT_CONVERGED, SHARED, best_marks, col_label, column_metric, has_partial, has_stale
 
 TEMPLATES = Path(__file__).with_name("templates")
 
@@ -38,7 +39,7 @@ def _slug(c) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in str(c)).strip("_").lower()
 
 
-def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "") -> dict:
+def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "", stale: bool = False) -> dict:
     """data-v (what sorting reads: the estimate), the text shown, and the
     interval as a second line with its details on hover."""
     if v is None or (isinstance(v, (float, np.floating)) and not np.isfinite(v)):
@@ -48,15 +49,18 @@ def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "") -> dict:
         return {**cell, "v": str(int(v)), "text": str(int(v))}
     if not isinstance(v, (float, np.floating)):
         return {**cell, "v": str(v), "text": str(v)}
-    cell.update(v=f"{float(v):.6g}", text=f"{float(v):.3f}", flag=flag, mark=mark)
+    cell.update(v=f"{float(v):.6g}", text=f"{float(v):.3f}" + (STALE if stale else ""), flag=flag, mark=mark)
     if iv is not None and iv.available:
         cell["ci"] = f"{APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]"
         cell["title"] = f"95 % interval {iv.lo:.4f}–{iv.hi:.4f}, standard error {iv.se:.4f} (BCa, {iv.n} units)"
+        if iv.of:
+            cell["ci"] += f" {SHARED}{iv.n}"
+            cell["title"] += f"; {iv.partial}"
         if iv.approximate:
             cell["title"] += f"; approximate: fewer than {SMALL_SAMPLE} units, its coverage is below 95 %"
     elif iv is not None:
-        cell["ci"] = "no interval"
-        cell["title"] = f"no interval: {iv.why}"
+        cell["ci"] = "no interval" + (f" {SHARED}{iv.n}" if iv.of else "")
+        cell["title"] = f"no interval: {iv.why}" + (f"; {iv.partial}" if iv.of else "")
     if versus:
         cell["versus"] = "▲" if versus == "+" else "▼"
     return cell
@@ -89,7 +93,7 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
                 cells.append({**_cell(v), "text": fixed[(idx, c)], "title": "by definition"})
                 continue
             cell = _cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""), intervals.get((idx, c)),
-                         vs.get((idx, c), ""))
+                         vs.get((idx, c), ""), (idx, c) in t.attrs.get("stale", ()))
             if (idx, c) in t.attrs.get("cell_marks", {}):  # a verdict on the cell (the paper's claims)
                 cell["ci"] = f"{cell.get('ci', '')} {t.attrs['cell_marks'][(idx, c)]}".strip()
             if cell.get("versus"):
@@ -188,4 +192,6 @@ def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *
         script=Markup((TEMPLATES / "leaderboard.js").read_text()),
         rendered=time.strftime("%Y-%m-%d %H:%M"), results=str(results), errors=errors,
         errors_text="; ".join(f"{p}: {r}" for p, r in errors[:5]), sections=context_sections, unranked=not_ranked,
-        published=_published(published))
+        published=_published(published),
+        shared=has_partial(t for sec in sections for t in sec["tables"].values()),
+        stale=has_stale(t for sec in sections for t in sec["tables"].values()))

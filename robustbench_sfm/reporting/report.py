@@ -19,6 +19,7 @@ from ..files import write_atomic
 from ..results import load_cards_list
 from ..vocabulary import Origin
 from . import figures
+from .choice import STALE
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
 from .monotone import with_monotone_checks
@@ -26,6 +27,9 @@ from .published import load_published
 from .table_formats import (
     NO_INTERVAL,
     NOT_CONVERGED,
+    SHARED,
+    has_partial,
+    has_stale,
     latex,
     markdown,
     md_escape,
@@ -235,6 +239,7 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
           f"{NO_INTERVAL} marks a number without one, {APPROXIMATE} an approximate interval (fewer than "
           f"{SMALL_SAMPLE} images: its coverage is below 95 %, and no difference on it is called resolved); "
           f"{NOT_CONVERGED} after a worst case: a lower bound, its attack had not converged.", ""]
+    legend = len(md) - 2  # (a line for ∩ is added when a cell needs it)
     sections = []
     for (dataset, split), part in ranked.groupby(["dataset", "split"]):
         keys = set(part["key"])
@@ -275,6 +280,12 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
         names = sorted(set(unranked["model"].astype(str)))
         md += ["## Not ranked", "", f"{len(unranked)} card(s) of {md_escape(', '.join(names))} ran with random weights "
                "(`--random-weights`): listed here, never ranked.", ""]
+    if has_partial(t for sec in sections for t in sec["tables"].values()):
+        md[legend] = md[legend][:-1] + (f"; {SHARED}N after an interval: a comparison on the N images both its "
+                                        "cards scored (each scored more).")
+    if has_stale(t for sec in sections for t in sec["tables"].values()):
+        md[legend] = md[legend][:-1] + (f"; {STALE} after a number: its card is from an older version of its "
+                                        "suite (no current card answers it).")
     write_atomic(out_dir / "leaderboard.md", "\n".join(md))
     page = render_page(sections, unranked, load_published(), results=str(results), errors=errors)
     write_atomic(out_dir / "index.html", page)

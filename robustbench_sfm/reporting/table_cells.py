@@ -34,12 +34,6 @@ def row_label(df: pd.DataFrame) -> pd.Series:
     return df["model"].astype(str) + np.where(short != "", " (" + short + ")", "")
 
 
-def most_images(df: pd.DataFrame) -> pd.DataFrame:
-    """One card per (row, perturbation, level): the one measured on the most images."""
-    order = df.sort_values("n_images", ascending=False, kind="stable")
-    return order.drop_duplicates(["row", "perturbation", "level"], keep="first").sort_index()
-
-
 def card_table(df: pd.DataFrame, index, columns, metric: str) -> pd.DataFrame:
     """A pivot of one metric of cards (one card per cell), its cells' sources in attrs."""
     part = df[df[metric].notna()] if metric in df else df.iloc[0:0]

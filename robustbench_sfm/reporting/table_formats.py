@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from ..metrics.table import CLOSER_TO_ZERO, HIGHER, NEITHER, better
+from .choice import STALE
 from .intervals import APPROXIMATE
 from .text_tables import markdown_table, md_escape  # noqa: F401 - md_escape: the tables' own escaping, shared
 
@@ -36,6 +37,17 @@ def col_label(c) -> str:
 
 
 NO_INTERVAL = "†"  # marks a measured number without an interval (its legend says why)
+SHARED = "∩"  # '∩N' after an interval: a comparison on the N images both its cards scored (they scored more)
+
+
+def has_stale(tables) -> bool:
+    """Whether any cell of these tables comes from an older suite version's card (the legend says °)."""
+    return any(t.attrs.get("stale") for t in tables)
+
+
+def has_partial(tables) -> bool:
+    """Whether any cell of these tables rests on fewer images than its cards scored (the legend says ∩)."""
+    return any(iv.of for t in tables for iv in t.attrs.get("intervals", {}).values())
 
 
 def interval_of(t: pd.DataFrame, row, col):
@@ -51,15 +63,19 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
     if (row, col) in t.attrs.get("fixed_text", {}):  # e.g. the baseline model's own mCE: 100 by definition
         return t.attrs["fixed_text"][(row, col)]
     text = _fmt(v)
+    if (row, col) in t.attrs.get("stale", ()):
+        text += STALE
     if (row, col) in t.attrs.get("lower_bounds", {}):
         text += NOT_CONVERGED
     iv = interval_of(t, row, col)
     if iv is None or text == "–":
         return text
     mark = t.attrs.get("cell_marks", {}).get((row, col))  # a verdict on the cell (the paper's claims)
+    shared = f" {SHARED}{iv.n}" if iv.of else ""
     if not iv.available:
-        return text + NO_INTERVAL + (f" {mark}" if mark else "")
-    return f"{text} {APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]" + (f" {mark}" if mark else "")
+        return text + NO_INTERVAL + shared + (f" {mark}" if mark else "")
+    return (f"{text} {APPROXIMATE if iv.approximate else ''}[{iv.lo:.3f}, {iv.hi:.3f}]{shared}"
+            + (f" {mark}" if mark else ""))
 
 
 def markdown(t: pd.DataFrame) -> str:

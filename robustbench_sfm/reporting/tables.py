@@ -16,6 +16,7 @@ from corruptions import NAMES as CORRUPTIONS
 from ..metrics.table import HIGHER, LOWER, better
 from ..suites import FLIP_EPSILONS, WORST_CASE_NAMES
 from ..vocabulary import Kind
+from .choice import chosen, preference_order
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
 from .leaderboard import leaderboard, rank_band_of, table9
 from .paper_claims import paper_claims_table
@@ -27,7 +28,6 @@ from .table_cells import (
     column_on_row_images,
     mean_of,
     minus,
-    most_images,
     row_label,
     set_column,
     single,
@@ -44,8 +44,8 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     One builder per table; a table without cards to show is left out."""
     df = df.copy()
     df["row"] = row_label(df)
-    full = df
-    df = most_images(df)
+    full = preference_order(df)  # every card, the best answer to each question first (choice.py)
+    df = chosen(full)  # one card per (row, perturbation, level), by the same rule
     clean, clean_cells = column_of(df, "clean", metric)
     built = {"corruptions": corruptions_table(df, metric, clean, clean_cells),
              **{name: pgd_table(df, full, name, metric) for name in ("pgd", "pgd_gt")},
@@ -68,6 +68,10 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     t9 = table9(out["leaderboard"])
     if t9 is not None:
         out["table9"] = t9
+    stale = set(full.loc[full["stale"], "key"])
+    for t in out.values():  # a number from an older suite version's card is marked so in every output
+        t.attrs["stale"] = {rc for rc, cell in t.attrs.get("cells", {}).items()
+                            if any(k in stale for k, _ in cell.sources)}
     return out
 
 
@@ -281,7 +285,9 @@ def attach_intervals(t: pd.DataFrame, evidence) -> pd.DataFrame:
             if np.isfinite(d.estimate):
                 t.at[r, col] = d.estimate
         else:
-            out[(r, col)] = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
+            out[(r, col)] = iv = evidence.combine(list(cell.sources), cell.f, float(t.at[r, col]))
+            if iv.of is not None and np.isfinite(iv.estimate):  # its cards scored other images: the shared ones'
+                t.at[r, col] = iv.estimate
     t.attrs["intervals"] = out
     if t.attrs.get("after_intervals"):  # verdicts that read the intervals (validity.py, paper_claims.py)
         t.attrs["after_intervals"](t)

@@ -181,3 +181,39 @@ def test_pgd_beats_random_noise_and_a_broken_attack_does_not():
 def test_package_exports():
     for name in ("kurakin_iterations", "pgd", "flip_horizontal", "flip_vertical", "flip_target_loss"):
         assert hasattr(attacks, name)
+
+
+def _streams(ids, tag="x"):
+    """One generator per sample, seeded by its id (as the harness seeds them: measure/inputs.sample_generators)."""
+    return [torch.Generator().manual_seed(hash((tag, i)) & 0x7FFFFFFF) for i in ids]
+
+
+def test_with_a_generator_per_sample_each_samples_draws_and_result_ignore_the_rest_of_its_batch():
+    """Random starts, APGD (continuations included) and the square search: a sample's result is the same bits
+    alone, in a pair or in a batch of four, in any order, when its draws come from its own generator."""
+    torch.manual_seed(0)
+    x = torch.rand(4, 3, 8, 8)
+    w = torch.randn(4, 3, 8, 8)
+
+    def loss_for(idx):  # a per-sample, non-linear loss: what sample idx[k] of the batch scores
+        def loss(xa):
+            return (torch.tanh(xa * w[idx]).sum(dim=(1, 2, 3)) - (xa - 0.5).pow(2).sum(dim=(1, 2, 3)))
+        return loss
+
+    from attacks.starts import autoattack_start
+
+    ids = [0, 1, 2, 3]
+    whole_start = autoattack_start(x, 4 / 255, _streams(ids))
+    whole_apgd = attacks.apgd(x, loss_for(ids), 4, iterations=12, restarts=1, clean_start=True,
+                              generator=_streams(ids), extend=24).x_adv
+    whole_square = attacks.square_search(x, loss_for(ids), 4, queries=15, generator=_streams(ids)).x_adv
+    for part in ([2], [3, 1], [1, 0, 3, 2]):
+        sub = x[part]
+        assert torch.equal(autoattack_start(sub, 4 / 255, _streams(part)), whole_start[part])
+        got = attacks.apgd(sub, loss_for(part), 4, iterations=12, restarts=1, clean_start=True,
+                           generator=_streams(part), extend=24).x_adv
+        assert torch.equal(got, whole_apgd[part]), part
+        sq = attacks.square_search(sub, loss_for(part), 4, queries=15, generator=_streams(part)).x_adv
+        assert torch.equal(sq, whole_square[part]), part
+    with pytest.raises(ValueError, match="3 per-sample generators for a batch of 4"):
+        attacks.square_search(x, loss_for(ids), 4, queries=2, generator=_streams([0, 1, 2]))

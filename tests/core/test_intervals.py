@@ -82,7 +82,7 @@ def test_pairing_narrows_the_interval_of_a_difference_and_refuses_other_images()
     assert (paired.hi - paired.lo) / 2 < unpaired_half / 3
     assert not (ib.lo > ia.hi)  # separately, the two intervals overlap: only pairing resolves it
     other = card(b, [f"other{i}" for i in range(150)], "b", key="x")
-    with pytest.raises(InputError, match="cannot pair rmse of card a clean .* with card b clean .*different samples"):
+    with pytest.raises(InputError, match="cannot pair rmse of card a clean .* with card b clean .*share no sample"):
         paired_difference(ca, other, "rmse")
 
 
