@@ -496,7 +496,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return EXIT_FAIL
     except KeyboardInterrupt:
-        print(f"rbsfm {args.command}: interrupted; finished cards are kept", file=sys.stderr)
+        print(f"rbsfm {args.command}: interrupted; finished cards are kept, and a pass resumes from its last "
+              "finished chunk of images: run it again", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -133,7 +133,7 @@ def test_folder_dataset(tmp_path):
     ds = open_dataset(f"folder:{root}")
     assert len(ds) == 3
     a, b, c = ds[0], ds[1], ds[2]
-    assert a.id == "folder/mine/f000" and float(a.depth_gt.mean()) == 7.0
+    assert a.id == "folder/f000" and float(a.depth_gt.mean()) == 7.0
     assert float(b.depth_gt.mean()) == pytest.approx(5.0)  # 1280 / 256
     assert c.depth_gt is None
     assert sorted(b.context) == [-1, 1] and b.pose_gt[2, 3] == 1.0

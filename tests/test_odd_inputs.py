@@ -270,3 +270,50 @@ def test_the_current_suite_version_answers_and_an_older_one_only_where_none_is_c
     assert f"{older['metrics']['rmse']:.3f}°" in row
     assert "° after a number: its card is from an older version of its suite" in md
     assert "&#176; after a number" in (out / "index.html").read_text()
+
+
+# ------------------------------------------------------------------ nothing lost on Ctrl-C or kill (issue 44.6)
+def test_a_pass_killed_mid_way_resumes_from_its_last_chunk_and_writes_the_same_cards(tmp_path, rbsfm_env):
+    """The pipelined pass journals after every chunk: SIGKILL it once its journal holds a few chunks, run it
+    again, and it goes on from there (it started from zero before: its cards were written at the end) and
+    writes cards with the same numbers, image by image, as an uninterrupted run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+
+    args = ["run", "--model", "monodepth2", "--suite", "corruptions", "--corruptions", "fog,glass_blur,snow",
+            "--limit", "16", "--batch-size", "2", "--quiet"]
+    ref = tmp_path / "ref"
+    assert run_cli([*args, "--results", str(ref)], env=rbsfm_env).returncode == 0
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "robustbench_sfm", *args, "--results", str(out)], env=rbsfm_env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    journal, deadline, chunks = out / ".journal", time.monotonic() + 300, 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        files = list(journal.glob("*.pt")) if journal.is_dir() else []
+        if files:
+            try:
+                chunks = int(torch.load(files[0], weights_only=True)["chunks"])
+            except Exception:  # noqa: BLE001 - caught mid-rename: look again
+                chunks = 0
+            if chunks >= 3:
+                break
+        time.sleep(0.05)
+    assert proc.poll() is None and chunks >= 3, "the run ended before it could be killed mid-way"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+    assert not list(R.iter_card_files(out))  # the pass writes its cards at its end: none yet
+    again = run_cli([*[a for a in args if a != "--quiet"], "--results", str(out)], env=rbsfm_env)
+    assert again.returncode == 0, again.stderr
+    assert f"after {chunks}" in again.stderr or "rbsfm: resuming 4 cards after" in again.stderr, again.stderr
+    assert not list(journal.glob("*.pt"))  # its cards written: the journal is gone
+    mine = {c["key"]: c for c in R.load_cards_list(out)}
+    theirs = {c["key"]: c for c in R.load_cards_list(ref)}
+    assert set(mine) == set(theirs) and len(mine) == 4
+    for key, c in mine.items():
+        assert c["metrics"] == theirs[key]["metrics"], c["perturbation"]["name"]
+        assert c["per_image"] == theirs[key]["per_image"]
+        assert c["n_images"] == 16

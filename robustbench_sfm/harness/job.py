@@ -30,6 +30,7 @@ from ..measure.passes import measure_pass
 from ..results import card_path, read_card, write_card
 from ..vocabulary import Kind
 from .context import Context, open_context
+from .journal import Journal
 from .plan import Job
 
 
@@ -99,17 +100,29 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
         desc = perts[0].label if len(perts) == 1 else f"{len(perts)} cards"
         meter = energy_meter(run.device)
         meter.start()
+        # nothing lost on Ctrl-C or a kill: the pass journals after each chunk and resumes from its last one
+        journal = pass_journal(ctx, [job for _, job in data_jobs])
+        resume = journal.load() if ctx.verified else None
+        if resume is not None and progress:
+            print(f"rbsfm: resuming {desc} after {resume[0]} finished chunk(s) ({journal.path})", file=sys.stderr)
         with tqdm(total=len(ctx.indices) * len(perts), desc=desc, unit="img", leave=False, disable=quiet) as bar:
             outs = measure_pass(adapter, ctx.dataset, ctx.indices, perts, protocol=ctx.proto,
                                 batch_size=run.batch_size, seed=run.seed, device=run.device,
                                 workers=run.workers, loss_config=ctx.loss_config, trajectory=ctx.trajectory,
-                                bar=bar)
+                                bar=bar, resume=resume, on_chunk=journal.save if ctx.verified else None)
         energy = meter.stop()
         if energy.get("joules") is not None:
             energy = {**energy, "joules": energy["joules"] / len(perts), "shared_by_cards": len(perts)}
         for (i, job), out in zip(data_jobs, outs, strict=True):
             cards[i] = _card(ctx, job, out, energy)
     return [cards[i] for i in range(len(jobs))]
+
+
+def pass_journal(ctx: Context, jobs: list[Job]) -> Journal:
+    """The journal of the pass that measures these jobs' data cards (all but the efficiency card)."""
+    run = ctx.setup.run
+    keys = [job.key for job in jobs if job.perturbation.kind != Kind.EFFICIENCY]
+    return Journal(run.results, keys, run.batch_size, len(ctx.indices))
 
 
 def summary_line(job: Job, card: dict) -> str:
@@ -168,4 +181,5 @@ def run_jobs(jobs: list[Job], context: Context | None = None, progress: bool = F
             path = write_card(card, results_dir)
             results[i] = {"key": job.key, "path": str(path), "line": summary_line(job, card),
                           "flags": card.get("flags", []), "skipped": False, "pid": os.getpid(), "card": card}
+        pass_journal(ctx, [j for _, j in todo]).remove()  # every card of the pass is written: nothing to resume
     return [results[i] for i in range(len(jobs))]

@@ -174,6 +174,34 @@ class CardTally:
             self.clock.add("predict", time.perf_counter() - t)
         self.chunk += list(zip(batch.samples, x, batch.images, strict=True))
 
+    def state(self) -> dict:
+        """Everything it has measured so far, as tensors and plain values (what a pass's journal keeps
+        after each chunk: `measure_pass`'s ``on_chunk``); `restore` takes it back."""
+        from dataclasses import asdict
+
+        rows = [r.result() if isinstance(r, Future) else r for r in self.rows]
+        return plain({"rows": [torch.from_numpy(np.asarray(r, dtype=np.float64)) for r in rows],
+                      "row_positions": [list(p) for p in self.row_positions],
+                      "k_rows": [[a, b] for a, b in self.k_rows], "k_positions": [list(p) for p in self.k_positions],
+                      "ids": dict(self.ids), "iterations": list(self.iterations), "worst": self.worst,
+                      "checks": self.checks, "effect": asdict(self.effect),
+                      "preview": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.preview.items()},
+                      "clock": dict(self.clock.seconds), "traj": self.traj.state() if self.traj else None})
+
+    def restore(self, state: dict) -> None:
+        self.rows = [r.numpy() for r in state["rows"]]
+        self.row_positions = [tuple(p) for p in state["row_positions"]]
+        self.k_rows = [(a, b) for a, b in state["k_rows"]]
+        self.k_positions = [tuple(p) for p in state["k_positions"]]
+        self.ids = dict(state["ids"])
+        self.iterations = list(state["iterations"])
+        self.worst, self.checks = state["worst"], state["checks"]
+        self.effect = EffectTally(**state["effect"])
+        self.preview = {k: v.numpy() for k, v in state["preview"].items()}
+        self.clock.seconds.update(state["clock"])
+        if self.traj is not None and state["traj"] is not None:
+            self.traj.restore(state["traj"])
+
     def end_chunk(self) -> int:
         """The chunk's samples go to the trajectory in dataset order; returns their number."""
         n, chunk = len(self.chunk), self.chunk
@@ -255,6 +283,20 @@ class CardTally:
         return out
 
 
+def plain(obj):
+    """Tensors, and dicts / lists / str / int / float / bool / None of them (numpy scalars as Python's,
+    arrays as tensors): what torch.load(weights_only=True) reads back, no pickled code."""
+    if isinstance(obj, dict):
+        return {k if isinstance(k, (str, int)) else str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
 def _spread_summary(values: list) -> dict:
     """Mean, max and the per-image values (run order) of a component's start spread."""
     finite = [v for v in values if v is not None and np.isfinite(v)]
@@ -264,13 +306,17 @@ def _spread_summary(values: list) -> dict:
 
 def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,
                  protocol, batch_size: int, seed: int, device, loss_config, trajectory: str | None = None,
-                 workers: int = 1, bar=None) -> list[Measurement]:
+                 workers: int = 1, bar=None, resume: tuple[int, list[dict]] | None = None,
+                 on_chunk=None) -> list[Measurement]:
     """The measurements of several cards (one per perturbation) in one walk
     over ``indices``; one per perturbation, as `run_perturbation` returns.
     ``workers``: threads preparing chunks and corruptions ahead of
     the model, plus one scoring its predictions behind it (0: everything
     inline, the sequential path). ``bar``: advanced by images
-    per card. Each result's ``seconds`` is the card's own work (its
+    per card. ``on_chunk(chunks done, states)``: called after each chunk with
+    every card's `CardTally.state` (a journal keeps them); ``resume``: such a
+    (chunks done, states), to go on from there (the cards come out as an
+    uninterrupted pass makes them: every draw is the image's own). Each result's ``seconds`` is the card's own work (its
     prediction, scoring or attack, and its corruption draws) plus an equal
     share of the loading; ``stages`` splits it."""
     indices = list(indices)
@@ -280,6 +326,13 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
     tallies = [CardTally(model, p, protocol=protocol, seed=seed, device=device, loss_config=loss_config,
                          trajectory=trajectory, finisher=finisher) for p in perturbations]
     load_clock = StageClock()
+    first = 0
+    if resume is not None:
+        first = int(resume[0])
+        for tally, state in zip(tallies, resume[1], strict=True):
+            tally.restore(state)
+        if bar is not None:
+            bar.update(sum(stop - start for start, stop in bounds[:first]) * len(perturbations))
 
     def load_chunk(k: int) -> list[Batch]:
         start, stop = bounds[k]
@@ -293,13 +346,15 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
     t0 = time.perf_counter()
     try:
         for item in prepared(len(bounds), len(perturbations), load_chunk, prepare_card, workers=workers,
-                             clock=load_clock):
+                             clock=load_clock, first_chunk=first):
             tally = tallies[item.card]
             for batch, inputs in zip(item.batches, item.inputs, strict=True):
                 tally.add(batch, inputs)
             done = tally.end_chunk()
             if bar is not None:
                 bar.update(done)
+            if on_chunk is not None and item.card == len(perturbations) - 1:
+                on_chunk(item.chunk + 1, [t.state() for t in tallies])
         results = [tally.result(len(indices)) for tally in tallies]
     finally:
         if finisher is not None:

@@ -79,16 +79,16 @@ class Item:
 
 def prepared(n_chunks: int, n_cards: int, load_chunk: Callable[[int], list],
              prepare_card: Callable[[int, list], list], *, workers: int = 1, window: int | None = None,
-             clock: StageClock | None = None) -> Iterator[Item]:
+             clock: StageClock | None = None, first_chunk: int = 0) -> Iterator[Item]:
     """Items for every (chunk, card), chunk-major. ``load_chunk(k)`` returns
     the chunk's batches; ``prepare_card(card, batches)`` one input per batch
     (it must be thread-safe and not depend on call order). With ``workers``
     >= 1, that many threads prepare items ahead; at most ``window`` items
     (default 2 per worker + 1) exist at a time, the one being consumed
-    included."""
+    included. ``first_chunk``: resume there (the chunks before it were measured)."""
     clock = clock or StageClock()
     chunks = _Chunks(load_chunk, clock)
-    order = [(k, c) for k in range(n_chunks) for c in range(n_cards)]
+    order = [(k, c) for k in range(first_chunk, n_chunks) for c in range(n_cards)]
 
     def make(k: int, c: int) -> Item:
         batches = chunks.get(k)

@@ -101,6 +101,22 @@ class TrajectoryTally:
         self.open: dict[str, _Track] = {}
         self.done: list[_Track] = []
 
+    def state(self) -> dict:
+        """What it holds, as tensors and plain values (a pass's journal: measure/passes.py)."""
+        def track(t: _Track) -> dict:
+            return {"frame": t.frame, "perturbed": t.perturbed, "clean": t.clean,
+                    "gt": [torch.from_numpy(g) for g in t.gt], "rel": [torch.from_numpy(r) for r in t.rel]}
+
+        return {"open": {k: track(t) for k, t in self.open.items()}, "done": [track(t) for t in self.done]}
+
+    def restore(self, state: dict) -> None:
+        def track(d: dict) -> _Track:
+            return _Track(int(d["frame"]), d["perturbed"], d["clean"], [g.numpy() for g in d["gt"]],
+                          [r.numpy() for r in d["rel"]])
+
+        self.open = {k: track(d) for k, d in state["open"].items()}
+        self.done = [track(d) for d in state["done"]]
+
     def add(self, samples, perturbed: torch.Tensor, clean: torch.Tensor) -> None:
         """One batch of samples in dataset order, as perturbed for the card and clean."""
         pairs = []  # (track, target image, source image)

@@ -128,10 +128,15 @@ def test_extend_continues_a_still_rising_attack_from_its_best_point_until_it_sto
     assert rec.gradient_evaluations == 11 + 21 + 41
     assert (loss(longer.x_adv) >= loss(plain.x_adv) - 1e-9).all()  # it starts at the best point: never worse
     assert rec.best_loss == pytest.approx(loss(longer.x_adv).tolist())
-    for s in range(3):  # the evidence is the chain: the first run's best-so-far curve, then the continuations'
+    first = plain.record.still_improving()
+    assert rec.continued[0] == first  # a continuation is taken by the samples still rising when it begins
+    for s in range(3):  # the evidence is the chain: the first run's best-so-far curve, then the continuations' it took
         chain = rec.chain(s)
-        assert len(chain) == 11 + 20 + 40 and chain[:11] == rec.best_curve(0, s)
+        taken = sum(n for n, took in zip(rec.continuations, rec.continued, strict=True) if took[s])
+        assert len(chain) == 11 + taken and chain[:11] == rec.best_curve(0, s)
         assert all(b >= a for a, b in zip(chain, chain[1:], strict=False))
+        if not first[s]:  # settled at 10 iterations: it keeps its point, whatever its batch goes on to do
+            assert torch.equal(longer.x_adv[s], plain.x_adv[s])
     capped = attacks.apgd(X, loss, 16.0, iterations=10, restarts=0, clean_start=True, extend=25)
     assert capped.record.continuations == [20, 5]  # the extension is spent: what is still rising says so
     converged = attacks.apgd(X, landscape(6), 16.0, iterations=10, restarts=0, clean_start=True, extend=600)
