@@ -199,7 +199,10 @@ def _import_file(path: str, file: str):
     sys.modules[name] = module  # dataclasses and pickling look modules up by name
     sys.path.insert(0, str(full.parent))  # its own imports of files beside it
     try:
-        spec.loader.exec_module(module)
+        # compiled from the file as it is now, never from a cached .pyc: Python's cache trusts the file's mtime
+        # (to the second) and size, so an edit within the same second would run the old code under the new
+        # source's digest (the model's identity: loader.source_digest)
+        exec(compile(full.read_bytes(), str(full), "exec"), module.__dict__)  # noqa: S102 - the user's plugin
     except Exception as exc:  # noqa: BLE001 - a plugin's import failure, named
         sys.modules.pop(name, None)
         raise InputError(f"--model {path!r}: importing {full} failed: {type(exc).__name__}: {exc}") from exc
