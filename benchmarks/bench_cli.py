@@ -1,6 +1,7 @@
 """How fast does `rbsfm` answer a person? Wall time of `rbsfm --help`, each
 subcommand's `--help` and the listings, side by side in one run with a bare
 interpreter (`python -c "import argparse"`, target: each within 5x of it),
+a mistyped model or suite name (refused before torch is imported: target 0.5 s),
 and the start-up overhead of `rbsfm run ... --limit 1` (a one-card run minus
 the card's own measured seconds).
 
@@ -19,7 +20,9 @@ import time
 from pathlib import Path
 
 COMMANDS = [["--help"], ["models"], ["suites"], ["datasets"], ["weights"], *([c, "--help"] for c in (
-    "run", "sweep", "report", "compare", "check", "export-corrupted", "train"))]
+    "run", "sweep", "report", "compare", "check", "export-corrupted", "train")),
+    # a typo is refused before torch is imported (target: within 0.5 s)
+    ["run", "--model", "tt_deti"], ["run", "--model", "tt_deit", "--suite", "corruption"]]
 
 
 def wall(cmd: list[str], repeat: int) -> float:

@@ -30,7 +30,7 @@ def report(results: str = "results", out: str = "reports", **kwargs) -> list:
     return render_report(results, out, **kwargs)
 
 
-def compare(a: str, b: str, results: str = "results", metric: str = "rmse", **kwargs) -> dict:
+def compare(a: str, b: str, results: str = "results", metric: str | None = None, **kwargs) -> dict:
     """Model ``a`` against ``b`` per shared perturbation, paired (as `rbsfm compare`):
     {'rows': differences with their intervals, 'drops': robustness drops}."""
     from .reporting.compare import compare_models

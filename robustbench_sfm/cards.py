@@ -71,6 +71,7 @@ class ProtocolInfo(TypedDict, total=False):
     version: Required[str]  # protocol, suite and harness versions (and the pose alignment): identity
     params: dict  # depth_errors' arguments
     resize: str  # how predictions reach GT size
+    reference: str  # ground-truth | clean-prediction (label-free): measure/reference.py; absent on older cards
 
 
 class PerImage(TypedDict, total=False):
@@ -133,11 +134,15 @@ IDENTITY: dict[str, Callable[[dict], Any]] = {
     "corrupted_from": lambda c: (c["perturbation"].get("params") or {}).get("stored"),
     "protocol_version": lambda c: c["protocol"]["version"],
     "seed": lambda c: c["seed"],
+    # what the numbers are against (measure/reference.py): None for ground truth (every older card),
+    # 'clean-prediction' for a label-free card
+    "reference": lambda c: None if (c["protocol"].get("reference") or "ground-truth") == "ground-truth"
+    else c["protocol"]["reference"],
 }
 #: identity fields that enter a key only when set, so the cards that have none of them keep their keys
-OPTIONAL_IDENTITY = ("images", "corruption_depth", "corrupted_from")
+OPTIONAL_IDENTITY = ("images", "corruption_depth", "corrupted_from", "reference")
 #: the identity of one model run on one split: a leaderboard row
-RUN_IDENTITY = ("model", "weights_sha256", "dataset", "split", "seed")
+RUN_IDENTITY = ("model", "weights_sha256", "dataset", "split", "seed", "reference")
 
 
 class CardError(InputError):

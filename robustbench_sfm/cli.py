@@ -108,7 +108,8 @@ def _add_compare(sub) -> None:
     p.add_argument("a", help="model name (name@SHA when the folder holds several checkpoints of it)")
     p.add_argument("b", help="the model to compare with")
     p.add_argument("--results", default="results", help="folder with result cards")
-    p.add_argument("--metric", default="rmse", help="a card metric (default rmse)")
+    p.add_argument("--metric", default=None, help="a card metric (default rmse; stability_rmse when the two "
+                   "models' cards are label-free)")
     p.add_argument("--format", default="text", choices=["text", "md", "json"], help="output format")
     p.add_argument("--resamples", type=int, default=None, help="bootstrap resamples (default 10,000)")
     p.set_defaults(func=_cmd_compare)
@@ -253,10 +254,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ----------------------------------------------------------------- commands
+def terminal_width() -> int | None:
+    """The terminal's width when a person reads the output (a terminal, or COLUMNS set); None when it
+    goes to a pipe or file, whose lines are never wrapped (grep sees whole rows)."""
+    import os
+    import shutil
+
+    if os.environ.get("COLUMNS", "").isdigit() or sys.stdout.isatty():
+        return shutil.get_terminal_size().columns
+    return None
+
+
 def _table(rows: list[list[str]], header: list[str]) -> str:
     from .reporting.text_tables import text_table  # the one plain-text writer (no pandas)
 
-    return text_table(header, rows, rule=True)
+    return text_table(header, rows, rule=True, width=terminal_width())
 
 
 def _cmd_models(_args) -> int:  # (every command takes the parsed args)
@@ -306,35 +318,44 @@ def _cmd_datasets(_args) -> int:  # (every command takes the parsed args)
 
 
 def _cmd_weights(args) -> int:
-    from .models.releases import fetch_release, releases, status
+    from .models.releases import MIRROR, fetch_release, host, releases, status
 
     for name in args.fetch:
         path, got = fetch_release(name)
         print(f"{name}: {path} (archive sha256 {got['archive_sha256']}, verified by {got['verified']})")
     if args.fetch:
         return EXIT_OK
-    rows = [[r.name, r.model, r.resolution or "-", r.verification, status(r), r.training or "-"]
-            for r in releases().values()]
-    print(_table(rows, ["name", "model", "resolution", "verified by", "cache", "training"]))
-    print("\nrun one: rbsfm run --model MODEL --weights NAME ...; trust-on-first-use: no digest is published, "
-          "the first download's sha256 is recorded (cache: weights/NAME.json) and later downloads must match")
+    rows = [[r.name, r.model, host(r), r.verification, status(r), r.training or "-"] for r in releases().values()]
+    print(_table(rows, ["name", "model", "from", "verified by", "cache", "training"]))  # (the name says the size)
+    import textwrap
+
+    notes = ("run one: rbsfm run --model MODEL --weights NAME ...; fetched once into the cache "
+             "($RBSFM_CACHE/weights/NAME/) and verified. trust-on-first-use: no digest is published, the first "
+             "download's sha256 is recorded (cache: weights/NAME.json) and later downloads must match. "
+             f"{MIRROR}=http://host/path/: fetch every release from a mirror you host (a machine without "
+             "internet; the same paths, the digests checked stay the manifest's). RBSFM_RELEASES=file.toml adds "
+             "your own releases (the manifest's format).")
+    print("\n" + textwrap.fill(notes, terminal_width() or 100))
     return EXIT_OK
 
 
 def _cmd_run(args) -> int:
+    from .options import ExecutionOptions, RunOptions, from_args
+
+    # every value is checked as the options are made, before anything heavy starts (options.py): an unknown
+    # model or suite is refused before torch is imported
+    run, execution = from_args(RunOptions, args), from_args(ExecutionOptions, args)
     from .harness.plan import plan
     from .harness.runner import run_plans
-    from .options import ExecutionOptions, RunOptions, from_args
     from .reporting.aggregates import run_summary
 
-    # every value is checked as the options are made, before anything heavy starts (options.py)
-    run, execution = from_args(RunOptions, args), from_args(ExecutionOptions, args)
     local = execution.executor == Executor.LOCAL and execution.jobs == 1
     planned = plan(run, execution, progress=not args.quiet, plan_device=None if local else "cpu")
     result = run_plans([planned], execution, progress=not args.quiet)[0]
     df = result.frame
-    cols = [c for c in ("perturbation", "level", "abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err",
-                        "fps_depth_b1", "n_images") if c in df.columns]
+    shown = ("abs_rel", "rmse", "a1", "t_err", "r_err", "ate", "fx_err")  # label-free: their stability_ twins
+    cols = [c for c in ("perturbation", "level", *shown, *(f"stability_{m}" for m in shown), "fps_depth_b1",
+                        "n_images") if c in df.columns and (c in ("perturbation", "level") or df[c].notna().any())]
     rows = [[_fmt(r[c]) for c in cols] for _, r in df[cols].iterrows()]
     print(_table(rows, cols))
     for line in run_summary(df, result.cards):  # the suite's aggregates, with their intervals (or what is missing)
@@ -483,7 +504,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_INPUT
     try:
-        return int(func(args) or 0)
+        rc = int(func(args) or 0)
+        sys.stdout.flush()  # inside the try: a reader that left (`| head`) is met here, not at exit
+        return rc
+    except BrokenPipeError:  # `rbsfm models | head`: the reader left; nothing to say, no traceback
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except InputError as exc:
         if getattr(args, "debug", False):
             import traceback

@@ -136,6 +136,14 @@ class RunOptions:
                          "(10 x 1, 50: CI slices; its cards are named worst_case_fast) or thorough (continued up "
                          "to 9,900 more, 5000 queries: for a GPU; worst_case_thorough)",
                          choices=tuple(Budget))
+    reference: str | None = option(None, "what the numbers are measured against: ground-truth (the split's depth "
+                                   "and poses; the default where the split has depth) or clean-prediction "
+                                   "(label-free: the model's own clean prediction; the default without depth; "
+                                   "stability_* metrics)", choices=("ground-truth", "clean-prediction"),
+                                   sweep="dataset")
+    fit: str = option("crop", "folder data: how an image whose aspect ratio differs from the model's input "
+                      "reaches it: crop (centre-crop to that aspect, K adjusted; default) or resize (stretch)",
+                      choices=("crop", "resize"), sweep="dataset")
     alignment: str | None = option(None, "trajectory alignment for t_err / r_err on sequence splits (default scale)",
                                    choices=("scale", "7dof"))
     batch_size: int = option(4, "images per forward pass", type=int, check=at_least(1))

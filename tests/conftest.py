@@ -61,3 +61,15 @@ def run_cli(args, env=None, cwd=None, timeout=600):
         [sys.executable, "-m", "robustbench_sfm", *args],
         capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout,
     )
+
+
+def md_table(md: str, name: str) -> str:
+    """The part of a leaderboard.md from the heading of table ``name`` (its anchor) to the next table's
+    heading (or the next section)."""
+    anchor = f'<a id="{name}"></a>'
+    if anchor not in md:
+        raise AssertionError(f"no table {name!r} in the Markdown")
+    rest = md.split(anchor, 1)[1]
+    for stop in ("\n### ", "\n## "):
+        rest = rest.split(stop, 1)[0]
+    return rest

@@ -1,4 +1,7 @@
 """CLI spine: help for every verb, listings, exit codes, did-you-mean."""
+import subprocess
+import sys
+
 import pytest
 from conftest import run_cli
 
@@ -142,3 +145,34 @@ def test_run_ends_with_the_suites_aggregates_or_what_they_miss(tmp_path, capsys)
                  results, "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "PGD AUC: incomplete, missing pgd@0.25" in out and "µRMSE natural" not in out
+
+
+@pytest.mark.parametrize("args", [["run", "--model", "tt_deti"],
+                                  ["run", "--model", "tt_deit", "--suite", "corruption"]])
+def test_an_unknown_model_or_suite_is_refused_before_torch_is_imported(args, rbsfm_env):
+    """A typo answers at once (benchmarks/bench_cli.py: about 0.1 s): nothing heavy is imported first."""
+    code = (f"import sys\nfrom robustbench_sfm.cli import main\nrc = main({args!r})\n"
+            "print('torch' in sys.modules, 'numpy' in sys.modules, rc)")
+    out = subprocess.run([sys.executable, "-c", code], env=rbsfm_env, capture_output=True, text=True)
+    assert out.stdout.split() == ["False", "False", "2"], (out.stdout, out.stderr)
+    assert "Did you mean" in out.stderr or "Valid" in out.stderr
+
+
+def test_listings_wrap_to_the_terminal_width_and_a_pipe_gets_whole_lines(rbsfm_env):
+    wide = subprocess.run([sys.executable, "-m", "robustbench_sfm", "models"], env=rbsfm_env, capture_output=True,
+                          text=True).stdout
+    assert max(map(len, wide.splitlines())) > 100  # a pipe: one row per model, never cut
+    for verb in ("models", "weights", "suites"):
+        out = subprocess.run([sys.executable, "-m", "robustbench_sfm", verb], env={**rbsfm_env, "COLUMNS": "120"},
+                             capture_output=True, text=True).stdout
+        assert max(map(len, out.splitlines())) <= 120, verb
+    narrow = subprocess.run([sys.executable, "-m", "robustbench_sfm", "models"], env={**rbsfm_env, "COLUMNS": "100"},
+                            capture_output=True, text=True).stdout
+    words = lambda text: sorted(" ".join(text.split()).replace("- ", "").split())  # noqa: E731
+    assert words(narrow.replace("-", "")) == words(wide.replace("-", ""))  # wrapped, nothing lost
+
+
+def test_a_listing_piped_into_a_reader_that_leaves_ends_quietly(rbsfm_env):
+    out = subprocess.run(f"{sys.executable} -m robustbench_sfm models | true", shell=True, env=rbsfm_env,
+                         capture_output=True, text=True)  # the reader is gone before the first line is written
+    assert "Traceback" not in out.stderr and "BrokenPipe" not in out.stderr, out.stderr

@@ -4,6 +4,7 @@ import shutil
 import subprocess
 
 import pytest
+from conftest import md_table
 
 from corruptions import NAMES
 from robustbench_sfm import cards
@@ -88,6 +89,19 @@ MEASURE = """<script>window.addEventListener('load', () => {
   for (const el of document.querySelectorAll('body *'))
     if (getComputedStyle(el).textDecorationLine.includes('underline') && !el.closest('a'))
       out.underlined.push(el.tagName + '.' + el.className);
+  out.body = document.body.getBoundingClientRect().width;
+  out.clipped = [...document.querySelectorAll('th')].filter(th => th.scrollWidth > th.clientWidth + 1)
+    .map(th => th.textContent);
+  // a table scrolls in its own box only when it must: a scrolling box is as wide as the page allows
+  out.needless_scroll = [...document.querySelectorAll('.scroll')].filter(el => el.scrollWidth > el.clientWidth + 1
+    && el.clientWidth < out.body - 2).map(el => el.previousElementSibling && el.previousElementSibling.textContent);
+  const h2 = document.querySelector('h2');
+  out.first_section = h2.textContent;
+  let next = h2.nextElementSibling; while (next && next.tagName !== 'H3') next = next.nextElementSibling;
+  out.first_table = next && next.id;
+  const legend = document.getElementById('legend').textContent;
+  out.unexplained = ['\u2691', '\u2191', '\u2248'].filter(m => [...document.querySelectorAll('td')].some(
+    td => td.textContent.includes(m)) && !legend.includes(m));
   const pre = document.createElement('pre'); pre.id = 'measure'; pre.textContent = JSON.stringify(out);
   document.body.appendChild(pre);
 });</script>"""
@@ -116,17 +130,25 @@ def test_the_page_shows_every_table_of_the_markdown(full_page):
 
     md = (full_page / "leaderboard.md").read_text()
     html = (full_page / "index.html").read_text()
-    in_md = set(re.findall(r"^### (\S+)$", md, flags=re.M))
+    in_md = set(re.findall(r'^### .* <a id="([^"]+)"></a>$', md, flags=re.M))
     on_page = set(re.findall(r'<h3 id="([^"]+)"', html))
-    assert {"kitti_c", "kitti_c_published", "worst_case", "corruptions_3d", "drop"} <= in_md
-    assert on_page | {"leaderboard"} == in_md, (in_md ^ (on_page | {"leaderboard"}))
+    assert {"kitti_c", "kitti_c_published", "worst_case", "corruptions_3d", "drop", "leaderboard"} <= in_md
+    assert on_page == in_md, in_md ^ on_page
+    # a caption in words on every table, the code name only as the anchor
+    headings = re.findall(r'<h3 id="[^"]+">([^<]+)</h3>', html) + re.findall(r"^### (.*) <a id=", md, flags=re.M)
+    assert headings and not [h for h in headings if re.fullmatch(r"[a-z0-9_]+", h)], headings
     assert not re.search(r">(mu_rmse_natural|t_err_09|t_err_10|mrr_18|fps_depth)<", html), "a raw key shown as a label"
     assert "100 (baseline)" in html and "100 (baseline)" in md
-    assert "Incomplete aggregates: " not in html or "pgd_auc" not in html.split("Incomplete aggregates: ")[1][:300]
+    assert "pgd_auc" not in html.split('<ul class="note incomplete">')[-1][:300]
+    assert " lacks " not in md and " lacks " not in html  # every empty aggregate with its reason in words
+    # one mark per meaning: ⚑ only for failed effect checks, ↑ for a lower bound (the demo has both)
+    flags = re.findall(r'<span class="flag" title="([^"]*)">', html)
+    bounds = re.findall(r'<span class="lb" title="([^"]*)">↑</span>', html)
+    assert flags and bounds and all(": failed " in f for f in flags) and all("lower bound" in b for b in bounds)
 
 
 @pytest.mark.parametrize("width", [1366, 1920])
-def test_the_page_fits_its_width_numbers_keep_their_line_and_only_links_are_underlined(full_page, width, tmp_path):
+def test_the_page_fits_its_width_reads_like_a_leaderboard_and_explains_its_marks(full_page, width, tmp_path):
     import json
 
     page = tmp_path / "index.html"
@@ -140,6 +162,11 @@ def test_the_page_fits_its_width_numbers_keep_their_line_and_only_links_are_unde
     assert m["board"] <= width, "the leaderboard runs past the window"
     assert m["wrapped"] == [], f"numbers or intervals broken over lines: {m['wrapped'][:3]}"
     assert m["underlined"] == [], f"underlined text that is not a link: {m['underlined'][:3]}"
+    assert m["body"] >= width - 2 * 40, f"the page uses {m['body']} px of a {width} px window"
+    assert m["clipped"] == [], f"column titles clipped: {m['clipped'][:3]}"
+    assert m["needless_scroll"] == [], f"tables scrolling in a box narrower than the page: {m['needless_scroll']}"
+    assert "split test" in m["first_section"] and m["first_table"] == "leaderboard", m
+    assert m["unexplained"] == [], f"marks on the page the legend does not explain: {m['unexplained']}"
 
 
 def test_a_robodepth_score_off_kitti_is_marked_not_comparable_in_every_output(full_page):
@@ -147,7 +174,7 @@ def test_a_robodepth_score_off_kitti_is_marked_not_comparable_in_every_output(fu
 
     mark = "not comparable with RoboDepth's table"
     md = (full_page / "leaderboard.md").read_text()
-    assert mark in md.split("### kitti_c\n")[1].split("###")[0]
+    assert mark in md_table(md, "kitti_c")
     import html
 
     assert mark in html.unescape((full_page / "index.html").read_text().split('<h3 id="kitti_c">')[1].split("<h3")[0])
@@ -160,7 +187,7 @@ def test_rank_by_reorders_the_leaderboard_and_recomputes_its_bands(full_page, tm
     from robustbench_sfm.errors import InputError
 
     def board_rows(out, title="Synthetic world, split test"):
-        md = (out / "leaderboard.md").read_text().split(f"## {title}")[1].split("### leaderboard")[1]
+        md = (out / "leaderboard.md").read_text().split(f"## {title}")[1].split('<a id="leaderboard"></a>')[1]
         table = [[c.strip() for c in line.split("|")[1:-1]] for line in md.split("###")[0].splitlines()
                  if line.startswith("| ")]
         return [row[0] for row in table[1:]], {row[0]: dict(zip(table[0], row, strict=True)) for row in table[1:]}
@@ -177,3 +204,12 @@ def test_rank_by_reorders_the_leaderboard_and_recomputes_its_bands(full_page, tm
     assert "ranked by mCE (RoboDepth)." in (tmp_path / "kc" / "leaderboard.md").read_text()
     with pytest.raises(InputError, match="unknown --rank-by value 'mce'. Did you mean"):
         render_report(str(results), str(tmp_path / "x"), rank_by="mce")
+
+
+def test_the_readme_shows_the_top_of_the_demo_page():
+    from conftest import ROOT
+
+    readme = (ROOT / "README.md").read_text()
+    shot = ROOT / "docs" / "leaderboard-top.png"
+    assert "](docs/leaderboard-top.png)" in readme
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 50_000

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import md_table, run_cli
 from PIL import Image
 
 from robustbench_sfm import results as R
@@ -107,11 +107,13 @@ def test_images_of_two_sizes_each_take_their_own_k_or_are_refused_with_one_k(tmp
         open_dataset(f"folder:{one_k}")
 
 
-def test_a_folder_without_depth_is_refused_before_anything_and_a_report_renders_cards_without_rmse(tmp_path):
+def test_ground_truth_asked_of_a_folder_without_depth_is_refused_before_anything(tmp_path):
+    """(Without --reference such a folder is scored label-free: tests/test_label_free.py.)"""
     rng = np.random.default_rng(4)
     root = folder(tmp_path / "photos", photos(rng))
     r = run_cli(["run", "--model", "monodepth2", "--checkpoint", "demo", "--data", f"folder:{root}",
-                 "--suite", "corruptions", "--results", str(tmp_path / "r"), "--quiet"])
+                 "--reference", "ground-truth", "--suite", "corruptions", "--results", str(tmp_path / "r"),
+                 "--quiet"])
     assert r.returncode == 2, r.stderr
     last = r.stderr.strip().splitlines()[-1]
     assert "has no ground-truth depth for its 2 sample(s)" in last and "depth/<image stem>.npy" in last
@@ -217,7 +219,7 @@ def test_a_drop_beside_a_clean_card_of_another_run_is_paired_on_the_images_both_
     out = tmp_path / "rep"
     assert main(["report", "--results", results, "--out", str(out)]) == 0
     md = (out / "leaderboard.md").read_text()
-    drop = md[md.index("### drop"):]
+    drop = md_table(md, "drop")
     row = next(line for line in drop.splitlines() if line.startswith("| monodepth2"))
     header = next(line for line in drop.splitlines() if line.startswith("| model"))
     gauss_col = [c.strip() for c in header.strip("|").split("|")].index("gaussian\\_noise")
@@ -255,7 +257,7 @@ def test_the_current_suite_version_answers_and_an_older_one_only_where_none_is_c
     out = tmp_path / "rep"
     assert main(["report", "--results", str(results), "--out", str(out)]) == 0
     md = (out / "leaderboard.md").read_text()
-    pgd = md[md.index("### pgd"):]
+    pgd = md_table(md, "pgd")
     row = next(line for line in pgd.splitlines() if line.startswith("| monodepth2"))
     assert f"{current['monodepth2']['metrics']['rmse']:.3f}" in row and "°" not in row
     rows = compare_models(str(results), "monodepth2", "tt_deit", resamples=200)["rows"]
@@ -265,11 +267,11 @@ def test_the_current_suite_version_answers_and_an_older_one_only_where_none_is_c
     R.find_card(results, current["monodepth2"]["key"]).unlink()
     assert main(["report", "--results", str(results), "--out", str(out)]) == 0
     md = (out / "leaderboard.md").read_text()
-    pgd = md[md.index("### pgd"):]
+    pgd = md_table(md, "pgd")
     row = next(line for line in pgd.splitlines() if line.startswith("| monodepth2"))
     assert f"{older['metrics']['rmse']:.3f}°" in row
     assert "° after a number: its card is from an older version of its suite" in md
-    assert "&#176; after a number" in (out / "index.html").read_text()
+    assert "<b>°</b> after a number: its card is from an older version" in (out / "index.html").read_text()
 
 
 # ------------------------------------------------------------------ nothing lost on Ctrl-C or kill (issue 44.6)

@@ -283,3 +283,27 @@ def test_rbsfm_weights_lists_the_names_and_fetches_one_now(server, rbsfm_env):
     out = subprocess.run([sys.executable, "-m", "robustbench_sfm", "weights", "--fetch", "fix_wrong"], env=env,
                          capture_output=True, text=True)
     assert out.returncode == 2 and "expected 0000" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_rbsfm_weights_says_where_each_release_comes_from_and_an_offline_failure_names_the_mirror(
+        server, tmp_path, rbsfm_env, monkeypatch):
+    import socket
+
+    from robustbench_sfm.models.releases import fetch_release
+
+    env = {**rbsfm_env, "RBSFM_RELEASES": str(server.manifest), "RBSFM_CACHE": str(tmp_path / "c2")}
+    out = subprocess.run([sys.executable, "-m", "robustbench_sfm", "weights"], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    row = next(line for line in out.stdout.splitlines() if line.startswith("mono_640x192"))
+    assert "storage.googleapis.com" in row  # the host the authors publish it on
+    assert "RBSFM_RELEASE_MIRROR=http://host/path/" in out.stdout and "without internet" in out.stdout
+    # no route to the host (a closed port on the loopback): the error says how to go on offline
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    manifest = tmp_path / "offline.toml"
+    manifest.write_text(f'[offline]\nmodel = "monodepth2"\nurl = "http://127.0.0.1:{port}/w.zip"\n'
+                        'format = "monodepth2-zip"\n')
+    monkeypatch.setenv("RBSFM_RELEASES", str(manifest))
+    with pytest.raises(DownloadError, match=r"cannot reach .*RBSFM_RELEASE_MIRROR=http://host/path/.*--checkpoint"):
+        fetch_release("offline", progress=False)

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT
+from conftest import ROOT, md_table
 from PIL import Image
 
 import robustbench_sfm as rb
@@ -58,7 +58,7 @@ def test_random_weights_are_opt_in_labelled_and_never_ranked(folder_data, tmp_pa
                  "--results", str(results)]) == 0
     assert main(["report", "--results", str(results), "--out", str(tmp_path / "rep")]) == 0
     md = (tmp_path / "rep" / "leaderboard.md").read_text()
-    board = md.split("### leaderboard")[1].split("###")[0]
+    board = md_table(md, "leaderboard")
     assert board.count("| monodepth2 (") == 1  # the checkpoint's row only
     assert "## Not ranked" in md and "random weights" in md
     assert main(["check", "--results", str(results), "--save-baseline", str(tmp_path / "b.json")]) == 0

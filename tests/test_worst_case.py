@@ -3,6 +3,7 @@ pgd_gt; the gradient-free component where gradients vanish; budgets named."""
 import numpy as np
 import pytest
 import torch
+from conftest import md_table
 
 import attacks
 import robustbench_sfm as rb
@@ -151,14 +152,14 @@ def test_the_report_says_which_worst_cases_are_lower_bounds(tmp_path):
     assert main(["report", "--results", str(results), "--out", str(tmp_path / "rep")]) == 0
     md = (tmp_path / "rep" / "leaderboard.md").read_text()
     assert "worst case (label-based, fast: a lower bound)@4" in md
-    section = md.split("### worst_case")[1].split("###")[0]
+    section = md_table(md, "worst_case")
     assert "↑" in section and "a lower bound, its attack had not converged" in md
     assert "†" in section  # 2 images: no interval at all (approximate ones: tests/core/test_intervals.py)
     # the gaps, named by what they compare: APGD at pgd_gt's gradient count, and the worst case at its own
     cards = {p.name.split("_synthetic")[0].split("_v")[0]: json.loads(p.read_text()) for p in results.rglob("*.json")}
     by = {c["perturbation"]["name"]: c for c in cards.values() if c["perturbation"].get("level") == 4.0}
     assert by["apgd_gt"]["attack"]["iterations"] + 1 == attacks.kurakin_iterations(4.0)  # + its start: as many
-    gaps = md.split("### worst_case_gaps")[1].split("###")[0]
+    gaps = md_table(md, "worst_case_gaps")
     head = [c.strip() for c in gaps.split("\n| model")[1].split("\n")[0].split("|")]
     assert "apgd\\_gt - pgd\\_gt (equal gradients)@4" in head and "worst - pgd\\_gt (unequal gradients)@4" in head
     row = next(line for line in gaps.splitlines() if line.startswith("| monodepth2"))
@@ -237,7 +238,8 @@ def test_the_committed_demo_attack_columns_rest_on_at_least_32_images():
     from robustbench_sfm import cards as C
     from robustbench_sfm.reporting.tables import tables
 
-    cards = [c for c in R.load_cards_list(ROOT / "reports" / "demo" / "results") if c["dataset"]["split"] == "test"]
+    cards = [c for c in R.load_cards_list(ROOT / "reports" / "demo" / "results") if c["dataset"]["split"] == "test"
+             and c["protocol"].get("reference", "ground-truth") == "ground-truth"]
     df = pd.DataFrame([C.flatten_card(c) for c in cards])
     board = tables(df)["leaderboard"]
     n = dict(zip(df["key"], df["n_images"], strict=True))

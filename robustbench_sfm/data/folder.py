@@ -8,7 +8,16 @@
     <root>/config.json                 optional: {"depth_scale": 256, "sequence": true}
 
 Without K.txt the KITTI average (fx = 0.58 W, fy = 1.92 H, centred) is used,
-with a warning. With "sequence": false frames get no neighbours.
+with a warning. With "sequence": false frames get no neighbours. Depth is
+optional: without it a run is label-free (measure/reference.py).
+
+Photos rarely have a model's aspect ratio (a 16:9 dash-cam frame, a 640x192
+network). ``fit`` says how they reach it: 'crop' (default) cuts the centred
+window of the model's aspect out of every image, its neighbours and its depth,
+and moves K's principal point by the cut (focal lengths unchanged), so the
+network sees undistorted geometry; 'resize' stretches the whole image (K
+scaled per axis, as for KITTI). Said once per run, on stderr. A folder has one
+split, 'test'.
 """
 from __future__ import annotations
 
@@ -24,6 +33,9 @@ from .images import read_depth_npy, read_depth_png, read_pose_rows, read_rgb
 from .sample import Sample, to_tensor_image
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+SPLITS = ("test",)
+FITS = ("crop", "resize")
+_SAID: set = set()  # (root, fit, sizes) said once per process
 KITTI_NORMALISED_K = (0.58, 1.92, 0.5, 0.5)
 
 
@@ -58,8 +70,18 @@ class FolderDataset(torch.utils.data.Dataset):
     name = "folder"
     protocol = "kitti_eigen"
 
-    def __init__(self, root: str | Path, split: str = "test"):
-        self.root, self.split = Path(root), split
+    def __init__(self, root: str | Path, split: str = "test", *, aspect_of: tuple[int, int] | None = None,
+                 fit: str = "crop"):
+        """``aspect_of``: the model's input (H, W) whose aspect ratio ``fit`` = 'crop' cuts images to."""
+        from ..errors import unknown_name
+
+        if split not in SPLITS:
+            raise unknown_name(f"folder {root} split", split, SPLITS)
+        if fit not in FITS:
+            raise unknown_name("--fit", fit, FITS)
+        self.root, self.split, self.fit = Path(root), split, fit
+        self.model_aspect = None if aspect_of is None else aspect_of[1] / aspect_of[0]
+        self.aspect = None if fit == "resize" else self.model_aspect  # what the crop cuts to
         img_dir = self.root / "images"
         if not img_dir.is_dir():
             raise InputError(f"folder dataset {self.root}: no images/ folder")
@@ -85,14 +107,55 @@ class FolderDataset(torch.utils.data.Dataset):
                                  f"({sizes[(w1, h1)].name} is {w1}x{h1}, {sizes[(w2, h2)].name} {w2}x{h2}); give "
                                  "every image one size, or remove K.txt (each image then takes KITTI's average "
                                  "intrinsics at its own size)")
+        self._say_fit()
         pose_path = self.root / "poses.txt"
         self.poses = read_pose_rows(pose_path) if pose_path.exists() else None
         if self.poses is not None and len(self.poses) != len(self.images):
             raise InputError(f"{pose_path}: {len(self.poses)} poses for {len(self.images)} images")
 
+    def window(self, h: int, w: int) -> tuple[int, int, int, int]:
+        """(top, left, height, width) of the centred window of the model's aspect in an h x w image
+        (the whole image with fit 'resize', or where the aspects agree to a pixel)."""
+        if self.aspect is None:
+            return 0, 0, h, w
+        if w / h > self.aspect:  # wider than the model: cut the sides
+            cw = max(1, min(w, round(h * self.aspect)))
+            return 0, (w - cw) // 2, h, cw
+        ch = max(1, min(h, round(w / self.aspect)))
+        return (h - ch) // 2, 0, ch, w
+
+    def fit_identity(self) -> str:
+        """What the fit does to these images, for the data's identity: 'resize', or 'crop' with the aspect."""
+        return "resize" if self.aspect is None else f"crop{self.aspect:.4f}"
+
+    def _say_fit(self) -> None:
+        import sys
+
+        if self.model_aspect is None:
+            return
+        sizes = image_sizes(self.images)
+        differ = [(w, h) for (w, h) in sizes if abs(w / h - self.model_aspect) > 0.5 / h]
+        key = (str(self.root), self.fit, self.aspect, tuple(sorted(sizes)))
+        if not differ or key in _SAID:
+            return
+        _SAID.add(key)
+        w, h = differ[0]
+        if self.fit == "crop":
+            _, _, ch, cw = self.window(h, w)
+            what = (f"centre-cropped to the model's aspect {self.aspect:.2f} ({w}x{h} -> {cw}x{ch}, K's principal "
+                    "point moved by the cut); --fit resize stretches them instead")
+        else:
+            what = "stretched to the model's input (--fit resize; K scaled per axis)"
+        sizes_text = f"{w}x{h}" + (f" and {len(differ) - 1} other size(s)" if len(differ) > 1 else "")
+        print(f"rbsfm: folder {self.root}: images of another aspect than the model's input ({sizes_text}): "
+              f"{what}", file=sys.stderr)
+
+    def _crop(self, arr, top: int, left: int, h: int, w: int):
+        return arr[top: top + h, left: left + w]
+
     def _K(self, h: int, w: int) -> np.ndarray:
         if self.K is not None:
-            return self.K
+            return self.K.copy()
         fx, fy, cx, cy = KITTI_NORMALISED_K
         return np.array([[fx * w, 0, cx * w], [0, fy * h, cy * h], [0, 0, 1.0]])
 
@@ -128,22 +191,33 @@ class FolderDataset(torch.utils.data.Dataset):
     def __getitem__(self, idx: int) -> Sample:
         path = self.images[idx]
         image = read_rgb(path)
+        h0, w0 = image.shape[:2]
+        top, left, h, w = self.window(h0, w0)
         context, context_pose = {}, {}
         if self.sequence:
             for off in (-1, 1):
                 j = idx + off
                 if 0 <= j < len(self.images):
-                    context[off] = to_tensor_image(read_rgb(self.images[j]))
+                    near = read_rgb(self.images[j])
+                    context[off] = to_tensor_image(self._crop(near, *self.window(*near.shape[:2])))
                     if self.poses is not None:
                         context_pose[off] = torch.from_numpy(self.poses[j].copy())
         depth = self.depth(path.stem)
         if depth is not None and depth.shape != image.shape[:2]:
             raise InputError(f"depth for {path.name} is {depth.shape[1]}x{depth.shape[0]}, "
                              f"the image {image.shape[1]}x{image.shape[0]}")
+        if self.K is None:  # KITTI's average is one of KITTI's aspect: taken at the window's size
+            K = self._K(h, w)
+        else:
+            K = self.K.copy()
+            K[0, 2] -= left  # the cut moves the principal point; the focal lengths stay
+            K[1, 2] -= top
+        if depth is not None:
+            depth = np.ascontiguousarray(self._crop(depth, top, left, h, w))
         return Sample(
             id=self.sample_id(idx),
-            image=to_tensor_image(image),
-            K=torch.tensor(self._K(*image.shape[:2]), dtype=torch.float32),
+            image=to_tensor_image(np.ascontiguousarray(self._crop(image, top, left, h, w))),
+            K=torch.tensor(K, dtype=torch.float32),
             context=context,
             depth_gt=None if depth is None else torch.from_numpy(depth)[None],
             pose_gt=None if self.poses is None else torch.from_numpy(self.poses[idx].copy()),

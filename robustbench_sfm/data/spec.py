@@ -53,9 +53,10 @@ DATASET_KINDS: dict[str, DatasetKind] = {
         ),
         DatasetKind(
             "folder",
-            "your own images + depth (+ optional K, poses)",
-            "images/*.png|jpg, depth/<stem>.npy or 16-bit depth/<stem>.png (with depth_scale), "
-            "optional K.txt / intrinsics.json and poses.txt",
+            "your own images (a sequence in name order); depth, K and poses optional: without depth the run is "
+            "label-free (--reference clean-prediction); --fit crop|resize to the model's aspect",
+            "images/*.png|jpg; optional: depth/<stem>.npy or 16-bit depth/<stem>.png (with depth_scale in "
+            "config.json), K.txt, poses.txt",
             ("test",),
             "kitti_eigen",
         ),
@@ -150,16 +151,18 @@ def open_dataset(spec: str, split: str | None = None, *, size: tuple[int, int] |
 
 
 def open_split(spec: str, split: str, *, size: tuple[int, int] | None = None, split_file: str | None = None,
-               limit: int | None = None):
+               limit: int | None = None, fit: str = "crop"):
     """(dataset, n): the split as `rbsfm run` and `rbsfm export-corrupted` read it and how many of its
     samples the run takes (the first ``limit``); a split without samples is an InputError. ``size``: the
     render size of synthetic data where the spec names none (the model's input size: rendered there, no
     resize); a spec's own size is honoured (``synthetic:192x640`` renders at 192x640, and a 96x320 model
     reads it resized, like any other data: the card's dataset says 192x640, as measured). Other data
-    come at their own size."""
+    come at their own size; a folder's images are fitted to the aspect of ``size`` by ``fit``
+    (data/folder.py: crop, the default, or resize)."""
     if spec_kind(spec) == "synthetic" and synthetic_size(spec):
         size = None
-    dataset = open_dataset(spec, split, size=tuple(size) if size else None, split_file=split_file)
+    extra = {"aspect_of": tuple(size) if size else None, "fit": fit} if spec_kind(spec) == "folder" else {}
+    dataset = open_dataset(spec, split, size=tuple(size) if size else None, split_file=split_file, **extra)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     if n == 0:
         raise InputError(f"{spec} split {split!r} has no samples")

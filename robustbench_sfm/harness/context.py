@@ -23,6 +23,7 @@ from ..errors import InputError
 from ..loader import DEMO_CHECKPOINT, Provenance, Resolved, model_identity, open_model, resolve_weights
 from ..losses import LossConfig
 from ..measure.depth_scoring import protocol_of
+from ..measure.reference import CLEAN_PREDICTION, GROUND_TRUTH, default_reference
 from ..measure.trajectory import has_trajectories
 from ..options import ExecutionOptions, RunOptions
 from ..suites import Perturbation
@@ -86,6 +87,7 @@ class Context:
     ident: dict
     model_card: dict
     loss_config: LossConfig = field(default_factory=LossConfig)
+    reference: str = GROUND_TRUTH  # what the cards are measured against (measure/reference.py)
 
     @property
     def verified(self) -> bool:
@@ -97,7 +99,7 @@ class Context:
         proto = self.proto
         return {"name": proto.name, "version": f"{proto.name}:{proto.version};suite:{suite[1]};"
                 f"harness:{HARNESS_VERSION}" + (f";pose:{self.trajectory}" if self.trajectory else ""),
-                "params": proto.metric_kwargs(), "resize": proto.resize}
+                "params": proto.metric_kwargs(), "resize": proto.resize, "reference": self.reference}
 
     def stub(self, suite: tuple[str, str], p: Perturbation) -> dict:
         """The card without outcomes: what identifies it (its key)."""
@@ -181,15 +183,17 @@ def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bo
 
     run = setup.run
     dataset, n = open_split(run.data, run.split, size=adapter.input_size, split_file=run.split_file,
-                            limit=run.limit)
+                            limit=run.limit, fit=run.fit)
     proto = protocol_of(dataset, run.protocol)
+    reference = run.reference or default_reference(dataset, n, "pose" in adapter.capabilities)
     trajectory = None
-    if has_trajectories(dataset, n) and "pose" in adapter.capabilities:
+    label_free = reference == CLEAN_PREDICTION
+    if has_trajectories(dataset, n, need_poses=not label_free) and "pose" in adapter.capabilities:
         trajectory = run.alignment or "scale"
     elif run.alignment is not None:
         why = "the model has no pose" if "pose" not in adapter.capabilities else (
-            f"{run.data} split {run.split!r} has no consecutive frames with GT poses "
-            "(try --split odom on synthetic)")
+            f"{run.data} split {run.split!r} has no consecutive frames" + ("" if label_free else " with GT poses")
+            + " (try --split odom on synthetic)")
         raise InputError(f"--alignment {run.alignment}: pose metrics need a trajectory, but {why}")
     model_card = model_identity(adapter, provenance)
     mt_depth = adapter.config().get("depth", {}).get("type") == "mt"
@@ -197,7 +201,7 @@ def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bo
     if n < len(dataset):  # a limited run measures other images than the whole split: part of the identity
         ident["images"] = f"first{n}"
     return Context(setup, adapter, provenance, dataset, proto, list(range(n)), trajectory, ident, model_card,
-                   LossConfig(upsample="nearest" if mt_depth else "bilinear"))
+                   LossConfig(upsample="nearest" if mt_depth else "bilinear"), reference)
 
 
 def dataset_identity(dataset, data: str, split: str, split_file: str | None, progress: bool = False,
@@ -217,6 +221,9 @@ def dataset_identity(dataset, data: str, split: str, split_file: str | None, pro
         with open(split_file, "rb") as f:
             ident["split_file_sha256"] = hashlib.sha256(f.read()).hexdigest()
         key += "@" + ident["split_file_sha256"][:12]
+    if hasattr(dataset, "fit_identity"):  # how photos were fitted to the model's aspect: other pixels
+        ident["fit"] = dataset.fit_identity()
+        key += f"@{ident['fit']}"
     if hasattr(dataset, "files"):
         import sys
         import time

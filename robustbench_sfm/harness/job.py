@@ -109,7 +109,8 @@ def measure_cards(ctx: Context, jobs: list[Job], progress: bool = False) -> list
             outs = measure_pass(adapter, ctx.dataset, ctx.indices, perts, protocol=ctx.proto,
                                 batch_size=run.batch_size, seed=run.seed, device=run.device,
                                 workers=run.workers, loss_config=ctx.loss_config, trajectory=ctx.trajectory,
-                                bar=bar, resume=resume, on_chunk=journal.save if ctx.verified else None)
+                                bar=bar, resume=resume, on_chunk=journal.save if ctx.verified else None,
+                                reference=ctx.reference)
         energy = meter.stop()
         if energy.get("joules") is not None:
             energy = {**energy, "joules": energy["joules"] / len(perts), "shared_by_cards": len(perts)}

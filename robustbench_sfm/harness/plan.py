@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from ..errors import InputError
+from ..measure.reference import CLEAN_PREDICTION, has_depth_gt, label_based
 from ..options import ExecutionOptions, RunOptions, from_kwargs
 from ..results import ResultsStore
 from ..suites import Perturbation, Suite, needs_depth, resolved, selected, stored_levels
@@ -132,30 +133,29 @@ def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress
     return Plan(jobs, done, stubs, obj, store, ctx if device == run.device else None)
 
 
-def has_depth_gt(dataset, indices: list[int]) -> bool:
-    """Whether the run's samples have GT depth: the dataset's own answer where it can tell from its files
-    (folder), else the first sample's."""
-    if hasattr(dataset, "has_depth_gt"):
-        return bool(dataset.has_depth_gt(indices))
-    gt = dataset[indices[0]].depth_gt
-    return gt is not None and bool((gt > 0).any())
-
-
 def check_scorable(suite: Suite, ctx: Context) -> None:
     """A run whose cards would hold no number is refused before anything is measured: depth cards need GT
     depth (or a trajectory with GT poses, scored for pose); only the efficiency card needs neither."""
+    run = ctx.setup.run
+    if ctx.reference == CLEAN_PREDICTION:
+        refused = label_based(suite.perturbations)
+        if refused:
+            raise InputError(f"suite {suite.name!r} uses labels ({', '.join(refused)}: its loss reads GT depth), "
+                             f"but the run is label-free (reference clean-prediction, {run.data} split "
+                             f"{run.split!r}): use a label-free attack suite (pgd: the paper's appearance loss; "
+                             "flip; apgd-equal's apgd) or data with depth and --reference ground-truth")
+        return
     if all(p.kind == Kind.EFFICIENCY for p in suite.perturbations) or ctx.trajectory:
         return
     if has_depth_gt(ctx.dataset, ctx.indices):
         return
-    run = ctx.setup.run
     where = ("add depth/<image stem>.npy (metres) or .png (16-bit, depth_scale) beside images/"
              if run.data.startswith("folder:") else "use a split with GT depth")
     raise InputError(f"{run.data} split {run.split!r} has no ground-truth depth for its {len(ctx.indices)} "
                      f"sample(s): suite {suite.name!r} would write cards without a number. To score depth, {where}; "
                      "poses.txt with a model that predicts pose scores the trajectory instead; --suite efficiency "
-                     "needs no labels. (Scoring against the model's own clean prediction, label-free, is not "
-                     "built yet.)")
+                     "needs no labels; --reference clean-prediction scores each perturbed prediction against the "
+                     "model's own clean one (label-free).")
 
 
 _WARNED_UNVERIFIED: set[str] = set()

@@ -50,6 +50,7 @@ from .depth_scoring import mean_metrics, predict_depth, score_depth
 from .inputs import Batch, card_inputs, load_batch, sample_generators, uniform_noise
 from .measurement import Measurement
 from .pipeline import StageClock, chunk_bounds, prepared
+from .reference import CLEAN_PREDICTION, GROUND_TRUTH, clean_intrinsics, renamed, with_clean_reference
 from .trajectory import TrajectoryTally
 from .worst_case import ensemble
 
@@ -106,8 +107,10 @@ class CardTally:
     alignment mode) is given, and for attacks the iterations and checks."""
 
     def __init__(self, model: ModelAdapter, p: Perturbation, *, protocol, seed: int, device, loss_config,
-                 trajectory: str | None = None, finisher: ThreadPoolExecutor | None = None):
+                 trajectory: str | None = None, finisher: ThreadPoolExecutor | None = None,
+                 reference: str = GROUND_TRUTH):
         self.model, self.p, self.protocol, self.seed = model, p, protocol, seed
+        self.reference = reference  # measure/reference.py: what the numbers are against
         self.finisher = finisher  # a thread that scores predictions while the model predicts the next batch
         self.device, self.loss_config = device, loss_config
         self.rows: list = []  # per batch: metric rows, or the finisher's future of them
@@ -120,7 +123,7 @@ class CardTally:
                             "skipped": {}, "continued": {}, "component_passes": {}, "start_spread": {}}
         self.checks: dict = {}
         self.effect = EffectTally()
-        self.traj = TrajectoryTally(model, p.kind, trajectory) if trajectory else None
+        self.traj = TrajectoryTally(model, p.kind, trajectory, reference == CLEAN_PREDICTION) if trajectory else None
         self.preview: dict = {}
         self.chunk: list = []  # (sample, perturbed, clean) of the current chunk, for the trajectory
         self.clock = StageClock()
@@ -169,7 +172,12 @@ class CardTally:
             t = time.perf_counter()
             with torch.no_grad():
                 K = model.intrinsics(x.to(model.device), inputs["source"].to(model.device)).cpu()
-            self.k_rows.append((torch.stack([s.K for s in batch.samples]), K))
+            if self.reference == GROUND_TRUTH:
+                ref = torch.stack([s.K for s in batch.samples])
+            else:  # the K the model predicts from the clean pair
+                ref = clean_intrinsics(model, batch, torch.stack([s.context[max(batch.offsets)]
+                                                                  for s in batch.samples]))
+            self.k_rows.append((ref, K))
             self.k_positions.append(batch.positions)
             self.clock.add("predict", time.perf_counter() - t)
         self.chunk += list(zip(batch.samples, x, batch.images, strict=True))
@@ -265,6 +273,7 @@ class CardTally:
         out = Measurement(metrics, n or n_indices, stages=dict(self.clock.seconds))
         if self.ids:
             out.per_image = self.per_image(rows)
+            out.per_image["metrics"] = renamed(out.per_image["metrics"], self.reference)
         if self.traj is not None:
             pose = self.traj.metrics()
             if pose:
@@ -272,6 +281,7 @@ class CardTally:
                 out.pose, out.per_segment = pose["info"], pose["per_segment"]
                 self.preview.update(self.traj.preview() or {})
         out.preview = self.preview
+        out.metrics = renamed(metrics, self.reference)
         if self.iterations:
             out.attack = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
                           "eps_01": p.level / 255.0}
@@ -307,7 +317,7 @@ def _spread_summary(values: list) -> dict:
 def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbations: Sequence[Perturbation], *,
                  protocol, batch_size: int, seed: int, device, loss_config, trajectory: str | None = None,
                  workers: int = 1, bar=None, resume: tuple[int, list[dict]] | None = None,
-                 on_chunk=None) -> list[Measurement]:
+                 on_chunk=None, reference: str = GROUND_TRUTH) -> list[Measurement]:
     """The measurements of several cards (one per perturbation) in one walk
     over ``indices``; one per perturbation, as `run_perturbation` returns.
     ``workers``: threads preparing chunks and corruptions ahead of
@@ -318,13 +328,15 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
     (chunks done, states), to go on from there (the cards come out as an
     uninterrupted pass makes them: every draw is the image's own). Each result's ``seconds`` is the card's own work (its
     prediction, scoring or attack, and its corruption draws) plus an equal
-    share of the loading; ``stages`` splits it."""
+    share of the loading; ``stages`` splits it. ``reference``: what the cards score against
+    (measure/reference.py): with the clean prediction, each chunk is predicted clean once, in this
+    thread, and that prediction is every card's depth reference for it."""
     indices = list(indices)
     bounds = chunk_bounds(len(indices), batch_size)
     with_source = "intrinsics" in model.capabilities
     finisher = ThreadPoolExecutor(1, thread_name_prefix="rbsfm-score") if workers > 0 else None
     tallies = [CardTally(model, p, protocol=protocol, seed=seed, device=device, loss_config=loss_config,
-                         trajectory=trajectory, finisher=finisher) for p in perturbations]
+                         trajectory=trajectory, finisher=finisher, reference=reference) for p in perturbations]
     load_clock = StageClock()
     first = 0
     if resume is not None:
@@ -343,12 +355,20 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
         return tallies[c].clock.timed(stage, lambda: [card_inputs(b, perturbations[c], seed, with_source)
                                                       for b in batches])
 
+    referenced: list = [None, None]  # (chunk, its batches with the clean prediction as reference)
     t0 = time.perf_counter()
     try:
         for item in prepared(len(bounds), len(perturbations), load_chunk, prepare_card, workers=workers,
                              clock=load_clock, first_chunk=first):
             tally = tallies[item.card]
-            for batch, inputs in zip(item.batches, item.inputs, strict=True):
+            batches = item.batches
+            if reference != GROUND_TRUTH:
+                if referenced[0] != item.chunk:  # once per chunk, shared by its cards
+                    t = time.perf_counter()
+                    referenced[:] = [item.chunk, with_clean_reference(model, batches, device, protocol)]
+                    load_clock.add("reference", time.perf_counter() - t)
+                batches = referenced[1]
+            for batch, inputs in zip(batches, item.inputs, strict=True):
                 tally.add(batch, inputs)
             done = tally.end_chunk()
             if bar is not None:
@@ -361,9 +381,12 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
             finisher.shutdown(wait=True, cancel_futures=True)
     wall = time.perf_counter() - t0
     load_share = load_clock.seconds.get("load", 0.0) / max(len(perturbations), 1)
+    reference_share = load_clock.seconds.get("reference", 0.0) / max(len(perturbations), 1)
     out = []
     for res in results:
         res.stages["load"] = load_share
+        if reference_share:
+            res.stages["reference"] = reference_share
         res.seconds = sum(res.stages.values())
         res.shared_pass = {"seconds": wall, "cards": len(perturbations), "workers": workers}
         out.append(res)
@@ -371,7 +394,9 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
 
 
 def run_perturbation(model: ModelAdapter, dataset, indices, p: Perturbation, *, protocol, batch_size, seed, device,
-                     workers: int = 0, loss_config, trajectory: str | None = None, bar=None) -> Measurement:
+                     workers: int = 0, loss_config, trajectory: str | None = None, bar=None,
+                     reference: str = GROUND_TRUTH) -> Measurement:
     """One card's measurements (a pass of one card, prepared inline)."""
     return measure_pass(model, dataset, indices, [p], protocol=protocol, batch_size=batch_size, seed=seed,
-                        device=device, loss_config=loss_config, trajectory=trajectory, workers=workers, bar=bar)[0]
+                        device=device, loss_config=loss_config, trajectory=trajectory, workers=workers, bar=bar,
+                        reference=reference)[0]

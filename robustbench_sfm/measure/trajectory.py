@@ -15,7 +15,9 @@ Scores (metrics/pose.py): devkit t_err (%) and r_err (deg / 100 m) with the
 segments of all sequences pooled, the trajectory aligned by `alignment`
 ('scale' by default, '7dof' selectable), and the SfMLearner 5-frame ATE.
 A gap in a sequence (a frame missing, e.g. with --limit) starts a new
-trajectory.
+trajectory. Label-free (reference clean-prediction: measure/reference.py) the
+reference trajectory is the model's own on the clean frames, chained the same
+way, and the scores are the perturbed trajectory's drift from it; no GT pose is read.
 """
 from __future__ import annotations
 
@@ -72,13 +74,14 @@ def per_segment(trajs, segments, ates) -> dict:
                          "ate": encode(snip_ate)}}
 
 
-def has_trajectories(dataset, n: int) -> bool:
+def has_trajectories(dataset, n: int, need_poses: bool = True) -> bool:
     """Whether the first n samples are consecutive frames of sequences with
-    GT poses (spot-checked on the first two and the last)."""
+    GT poses (or, label-free, without: ``need_poses`` False); spot-checked on
+    the first two and the last."""
     if n < 2:
         return False
     a, b, last = dataset[0], dataset[1], dataset[n - 1]
-    return (all(s.pose_gt is not None and s.sequence for s in (a, b, last))
+    return (all((s.pose_gt is not None or not need_poses) and s.sequence for s in (a, b, last))
             and a.sequence == b.sequence and b.frame == a.frame + 1)
 
 
@@ -89,15 +92,21 @@ class _Track:
     clean: torch.Tensor
     gt: list = field(default_factory=list)  # camera-to-world 4x4 per frame
     rel: list = field(default_factory=list)  # T_{t+1 <- t} per pair
+    clean_rel: list = field(default_factory=list)  # label-free: the same pairs predicted from clean frames
+
+    def reference(self, label_free: bool) -> np.ndarray:
+        """The camera-to-world poses the trajectory is scored against: GT, or the clean prediction chained."""
+        return chain_relative_poses(np.stack(self.clean_rel)) if label_free else np.stack(self.gt)
 
 
 class TrajectoryTally:
-    def __init__(self, model, kind: str, alignment: str = "scale"):
+    def __init__(self, model, kind: str, alignment: str = "scale", label_free: bool = False):
         if alignment not in ALIGNMENTS:
             from ..errors import InputError
 
             raise InputError(f"alignment: expected one of {', '.join(ALIGNMENTS)}, got {alignment!r}")
         self.model, self.kind, self.alignment = model, kind, alignment
+        self.label_free = label_free  # scored against the clean trajectory (measure/reference.py)
         self.open: dict[str, _Track] = {}
         self.done: list[_Track] = []
 
@@ -105,55 +114,66 @@ class TrajectoryTally:
         """What it holds, as tensors and plain values (a pass's journal: measure/passes.py)."""
         def track(t: _Track) -> dict:
             return {"frame": t.frame, "perturbed": t.perturbed, "clean": t.clean,
-                    "gt": [torch.from_numpy(g) for g in t.gt], "rel": [torch.from_numpy(r) for r in t.rel]}
+                    "gt": [torch.from_numpy(g) for g in t.gt], "rel": [torch.from_numpy(r) for r in t.rel],
+                    "clean_rel": [torch.from_numpy(r) for r in t.clean_rel]}
 
         return {"open": {k: track(t) for k, t in self.open.items()}, "done": [track(t) for t in self.done]}
 
     def restore(self, state: dict) -> None:
         def track(d: dict) -> _Track:
             return _Track(int(d["frame"]), d["perturbed"], d["clean"], [g.numpy() for g in d["gt"]],
-                          [r.numpy() for r in d["rel"]])
+                          [r.numpy() for r in d["rel"]], [r.numpy() for r in d.get("clean_rel", [])])
 
         self.open = {k: track(d) for k, d in state["open"].items()}
         self.done = [track(d) for d in state["done"]]
 
     def add(self, samples, perturbed: torch.Tensor, clean: torch.Tensor) -> None:
         """One batch of samples in dataset order, as perturbed for the card and clean."""
-        pairs = []  # (track, target image, source image)
+        pairs = []  # (track, target image, source image, clean target, clean source)
         for s, x, c in zip(samples, perturbed, clean, strict=True):
             track = self.open.get(s.sequence)
             if track is not None and s.frame == track.frame + 1:
                 source = c if self.kind == Kind.ATTACK else x  # an attack's neighbour stays clean
-                pairs.append((track, track.perturbed, source))
+                pairs.append((track, track.perturbed, source, track.clean, c))
             else:
                 if track is not None:
                     self.done.append(track)
                 track = self.open[s.sequence] = _Track(s.frame, x, c)
-                track.gt.append(s.pose_gt.double().numpy())
+                if not self.label_free:
+                    track.gt.append(s.pose_gt.double().numpy())
                 continue
             track.frame, track.perturbed, track.clean = s.frame, x, c
-            track.gt.append(s.pose_gt.double().numpy())
+            if not self.label_free:
+                track.gt.append(s.pose_gt.double().numpy())
         if pairs:
-            dev = self.model.device
-            with torch.no_grad():
-                T = call_pose(self.model, torch.stack([p[1] for p in pairs]).to(dev),
-                              torch.stack([p[2] for p in pairs]).to(dev), 1).double().cpu().numpy()
-            for (track, _, _), t in zip(pairs, T, strict=True):
+            T = self._poses([p[1] for p in pairs], [p[2] for p in pairs])
+            for (track, *_), t in zip(pairs, T, strict=True):
                 track.rel.append(t)
+            if self.label_free:  # the reference: the same pairs, clean (a clean card's own poses)
+                C = T if self.kind == Kind.CLEAN else self._poses([p[3] for p in pairs], [p[4] for p in pairs])
+                for (track, *_), t in zip(pairs, C, strict=True):
+                    track.clean_rel.append(t)
+
+    def _poses(self, targets: list, sources: list) -> np.ndarray:
+        dev = self.model.device
+        with torch.no_grad():
+            return call_pose(self.model, torch.stack(targets).to(dev), torch.stack(sources).to(dev),
+                             1).double().cpu().numpy()
 
     def metrics(self) -> dict:
         tracks = [t for t in [*self.done, *self.open.values()] if t.rel]
         if not tracks:
             return {}
-        trajs = [(np.stack(t.gt), chain_relative_poses(np.stack(t.rel))) for t in tracks]
+        trajs = [(t.reference(self.label_free), chain_relative_poses(np.stack(t.rel))) for t in tracks]
         odo = pooled_odometry_errors(trajs, alignment=self.alignment, segments=True)
-        ates = [five_frame_ate(np.stack(t.gt), np.stack(t.rel), snippets=True) for t in tracks]
+        ates = [five_frame_ate(gt, np.stack(t.rel), snippets=True) for (gt, _), t in zip(trajs, tracks, strict=True)]
         weights = np.array([len(t.rel) for t in tracks], dtype=float)
         out = {"t_err": odo["t_err"], "r_err": odo["r_err"],
                "ate": float(np.average([a["ate"] for a in ates], weights=weights)),
                "ate_std": float(np.average([a["ate_std"] for a in ates], weights=weights))}
         info = {"alignment": self.alignment, "segments": odo["segments"], "pairs": int(weights.sum()),
                 "trajectories": len(tracks), "ate": "SfMLearner 5-frame snippet ATE (docs/PROTOCOLS.md §6.2)",
+                "reference": "the model's trajectory on the clean frames" if self.label_free else "GT poses",
                 "perturbation_applies_to": "every frame (corruption)" if self.kind == Kind.CORRUPTION else
                 "the target of each pair, neighbour clean (attack)" if self.kind == Kind.ATTACK else "none"}
         return {"metrics": out, "info": info, "per_segment": per_segment(trajs, odo["per_segment"], ates)}
@@ -166,7 +186,7 @@ class TrajectoryTally:
         if not tracks:
             return None
         t = max(tracks, key=lambda tr: len(tr.rel))
-        gt = np.stack(t.gt)
+        gt = t.reference(self.label_free)
         gt = np.linalg.inv(gt[0]) @ gt
         pred = align_trajectory(gt, chain_relative_poses(np.stack(t.rel)), self.alignment)
         step = max(1, len(gt) // max_points)

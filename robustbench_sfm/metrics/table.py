@@ -78,6 +78,21 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
 )}
 
 
+def _stability_twin(m: Metric) -> Metric:
+    """The label-free twin of a card metric: the same number against the model's own clean prediction
+    (measure/reference.py), its own name, the same unit, direction and tolerance."""
+    from dataclasses import replace
+
+    label = m.label.replace("δ<", "δ-agreement<") if m.name[:1] == "a" and m.name[1:].isdigit() \
+        else f"stability {m.label}"
+    return replace(m, name=f"stability_{m.name}", label=label)
+
+
+#: every depth, pose and K metric has a label-free twin (stability_abs_rel, ..., stability_t_err, ...)
+METRICS.update({t.name: t for t in (_stability_twin(m) for m in list(METRICS.values())
+                                    if m.gated and not m.aggregate)})
+
+
 def metric(name: str) -> Metric | None:
     return METRICS.get(name)
 

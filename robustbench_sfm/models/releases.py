@@ -108,6 +108,12 @@ def get_release(name: str) -> Release:
     return table[name]
 
 
+def host(release: Release) -> str:
+    """Where a release comes from: the host of its URL (and the mirror when one is set)."""
+    mirror = os.environ.get(MIRROR)
+    return urlsplit(release.url).netloc + (f" (via {MIRROR})" if mirror else "")
+
+
 def source_url(release: Release) -> str:
     """The URL fetched: the manifest's, or its path under $RBSFM_RELEASE_MIRROR."""
     mirror = os.environ.get(MIRROR)
@@ -159,8 +165,16 @@ def fetch_release(name: str, *, progress: bool = True) -> tuple[Path, dict]:
     archive = staging / f"{release.name}{Path(release.filename).suffix or '.bin'}"
     # trust-on-first-use: a release without a published digest must match the one recorded at its first download
     sha256 = release.sha256 or (record or {}).get("sha256")
-    got = download(source_url(release), archive, sha256=sha256, md5=release.md5, size=release.size,
-                   what=f"release {release.name}", progress=progress)
+    try:
+        got = download(source_url(release), archive, sha256=sha256, md5=release.md5, size=release.size,
+                       what=f"release {release.name}", progress=progress)
+    except DownloadError as exc:
+        if "cannot reach" in str(exc) and not os.environ.get(MIRROR):  # offline: say how to go on
+            raise DownloadError(f"{exc}. Without internet, put the file on a machine you can reach and set "
+                                f"{MIRROR}=http://host/path/ (fetched from there at the same path, verified by the "
+                                f"same digests), or download {release.url} by hand and pass --checkpoint "
+                                "PATH") from None
+        raise
     tmp = temp_dir_next_to(path if release.format == "monodepth2-zip" else path.parent)
     try:
         if release.format == "monodepth2-zip":

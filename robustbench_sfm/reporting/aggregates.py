@@ -215,12 +215,19 @@ def aggregates_of(cards: pd.DataFrame) -> list[Aggregate]:
 def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
     """What a finished run says of itself: each aggregate its cards make, with its 95 %
     interval when complete, or what it still misses when some of its cards are there."""
+    from ..measure.reference import PREFIX, base_name, scored_names, stability_label
     from ..metrics.table import metric
     from .evidence import Evidence
     from .intervals import APPROXIMATE
 
     if cards_df.empty:
         return []
+    label_free = any(str(c).startswith(PREFIX) for c in cards_df.columns) and "rmse" not in cards_df
+    if label_free:  # a run against the clean prediction: the same aggregates of its stability metrics
+        twins = [c for c in cards_df.columns if str(c).startswith(PREFIX)]
+        cards_df = cards_df.drop(columns=[base_name(c) for c in twins if base_name(c) in cards_df]).rename(
+            columns={c: base_name(c) for c in twins})
+        cards = [scored_names(c) for c in cards]
     ev, lines = Evidence(cards), []
     perturbed = cards_df[cards_df["kind"] != Kind.CLEAN]
     names_of = dict(zip(perturbed["key"], perturbed["perturbation"], strict=True))
@@ -232,6 +239,7 @@ def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
             continue  # a split without trajectories: no pose metric to aggregate
         m = metric(agg.name)
         label = m.label if m else agg.name
+        label = stability_label(label) if label_free else label
         if agg.complete and agg.sources:
             iv = ev.combine(list(agg.sources), agg.f, agg.value)
             mark = APPROXIMATE if iv.approximate else ""
@@ -276,7 +284,8 @@ def _images_groups(cards: pd.DataFrame):
     for ident, part in cards.groupby(keys + ["images"], dropna=False):
         ident = ident if isinstance(ident, tuple) else (ident,)
         images = None if not isinstance(ident[-1], str) else ident[-1]  # groupby gives NaN for None
-        yield dict(zip(keys, ident[:-1], strict=True)), images, part
+        values = [None if isinstance(v, float) and v != v else v for v in ident[:-1]]  # NaN != NaN: as None
+        yield dict(zip(keys, values, strict=True)), images, part
 
 
 def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", with_aggregates: bool = False
@@ -326,9 +335,11 @@ def robustness_table(cards: pd.DataFrame, baseline_model: str = "monodepth2", wi
         row.setdefault("mce_15", None)
         row["severities"] = run["severities"]
         if run["has_dees"] and not run.get("has_base"):
-            incomplete["mce_15"] = [f"no corruption cards of the baseline model {baseline_model!r}"]
+            incomplete["mce_15"] = [f"no corruption cards of the baseline model {baseline_model!r} on these images "
+                                    "(mCE is relative to it)"]
         elif run["has_dees"] and row["mce_15"] is None:
-            incomplete["mce_15"] = sorted(set(CORRUPTIONS) - set(run["dee"].per_corruption)) or ["baseline incomplete"]
+            incomplete["mce_15"] = sorted(set(CORRUPTIONS) - set(run["dee"].per_corruption)) or [
+                "the baseline model's corruption cards are incomplete"]
         row["incomplete"] = incomplete
         if with_aggregates:
             row["aggregates"] = chosen

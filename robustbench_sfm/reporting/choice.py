@@ -23,7 +23,7 @@ def is_stale(suite: str | None, version) -> bool:
 
 
 QUESTION = ("model", "weights_sha256", "dataset", "split", "seed", "perturbation", "level", "corruption_depth",
-            "corrupted_from")
+            "corrupted_from", "reference")  # a label-free card answers another question than a GT one
 
 
 def protocol_of_question(version: str) -> str:

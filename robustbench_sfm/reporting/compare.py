@@ -67,12 +67,17 @@ def _suite(c: dict) -> str:
     return f"{s.get('name')} v{s.get('version')}" if s.get("name") else str(c["protocol"].get("version"))
 
 
-def compare_models(results: str, a: str, b: str, metric_name: str = "rmse", resamples: int = RESAMPLES) -> dict:
+def compare_models(results: str, a: str, b: str, metric_name: str | None = None, resamples: int = RESAMPLES
+                   ) -> dict:
     """{'rows': per shared perturbation the difference A - B, 'drops': per
-    model the perturbed - clean differences}, every number with its interval."""
+    model the perturbed - clean differences}, every number with its interval.
+    ``metric_name``: default rmse, or stability_rmse where only that is measured of both (label-free)."""
     cards = load_cards_list(results)
     ca, cb = _pick(cards, a), _pick(cards, b)
     known = sorted({m for c in ca + cb for m in c["metrics"]})
+    if metric_name is None:  # rmse where both models have it, else (both label-free) stability_rmse
+        both = {m for c in ca for m in c["metrics"]} & {m for c in cb for m in c["metrics"]}
+        metric_name = "stability_rmse" if "rmse" not in both and "stability_rmse" in both else "rmse"
     if metric_name not in known:
         from ..errors import unknown_name
 

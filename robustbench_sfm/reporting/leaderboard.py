@@ -91,13 +91,15 @@ def _copied_columns(board: pd.DataFrame, t: dict) -> None:
                     set_column(board, f"{name}@{eps:g}", t[name][eps], cells)
 
 
-def _pose_and_efficiency_columns(board: pd.DataFrame, df: pd.DataFrame, agg: pd.DataFrame) -> None:
+def _pose_and_efficiency_columns(board: pd.DataFrame, df: pd.DataFrame, agg: pd.DataFrame,
+                                 label_free: bool = False) -> None:
     """Pose (clean t_err, t_err under corruption), intrinsics, speed, energy, size and flagged cards."""
     if "t_err" in df:
-        values, cells = column_of(df, "clean", "t_err")
-        set_column(board, "t_err clean", values, cells)
+        if not label_free:
+            values, cells = column_of(df, "clean", "t_err")
+            set_column(board, "t_err clean", values, cells)
         _aggregate_column(board, agg, "t_err natural", "t_err_natural")
-    if "fx_abs_err" in df:
+    if "fx_abs_err" in df and not label_free:
         values, cells = column_of(df, "clean", "fx_abs_err")
         set_column(board, "|fx| err % clean", values, cells)
     eff = df[df["kind"] == Kind.EFFICIENCY]
@@ -127,16 +129,17 @@ def _ranked(board: pd.DataFrame, rank_by: str | None) -> tuple[pd.DataFrame, str
 
 
 def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, baseline_model: str,
-                rank_by: str | None = None) -> pd.DataFrame:
+                rank_by: str | None = None, label_free: bool = False) -> pd.DataFrame:
     """One row per model run: clean, the aggregates, the adversarial and pose columns, efficiency; ranked
-    (`rank_by`, or µRMSE natural) with the rank bands attach_intervals computes for that column."""
+    (`rank_by`, or µRMSE natural) with the rank bands attach_intervals computes for that column.
+    ``label_free``: without the clean columns (a clean prediction against itself: 0)."""
     agg = robustness_table(full, baseline_model, with_aggregates=True)
     agg["row"] = row_label(agg)
     agg = agg.set_index("row")
     board = pd.DataFrame(index=sorted(set(df["row"])))
     board.attrs["cells"] = {}
     for col, metric in (("clean RMSE", "rmse"), ("clean abs rel", "abs_rel"), ("clean a1", "a1")):
-        if metric in df:
+        if metric in df and not label_free:
             values, cells = column_of(df, "clean", metric)
             set_column(board, col, values, cells)
     for col, name in (("µRMSE natural", "mu_rmse_natural"), ("mCE-15", "mce_15"), ("mRR-15", "mrr_15")):
@@ -144,7 +147,7 @@ def leaderboard(full: pd.DataFrame, df: pd.DataFrame, t: dict, baseline_model: s
     _copied_columns(board, t)
     for col, name in (("µRMSE flip H", "mu_rmse_flip_h"), ("µRMSE flip V", "mu_rmse_flip_v")):
         _aggregate_column(board, agg, col, name)
-    _pose_and_efficiency_columns(board, df, agg)
+    _pose_and_efficiency_columns(board, df, agg, label_free)
     cells, lower = board.attrs["cells"], board.attrs.get("lower_bounds", {})
     board = board.dropna(axis=1, how="all")
     board.attrs = {"metrics": {c: m for c, m in LEADERBOARD_METRICS.items() if c in board},

@@ -22,7 +22,17 @@ from ..metrics.table import label, metric
 from .choice import STALE
 from .intervals import APPROXIMATE, SMALL_SAMPLE
 from .table_cells import row_label
-from .table_formats import NOT_CONVERGED, SHARED, best_marks, col_label, column_metric, has_partial, has_stale
+from .table_formats import (
+    NO_INTERVAL,
+    NOT_CONVERGED,
+    SHARED,
+    best_marks,
+    col_label,
+    column_metric,
+    has_partial,
+    has_stale,
+    incomplete_reason,
+)
 
 TEMPLATES = Path(__file__).with_name("templates")
 
@@ -39,12 +49,15 @@ def _slug(c) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in str(c)).strip("_").lower()
 
 
-def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "", stale: bool = False) -> dict:
+def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "", stale: bool = False,
+          lower_bound: str = "") -> dict:
     """data-v (what sorting reads: the estimate), the text shown, and the
-    interval as a second line with its details on hover."""
+    interval as a second line with its details on hover. One mark per meaning: ``flag`` (⚑) failed
+    effect checks, ``lower_bound`` (↑) an attack that had not converged."""
     if v is None or (isinstance(v, (float, np.floating)) and not np.isfinite(v)):
         return {"na": True}
-    cell = {"na": False, "flag": "", "mark": "", "ci": "", "title": "", "versus": "", "versus_title": ""}
+    cell = {"na": False, "flag": "", "mark": "", "ci": "", "title": "", "versus": "", "versus_title": "",
+            "lower_bound": lower_bound}
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
         return {**cell, "v": str(int(v)), "text": str(int(v))}
     if not isinstance(v, (float, np.floating)):
@@ -66,11 +79,19 @@ def _cell(v, flag: str = "", mark: str = "", iv=None, versus: str = "", stale: b
     return cell
 
 
+def _breakable(text: str):
+    """A column title that may wrap after an underscore or @ (a long corruption name never runs into the next
+    column), escaped: card text is never markup."""
+    from markupsafe import Markup, escape
+
+    return Markup(str(escape(text)).replace("_", "_<wbr>").replace("@", "@<wbr>"))
+
+
 def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortable", marks: bool = True) -> dict:
     """A table as rows of cells; flags[(row, column)] puts a flag with its
     tooltip beside the number; the best / second value of a column is marked."""
-    flags = {**(flags or {}), **{(r, col_label(c)): f"{NOT_CONVERGED} {why}"
-                                 for (r, c), why in t.attrs.get("lower_bounds", {}).items()}}
+    flags = flags or {}
+    lower = {(r, col_label(c)): why for (r, c), why in t.attrs.get("lower_bounds", {}).items()}
     best = best_marks(t) if marks else {}
     intervals, vs = t.attrs.get("intervals", {}), t.attrs.get("versus", {})
     vs_model = str(t.attrs.get("versus_model", "")).split(" (")[0]
@@ -78,7 +99,7 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
     columns = []
     for c in t.columns:
         m = metric(column_metric(t, c) or "")
-        columns.append({"slug": _slug(col_label(c)), "label": labels.get(c, col_label(c)),
+        columns.append({"slug": _slug(col_label(c)), "label": _breakable(labels.get(c, col_label(c))),
                         "title": m.describe() if m else ""})
     rows = []
     for idx, row in t.iterrows():
@@ -93,7 +114,7 @@ def table_context(t: pd.DataFrame, flags: dict | None = None, css: str = "sortab
                 cells.append({**_cell(v), "text": fixed[(idx, c)], "title": "by definition"})
                 continue
             cell = _cell(v, flags.get((idx, col_label(c)), ""), best.get((idx, c), ""), intervals.get((idx, c)),
-                         vs.get((idx, c), ""), (idx, c) in t.attrs.get("stale", ()))
+                         vs.get((idx, c), ""), (idx, c) in t.attrs.get("stale", ()), lower.get((idx, col_label(c)), ""))
             if (idx, c) in t.attrs.get("cell_marks", {}):  # a verdict on the cell (the paper's claims)
                 cell["ci"] = f"{cell.get('ci', '')} {t.attrs['cell_marks'][(idx, c)]}".strip()
             if cell.get("versus"):
@@ -161,7 +182,25 @@ def _published(published: dict) -> dict:
             "table": table_context(t, css="sortable published", marks=False)}
 
 
+def _marks_used(sections: list[dict]) -> set:
+    """Which marks the page's tables carry, so the legend explains each one that appears."""
+    used = set()
+    for sec in sections:
+        for t in sec["tables"].values():
+            if t.attrs.get("lower_bounds"):
+                used.add("lower_bound")
+            if any(iv is not None and iv.available and iv.approximate for iv in t.attrs.get("intervals", {}).values()):
+                used.add("approximate")
+            if t.attrs.get("versus"):
+                used.add("versus")
+        if (sec["cards"]["flags"].fillna("") != "").any():
+            used.add("flag")
+    return used
+
+
 def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *, results: str, errors: list) -> str:
+    from .captions import LABEL_FREE_NOTE, caption
+
     context_sections = []
     for sec in sections:
         t, cards = sec["tables"], sec["cards"]
@@ -172,9 +211,10 @@ def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *
             "dataset": sec["dataset"], "title": sec["title"], "sort_key": board.attrs.get("sort_key", ""),
             "board": table_context(board, flags),
             "missing": [name for name in ("corruptions", "pgd", "pgd_gt", "flip", "pose") if name not in t],
-            "incomplete": "; ".join(f"{r}: {', '.join(inc[r])}" for r in inc),
+            "incomplete": [f"{r}: " + "; ".join(incomplete_reason(k, v) for k, v in inc[r].items()) for r in inc],
+            "label_free": LABEL_FREE_NOTE if sec.get("label_free") else "", "agreement": sec.get("agreement", ""),
             # every table of leaderboard.md, in its order, with its note (report.ordered_tables: one list)
-            "tables": [{"name": name, "note": note, "table": table_context(
+            "tables": [{"name": name, "caption": caption(name), "note": note, "table": table_context(
                            table, flags if name not in ("table9", "kitti_c_published") else {},
                            css="sortable published" if table.attrs.get("published") else "sortable")}
                        for name, note, table in sec["ordered"] if name != "leaderboard"],
@@ -194,4 +234,6 @@ def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *
         errors_text="; ".join(f"{p}: {r}" for p, r in errors[:5]), sections=context_sections, unranked=not_ranked,
         published=_published(published),
         shared=has_partial(t for sec in sections for t in sec["tables"].values()),
-        stale=has_stale(t for sec in sections for t in sec["tables"].values()))
+        stale=has_stale(t for sec in sections for t in sec["tables"].values()), marks=_marks_used(sections),
+        symbols={"lower_bound": NOT_CONVERGED, "no_interval": NO_INTERVAL, "approximate": APPROXIMATE,
+                 "shared": SHARED, "stale": STALE})

@@ -16,9 +16,11 @@ import pandas as pd
 
 from ..cards import flatten_card
 from ..files import write_atomic
+from ..measure.reference import GROUND_TRUTH, PREFIX, base_name, scored_names, stability_label
 from ..results import load_cards_list
 from ..vocabulary import Origin
 from . import figures
+from .captions import LABEL_FREE_NOTE, caption
 from .choice import STALE
 from .evidence import Evidence
 from .intervals import APPROXIMATE, RESAMPLES, SMALL_SAMPLE
@@ -30,6 +32,7 @@ from .table_formats import (
     SHARED,
     has_partial,
     has_stale,
+    incomplete_reason,
     latex,
     markdown,
     md_escape,
@@ -82,10 +85,29 @@ TABLE_NOTES = {
 }
 
 
-#: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither)
-TABLE_ORDER = ("leaderboard", "table9", "corruptions", "drop", "severities", "corruptions_3d", "pgd", "pgd_gt",
-               "flip", "worst_case", "worst_case_gaps", "validity", "paper_claims", "pose", "kitti_c", "kitti_c_dee1",
+#: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither):
+#: the leaderboard, the tables its columns come from, then the rest
+TABLE_ORDER = ("leaderboard", "table9", "corruptions", "worst_case", "pgd", "pgd_gt", "flip", "kitti_c", "drop",
+               "severities", "corruptions_3d", "worst_case_gaps", "validity", "paper_claims", "pose", "kitti_c_dee1",
                "kitti_c_dee3", "kitti_c_published")
+
+
+def anchor(name: str) -> str:
+    """The anchor a table's heading carries in leaderboard.md (its code name: what a link points at)."""
+    return f'<a id="{name}"></a>'
+
+
+def section_order(key: tuple, kind: str | None) -> tuple:
+    """Sections in the order a reader wants them: the ground-truth board of a dataset's test split first,
+    its other splits after, label-free sections last."""
+    from ..data.spec import default_split
+
+    dataset, split, reference = key
+    try:
+        main_split = default_split(kind or str(dataset).split("@")[0])
+    except KeyError:
+        main_split = "test"
+    return (reference != GROUND_TRUTH, split != main_split, str(dataset), str(split))
 
 
 def ordered_tables(t: dict) -> list[tuple[str, str, pd.DataFrame]]:
@@ -159,6 +181,27 @@ def _figures(t: dict, cards: list[dict], out: Path, safe: str, title: str) -> li
     return made
 
 
+def agreement_line(cards: list[dict], resamples: int) -> str:
+    """Where a split has both ground-truth and label-free corruption cards of three or more models: how
+    alike the two rank the models' robustness (stability_agreement.py), in one sentence; else ''."""
+    from .stability_agreement import rank_agreement
+
+    a = rank_agreement(cards, "abs_rel", resamples=min(resamples, 2000))
+    if a is None:
+        return ""
+    verdict = "resolved: the interval excludes 0" if a.resolved else "not resolved"
+    return (f"Does label-free robustness rank these models as ground truth does? Their abs rel increase under "
+            f"the 15 corruptions against their mean stability abs rel: {a.text()}; {verdict}.")
+
+
+def _kept(stem: Path, caption: str) -> list:
+    """A figure an earlier report drew into this folder (its name says which weights), kept when the
+    previews it was drawn from are gone: [(caption, (png, svg))], or [] when there is none."""
+    png, svg = stem.with_suffix(".png"), stem.with_suffix(".svg")
+    return [(f"{caption} (drawn by an earlier report: previews not at hand)", (png, svg))] \
+        if png.is_file() and svg.is_file() else []
+
+
 def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> list:
     """Qualitative panels and trajectories from the previews the runs saved beside their cards."""
     made, missing = [], []
@@ -174,6 +217,7 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
                                              -(c["perturbation"].get("level") or 0)))
         rows, tracks, gt = [], {}, None
         seen = set()
+        gone = len(missing)
         for c in group:
             name = c["perturbation"]["name"]
             try:
@@ -190,17 +234,81 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
                 tracks[label] = data["pred_xyz"]
                 gt = data["gt_xyz"]
         tag = f"{safe}_{''.join(ch if ch.isalnum() else '_' for ch in model)}_{str(sha)[:8]}"
-        if rows:
-            made.append((f"{model}: inputs and disparities",
-                         figures.qualitative_panel(rows, f"{model}: {title}", out / f"panel_{tag}")))
-        if tracks and gt is not None:
-            made.append((f"{model}: trajectories (top view)",
-                         figures.trajectories(tracks, gt, f"{model}: {title}", out / f"trajectory_{tag}")))
+        # some previews gone (a git checkout keeps none): the figure an earlier report drew from all of them
+        # stays, rather than one of the few left
+        partial = len(missing) > gone
+        panel = _kept(out / f"panel_{tag}", f"{model}: inputs and disparities") if partial or not rows else []
+        if rows and not panel:
+            panel = [(f"{model}: inputs and disparities",
+                      figures.qualitative_panel(rows, f"{model}: {title}", out / f"panel_{tag}"))]
+        track = _kept(out / f"trajectory_{tag}", f"{model}: trajectories (top view)") \
+            if partial or not tracks else []
+        if tracks and gt is not None and not track:
+            track = [(f"{model}: trajectories (top view)",
+                      figures.trajectories(tracks, gt, f"{model}: {title}", out / f"trajectory_{tag}"))]
+        made += panel + track
     if missing:  # e.g. cards from a git checkout: their previews are not committed, so the panels would just vanish
         print(f"rbsfm report: warning: {len(missing)} card(s) of {title} name a preview that is missing or "
               f"unreadable (first: {missing[0]}); the panels and trajectories drawn from previews leave them out "
               "(`rbsfm run` writes a preview when it measures a card, not on a cache hit)", file=sys.stderr)
     return made
+
+
+def _render_section(dataset: str, split: str, label_free: bool, part: pd.DataFrame, cards: list[dict],
+                    out_dir: Path, baseline_model: str, rank_by: str | None, resamples: int
+                    ) -> tuple[list[str], dict, list[Path]]:
+    """One dataset / split / reference: its tables (with intervals) and figures written into ``out_dir``;
+    (its Markdown lines, the section the page renders, the files written)."""
+    keys = set(part["key"])
+    section_cards = [scored_names(c) for c in cards if c["key"] in keys]
+    if label_free:  # the tables read the ground-truth names (reference.scored_names); the frame's GT
+        # columns (other sections' cards) hold nothing here
+        twins = [m for m in part.columns if str(m).startswith(PREFIX)]
+        part = part.drop(columns=[base_name(m) for m in twins if base_name(m) in part.columns]).rename(
+            columns={m: base_name(m) for m in twins})
+    evidence = Evidence(section_cards, resamples)
+    t = tables(part, baseline_model=baseline_model, rank_by=rank_by, label_free=label_free)
+    for table in t.values():
+        attach_intervals(table, evidence)
+    if "corruptions" in t:
+        versus(t["corruptions"], baseline_model, evidence)
+    title = human_title(part) + (", label-free" if label_free else "")
+    safe = "".join(c if c.isalnum() else "_" for c in f"{dataset}_{split}" + ("_label_free" if label_free
+                                                                              else ""))[:80]
+    figs = _figures(t, section_cards, out_dir, safe, title)
+    if label_free:
+        figs = [(stability_label(cap), paths) for cap, paths in figs]
+    written = [p for _, paths in figs for p in paths]
+    md = [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`; ranked by "
+          f"{md_escape(t['leaderboard'].attrs.get('sort_key', ''))}.", ""]
+    agreement = ""
+    if label_free:
+        md += [LABEL_FREE_NOTE, ""]
+        agreement = agreement_line([c for c in cards if c["dataset"]["name"] == dataset
+                                    and c["dataset"]["split"] == split], resamples)
+        if agreement:
+            md += [md_escape(agreement), ""]
+    ordered = ordered_tables(t)
+    for name, note, table in ordered:
+        stem = out_dir / f"{name}_{safe}"
+        write_atomic(stem.with_suffix(".csv"), with_interval_columns(table).to_csv())
+        write_atomic(stem.with_suffix(".tex"), latex(table))
+        written += [stem.with_suffix(".csv"), stem.with_suffix(".tex")]
+        md += [f"### {md_escape(caption(name))} {anchor(name)}", "", *([note, ""] if note else []),
+               markdown(table), ""]
+        reasons = why_no_interval(table)
+        if reasons:
+            md += [f"{NO_INTERVAL} no interval: " + md_escape("; ".join(reasons)), ""]
+    incomplete = t["leaderboard"].attrs.get("incomplete", {})
+    if incomplete:
+        md += ["Aggregates left empty (never averaged over what happens to exist):", ""]
+        md += [f"- {md_escape(r)}: " + "; ".join(md_escape(incomplete_reason(k, v)) for k, v in inc.items())
+               for r, inc in incomplete.items()]
+        md.append("")
+    md += [f"![{md_escape(cap)}]({paths[0].name})" for cap, paths in figs] + [""]
+    section = {"dataset": dataset, "split": split, "title": title, "tables": t, "figures": figs, "cards": part,
+               "ordered": ordered, "label_free": label_free, "agreement": agreement}
+    return md, section, written
 
 
 def render_report(results: str = "results", out: str = "reports", baseline_model: str = "monodepth2",
@@ -241,41 +349,19 @@ def render_report(results: str = "results", out: str = "reports", baseline_model
           f"{NOT_CONVERGED} after a worst case: a lower bound, its attack had not converged.", ""]
     legend = len(md) - 2  # (a line for ∩ is added when a cell needs it)
     sections = []
-    for (dataset, split), part in ranked.groupby(["dataset", "split"]):
-        keys = set(part["key"])
-        section_cards = [c for c in cards if c["key"] in keys]
-        evidence = Evidence(section_cards, resamples)
-        t = tables(part, baseline_model=baseline_model, rank_by=rank_by)
-        for table in t.values():
-            attach_intervals(table, evidence)
-        if "corruptions" in t:
-            versus(t["corruptions"], baseline_model, evidence)
-        title = human_title(part)
-        safe = "".join(c if c.isalnum() else "_" for c in f"{dataset}_{split}")[:80]
-        figs = _figures(t, section_cards, out_dir, safe, title)
-        written += [p for _, paths in figs for p in paths]
-        md += [f"## {md_escape(title)}", "", f"Dataset key `{md_escape(dataset)}`; ranked by "
-               f"{md_escape(t['leaderboard'].attrs.get('sort_key', ''))}.", ""]
-        ordered = ordered_tables(t)
-        for name, note, table in ordered:
-            stem = out_dir / f"{name}_{safe}"
-            write_atomic(stem.with_suffix(".csv"), with_interval_columns(table).to_csv())
-            write_atomic(stem.with_suffix(".tex"), latex(table))
-            written += [stem.with_suffix(".csv"), stem.with_suffix(".tex")]
-            md += [f"### {name}", "", *([note, ""] if note else []), markdown(table), ""]
-            reasons = why_no_interval(table)
-            if reasons:
-                md += [f"{NO_INTERVAL} no interval: " + md_escape("; ".join(reasons)), ""]
-        incomplete = t["leaderboard"].attrs.get("incomplete", {})
-        if incomplete:
-            md += ["Incomplete aggregates (not averaged over what happens to exist):", ""]
-            md += [f"- {md_escape(r)}: " + "; ".join(f"{md_escape(k)} lacks {md_escape(', '.join(map(str, v[:4])))}"
-                                                     + ("…" if len(v) > 4 else "") for k, v in inc.items())
-                   for r, inc in incomplete.items()]
-            md.append("")
-        md += [f"![{md_escape(cap)}]({paths[0].name})" for cap, paths in figs] + [""]
-        sections.append({"dataset": dataset, "split": split, "title": title, "tables": t, "figures": figs,
-                         "cards": part, "ordered": ordered})
+    ranked = ranked.assign(reference=ranked["reference"].fillna(GROUND_TRUTH) if "reference" in ranked
+                           else GROUND_TRUTH)
+    # one section per dataset, split and reference (a stability number never shares a table with a GT one),
+    # the main board first
+    groups = sorted(ranked.groupby(["dataset", "split", "reference"], sort=True),
+                    key=lambda g: section_order(g[0], g[1]["dataset_kind"].dropna().iloc[0]
+                                                if g[1]["dataset_kind"].notna().any() else None))
+    for (dataset, split, reference), part in groups:
+        lines, section, files = _render_section(dataset, split, reference != GROUND_TRUTH, part, cards, out_dir,
+                                                baseline_model, rank_by, resamples)
+        md += lines
+        written += files
+        sections.append(section)
     if len(unranked):
         names = sorted(set(unranked["model"].astype(str)))
         md += ["## Not ranked", "", f"{len(unranked)} card(s) of {md_escape(', '.join(names))} ran with random weights "

@@ -78,15 +78,34 @@ def cell_text(t: pd.DataFrame, row, col, v) -> str:
             + (f" {mark}" if mark else ""))
 
 
+def shown_label(t: pd.DataFrame, c) -> str:
+    """A column's title as every output shows it (a table may relabel columns: attrs['labels'])."""
+    return t.attrs.get("labels", {}).get(c, col_label(c))
+
+
 def markdown(t: pd.DataFrame) -> str:
     rows = [[col_label(idx), *(cell_text(t, idx, c, v) for c, v in zip(t.columns, row.values, strict=True))]
             for idx, row in t.iterrows()]
-    return markdown_table(["model", *map(col_label, t.columns)], rows)
+    return markdown_table(["model", *(shown_label(t, c) for c in t.columns)], rows)
 
 
 def why_no_interval(t: pd.DataFrame) -> list[str]:
     """The reasons some of the table's numbers have no interval (for the legend)."""
     return sorted({iv.why for iv in t.attrs.get("intervals", {}).values() if not iv.available and iv.why})
+
+
+def incomplete_reason(aggregate: str, missing: list) -> str:
+    """Why an aggregate is left empty, in words: the cards it still needs, or the reason it names
+    (aggregates.robustness_table lists either)."""
+    from ..metrics.table import label
+
+    name = label(aggregate)
+    reasons = [str(m) for m in missing if " " in str(m)]
+    if reasons:
+        return f"{name} not computed: " + "; ".join(reasons)
+    parts = [str(m) for m in missing]
+    shown = ", ".join(parts[:4]) + (f" and {len(parts) - 4} more" if len(parts) > 4 else "")
+    return f"{name} not computed: {len(parts)} of its cards {'is' if len(parts) == 1 else 'are'} missing ({shown})"
 
 
 def row_caveats(t: pd.DataFrame) -> str:
@@ -100,7 +119,7 @@ def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
     (and a `note` column where rows carry caveats)."""
     flat = pd.DataFrame(index=t.index)
     for c in t.columns:
-        name = col_label(c)
+        name = shown_label(t, c)
         flat[name] = [cell_text(t, r, c, v) if c == "rank" else v for r, v in t[c].items()]
         ivs = [interval_of(t, r, c) for r in t.index]
         if any(iv is not None for iv in ivs):
@@ -150,7 +169,7 @@ def latex(t: pd.DataFrame) -> str:
     cols = list(t.columns)
     marks = {k: {"best": "textbf", "second": "underline"}[v] for k, v in best_marks(t).items()}
     lines = [r"\begin{tabular}{l" + "r" * len(cols) + "}", r"\toprule",
-             "model & " + " & ".join(latex_escape(col_label(c)) for c in cols) + r" \\", r"\midrule"]
+             "model & " + " & ".join(latex_escape(shown_label(t, c)) for c in cols) + r" \\", r"\midrule"]
     for idx, row in t.iterrows():
         cells = []
         for c, v in zip(cols, row.values, strict=True):

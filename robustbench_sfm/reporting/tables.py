@@ -37,11 +37,19 @@ from .validity import validity_table
 
 
 def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monodepth2",
-           rank_by: str | None = None) -> dict[str, pd.DataFrame]:
+           rank_by: str | None = None, label_free: bool = False) -> dict[str, pd.DataFrame]:
     """The tables of one dataset / split; rows are labelled model (checkpoint).
+    ``label_free``: the cards are scored against each model's clean prediction (measure/reference.py,
+    metrics under the ground-truth names: reference.scored_names): the tables whose every number is
+    zero by construction or that need ground truth (the drop from clean, the clean columns, the
+    paper's claims) are left out, every column is titled as stability.
     Each table's attrs say which metric it shows and where each cell comes
     from (`cells`), so that `attach_intervals` can give every number its interval.
     One builder per table; a table without cards to show is left out."""
+    # report.py makes one section per reference
+    if "reference" in df and df["reference"].fillna("ground-truth").nunique() > 1:
+        raise ValueError(f"tables() takes the cards of one reference, got {sorted(df['reference'].dropna().unique())}"
+                         ": a stability number never shares a table with a ground-truth one")
     df = df.copy()
     df["row"] = row_label(df)
     full = preference_order(df)  # every card, the best answer to each question first (choice.py)
@@ -51,23 +59,29 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
              **{name: pgd_table(df, full, name, metric) for name in ("pgd", "pgd_gt")},
              "flip": flip_table(df, metric), "severities": severities_table(df, metric), "pose": pose_table(df)}
     out = {name: t for name, t in built.items() if t is not None and not t.empty}
-    if "corruptions" in out:
+    if "corruptions" in out and not label_free:  # label-free, clean is 0: the drop is the number itself
         out["drop"] = robustness_drop(out["corruptions"])
     out["worst_case"] = worst_case_table(full, metric)
     out["worst_case_gaps"] = worst_case_gaps(out["worst_case"])
     out["corruptions_3d"] = corruptions_3d_table(df, metric, clean, clean_cells)
     out["validity"] = validity_table(df, metric)
-    out["paper_claims"] = paper_claims_table(df, metric)
+    out["paper_claims"] = pd.DataFrame() if label_free else paper_claims_table(df, metric)
     out["kitti_c"] = kitti_c_table(df)
     if not out["kitti_c"].empty:
         for which in (1, 3):  # RoboDepth's CE on its two other scores, beside DEE2's
             out[f"kitti_c_dee{which}"] = kitti_c_ce_table(df, which)
         out["kitti_c_published"] = kitti_c_published()
     out = {name: t for name, t in out.items() if not t.empty}
-    out["leaderboard"] = leaderboard(full, df, out, baseline_model, rank_by)
+    out["leaderboard"] = leaderboard(full, df, out, baseline_model, rank_by, label_free=label_free)
     t9 = table9(out["leaderboard"])
     if t9 is not None:
         out["table9"] = t9
+    if label_free:
+        from ..measure.reference import stability_label
+        from .table_formats import col_label
+
+        for t in out.values():
+            t.attrs["labels"] = {c: stability_label(col_label(c)) for c in t.columns if c != "rank"}
     stale = set(full.loc[full["stale"], "key"])
     for t in out.values():  # a number from an older suite version's card is marked so in every output
         t.attrs["stale"] = {rc for rc, cell in t.attrs.get("cells", {}).items()

@@ -16,9 +16,30 @@ def markdown_table(header: list, rows: list[list]) -> str:
     return "\n".join(lines)
 
 
-def text_table(header: list, rows: list[list], rule: bool = False) -> str:
+def text_table(header: list, rows: list[list], rule: bool = False, width: int | None = None) -> str:
     """The one plain-text table writer (the CLI's listings, `rbsfm compare`, `rbsfm check`): columns padded
-    to their widest cell, two spaces apart, trailing blanks dropped; ``rule``: a dashed line under the header."""
+    to their widest cell, two spaces apart, trailing blanks dropped; ``rule``: a dashed line under the header.
+    ``width``: the terminal's; a table wider than it narrows its widest columns (never below their header,
+    their longest word or 12 characters: a word is never cut) and wraps their text onto continuation lines
+    within the column."""
+    import textwrap
+
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    if width is not None:
+        longest_word = [max((len(word) for x in col for word in str(x).split()), default=0)
+                        for col in zip(header, *rows, strict=True)]
+        floor = [min(w, max(12, len(str(h)), lw)) for w, h, lw in zip(widths, header, longest_word, strict=True)]
+        while sum(widths) + 2 * (len(widths) - 1) > width:
+            i = max(range(len(widths)), key=lambda k: widths[k] - floor[k])
+            if widths[i] <= floor[i]:
+                break  # as narrow as it goes: the terminal wraps the rest
+            widths[i] -= 1
     lines = [list(header), *([["-" * w for w in widths]] if rule else []), *rows]
-    return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in lines)
+    out = []
+    for r in lines:
+        cells = [textwrap.wrap(str(c), w, break_on_hyphens=False) or [""] if len(str(c)) > w else [str(c)]
+                 for c, w in zip(r, widths, strict=True)]
+        for k in range(max(len(c) for c in cells)):
+            out.append("  ".join((c[k] if k < len(c) else "").ljust(w) for c, w in zip(cells, widths,
+                                                                                       strict=True)).rstrip())
+    return "\n".join(out)

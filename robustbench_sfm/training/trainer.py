@@ -195,7 +195,7 @@ def build_model(config: dict, recipe: Recipe, *, seed: int, pretrained: Sequence
 def training_data(config: dict, recipe: Recipe, data: str | None = None, split_file: str | None = None,
                   dataset=None, val_dataset=None):
     """(training samples at the model's input size, validation dataset or None)."""
-    from ..data.spec import open_dataset
+    from ..data.spec import default_split, open_dataset, spec_kind
 
     data = data or recipe.data
     if dataset is None:
@@ -203,7 +203,8 @@ def training_data(config: dict, recipe: Recipe, data: str | None = None, split_f
         kw = {"size": size} if size else {}
         if split_file:
             kw["split_file"] = split_file
-        dataset = open_dataset(data, "train", **kw)
+        # a folder is one set of images (its one split): training reads them all
+        dataset = open_dataset(data, default_split(data) if spec_kind(data) == "folder" else "train", **kw)
     _check_training_data(dataset, data)
     if val_dataset is None and data.startswith("synthetic"):
         val_dataset = open_dataset(data, "val", size=tuple(config["input_size"]))

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import rmse_card
+from conftest import md_table, rmse_card
 
 from corruptions import NAMES
 from robustbench_sfm import cards as C
@@ -59,7 +59,7 @@ def to_schema_1(results, out):
 def test_the_report_shows_intervals_and_rank_bands(results, tmp_path):
     render_report(str(results), str(tmp_path / "rep"))
     md = (tmp_path / "rep" / "leaderboard.md").read_text()
-    board = md.split("### leaderboard")[1].split("###")[0]
+    board = md_table(md, "leaderboard")
     rows = {line.split("|")[1].strip().split(" ")[0]: line.split("|")[2:-1] for line in board.splitlines()
             if line.startswith("| ") and "(abcdef01)" in line}
     # good and twin differ by noise only: they share a band; bad is clearly third
@@ -182,13 +182,13 @@ def test_the_robodepth_table_scores_as_robodepth_with_intervals(tmp_path):
             R.write_card(card("m", n, float(s), 0.5), res)
     render_report(str(res), str(tmp_path / "rep"))
     md = (tmp_path / "rep" / "leaderboard.md").read_text()
-    row = next(line for line in md.split("### kitti_c\n")[1].splitlines() if line.startswith("| m "))
+    row = next(line for line in md_table(md, "kitti_c").splitlines() if line.startswith("| m "))
     cells = [c.strip() for c in row.split("|")[2:-1]]
     df = R.load_cards(res)
     df["row"] = row_label(df)
     k = kitti_c(df)
     assert k.complete and cells[0].startswith(f"{k.mce:.3f} [") and cells[1].startswith(f"{k.mrr:.3f} [")
     assert cells[2].startswith(f"{k.rmce:.3f} [")
-    published = md.split("### kitti_c_published")[1]
+    published = md_table(md, "kitti_c_published")
     assert "| MonoDepth2 R18, Mono (baseline) | Mono | 640x192 | 100.000 | 84.460 | 100.000 |" in published
     assert "[" not in published.split("###")[0].split("\n![")[0]

@@ -3,7 +3,7 @@ its twin, paired image by image. An effect built into the cards must be
 reported as seen; an effect that is not there must be reported as not seen,
 plainly."""
 import numpy as np
-from conftest import rmse_card
+from conftest import md_table, rmse_card
 
 from corruptions import GROUPS, NAMES
 from robustbench_sfm import cards as C
@@ -42,7 +42,7 @@ def test_a_built_in_effect_is_seen_and_a_missing_one_is_said_to_be_missing(tmp_p
     write(results, "monodepth2_blur_aug", 0.0, {})  # built for blur, but no effect in its cards
     render_report(str(results), str(tmp_path / "out"), resamples=2000)
     md = (tmp_path / "out" / "leaderboard.md").read_text()
-    section = md[md.index("### validity"):]
+    section = md_table(md, "validity")
     section = section[: section.index("\n### ", 5)] if "\n### " in section[5:] else section
     assert "monodepth2_noise_aug: noise: seen (better by 0.8" in section
     assert "monodepth2_blur_aug: blur: NOT seen (its interval includes 0" in section
@@ -63,7 +63,7 @@ def test_the_paper_s_orderings_are_checked_against_the_paired_cards(tmp_path):
     write(results, "tc", 0.0, {"noise": -1.0, "weather": 1.0})
     render_report(str(results), str(tmp_path / "out"), resamples=2000)
     md = (tmp_path / "out" / "leaderboard.md").read_text()
-    section = md[md.index("### paper_claims"):]
+    section = md_table(md, "paper_claims")
     row = next(line for line in section.splitlines() if line.startswith("| ct − tc"))
     clean, noise, blur, weather = [c.strip() for c in row.strip("|").split("|")[1:5]]
     assert noise.startswith("1.0") and noise.endswith("✓ agrees")  # ct − tc = +1: the paper's side
@@ -86,7 +86,7 @@ def test_the_committed_demo_sees_every_built_in_effect_it_measured_on_enough_ima
     from robustbench_sfm.reporting.validity import validity_table
 
     cards = [c for c in R.load_cards_list(ROOT / "reports" / "demo" / "results")
-             if c["dataset"]["split"] == "test"]
+             if c["dataset"]["split"] == "test" and c["protocol"].get("reference", "ground-truth") == "ground-truth"]
     df = pd.DataFrame([C.flatten_card(c) for c in cards])
     df["row"] = row_label(df)
     t = attach_intervals(validity_table(df), Evidence(cards, resamples=2000))
