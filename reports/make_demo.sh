@@ -10,7 +10,8 @@
 # robustness on the first 300 frames of the synthetic odometry split (one
 # 100-800 m devkit segment), the four models with known answers (clean + the 15
 # corruptions on the 200 images; the worst case at eps 4 on 32 images for the
-# adversarially trained one), then `rbsfm report`. About 110 min on 2 cores.
+# adversarially trained one), the nine models' corruption cards again label-free
+# (against their own clean prediction: 10 min), then `rbsfm report`. About 120 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -35,6 +36,12 @@ done
 # the models with known answers (the validity table: each against monodepth2, paired): what it compares
 for model in ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug monodepth2_blur_aug monodepth2_adv4}; do
   rbsfm run --model "$model" --suite corruptions --limit 200 --results "$results" --quiet
+done
+# label-free (--reference clean-prediction): the same corruption cards of all nine against each model's own clean
+# prediction; where both exist the report says how alike the two rank the models (docs/PROTOCOLS.md §13.3)
+for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt} ${KNOWN_MODELS:-monodepth2_prefilter monodepth2_noise_aug \
+             monodepth2_blur_aug monodepth2_adv4}; do
+  rbsfm run --model "$model" --suite corruptions --limit 200 --reference clean-prediction --results "$results" --quiet
 done
 # adversarial training's effect, on the same 32 images as its twin's (monodepth2's, above)
 rbsfm run --model monodepth2_adv4 --suite worst-case --budget fast --eps 4 --limit 32 --results "$results" --quiet
