@@ -97,7 +97,11 @@ def resolve_weights(model: Any, checkpoint: str | None = None, *, release: str |
         return Resolved(Origin.DEMO, str(demo_checkpoint(spec.name, progress=progress, train=train)))
     if checkpoint is not None:
         return Resolved(Origin.CHECKPOINT, checkpoint)
-    if not spec.demo_weights:
+    if spec.weights_required and not random_weights:
+        raise InputError(f"{spec.name} has no weights of its own: name them with --weights NAME (its releases: "
+                         "`rbsfm weights`) or --checkpoint DIR (a folder of its authors' files), or pass "
+                         "--random-weights for a smoke test")
+    if not spec.demo_weights and not spec.weights_required:
         return Resolved(Origin.PLUGIN)
     if not random_weights:
         raise InputError(

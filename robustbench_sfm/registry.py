@@ -40,6 +40,9 @@ class ModelSpec:
     #: the model has a demo checkpoint trained on the synthetic world (training/demo_zoo.py): it runs on it by
     #: default on synthetic data, and elsewhere needs its weights named (its random initialisation means nothing)
     demo_weights: bool = False
+    #: the model has no weights of its own (a release architecture): it runs on named weights (--weights,
+    #: --checkpoint) or, when asked, on random ones; never silently on its random initialisation
+    weights_required: bool = False
     #: the module whose source builds the model, for a plugin loaded from a file, a module or an entry point:
     #: its digest is part of the model's identity (loader.source_digest)
     module: str | None = None
@@ -65,6 +68,7 @@ def register_model(
     training_data: str | None = None,
     meta: dict[str, str] | None = None,
     demo_weights: bool = False,
+    weights_required: bool = False,
 ):
     """Register a model factory; usable bare (``@register_model``) or with options.
     ``paper``, ``venue``, ``architecture``, ``training_data``: what the leaderboard
@@ -81,7 +85,7 @@ def register_model(
             raise ValueError(f"model {key!r} is already registered")
         doc = description or (factory.__doc__ or "").strip().split("\n")[0]
         _REGISTRY[key] = ModelSpec(key, factory, tuple(aliases), doc, source, info if info is not None else {}, meta,
-                                   demo_weights)
+                                   demo_weights, weights_required)
         for alias in aliases:
             _ALIASES[alias] = key
         return factory

@@ -130,6 +130,40 @@ def write_monodepth2_folder(folder: Path, keys_file: str) -> dict[str, dict[str,
     return out
 
 
+ALIAS_LINE = re.compile(r"^(\S+) = (\S+)$")
+
+
+def aliases(keys_file: str) -> dict[str, str]:
+    """alias key -> the key whose rule value it holds (the `## aliases` part of a zoo key list: one module
+    registered under two names, so one tensor stored under both)."""
+    out, inside = {}, False
+    for line in (KEYS / keys_file).read_text().splitlines():
+        if line.startswith("## "):
+            inside = line.startswith("## aliases")
+            continue
+        m = ALIAS_LINE.match(line)
+        if inside and m:
+            out[m.group(1)] = m.group(2)
+    return out
+
+
+def write_release_folder(folder: Path, keys_file: str, height: int = 192, width: int = 640,
+                         stems: dict | None = None) -> dict[str, dict[str, torch.Tensor]]:
+    """A release folder of a zoo architecture (encoder.pth with Monodepth2's height / width entries, and the
+    decoder's file) holding the rule's weights, every alias holding its first key's value, as the authors'
+    code writes it. ``stems``: file name -> weight-key stem (default: the name without .pth)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    alias = aliases(keys_file)
+    out = {}
+    for fname, section in key_sections(keys_file).items():
+        stem = (stems or {}).get(fname, fname.removesuffix(".pth"))
+        state = {key: rule_tensor(f"{stem}/{alias.get(key, key)}", shape) for key, shape in section}
+        out[stem] = state
+        extra = {"height": height, "width": width} if stem == "encoder" else {}
+        torch.save({**state, **extra}, folder / fname)
+    return out
+
+
 def rel_err(got, want) -> float:
     """max |got - want| / max |want|: float32 round-off of a deep network is a
     few 1e-7 of the output's scale; a convention error is of order 1."""

@@ -183,10 +183,13 @@ def test_every_bundled_name_is_registered_where_a_search_finds_it_and_no_two_mod
 
     root = Path(__file__).resolve().parents[1]
     zoo = (root / "robustbench_sfm" / "models" / "zoo.py").read_text()
-    bundled = [n for n in list_models() if get_spec(n).source == "bundled"]
+    field_zoo = (root / "robustbench_sfm" / "models" / "field_zoo.py").read_text()
+    bundled = [n for n in list_models() if get_spec(n).source == "bundled" and get_spec(n).demo_weights]
     assert len(bundled) == 16  # six families and their _k twins, and the four models with known answers
     assert all(f'"{n}"' in zoo.split("ENTRIES = ")[1] for n in bundled), "a bundled model's name not written out"
-    assert all(get_spec(n).demo_weights for n in bundled)
+    field = [n for n in list_models() if get_spec(n).source == "bundled" and not get_spec(n).demo_weights]
+    assert "hr_depth" in field and all(get_spec(n).weights_required for n in field)  # the field's release models
+    assert all(f'"{n}"' in field_zoo.split("FIELD_ENTRIES = ")[1] for n in field)
     names = Counter(p.name for d in ("robustbench_sfm", "corruptions", "attacks") for p in (root / d).rglob("*.py")
                     if p.name != "__init__.py")
     assert [n for n, k in names.items() if k > 1] == []

@@ -260,7 +260,7 @@ def test_a_bad_manifest_entry_is_named_with_its_file_and_key(tmp_path, monkeypat
 
 
 def test_the_bundled_manifest_names_the_monodepth2_releases_and_how_each_is_verified():
-    table = R.releases()
+    table = {n: r for n, r in R.releases().items() if r.model == "monodepth2"}
     md5 = [n for n, r in table.items() if r.verification == "md5"]
     assert len(md5) == 9 and "mono_640x192" in md5 and "mono+stereo_1024x320" in md5
     assert all(r.model == "monodepth2" and r.url.startswith("https://storage.googleapis.com/") for r in table.values())
@@ -295,7 +295,7 @@ def test_rbsfm_weights_says_where_each_release_comes_from_and_an_offline_failure
     out = subprocess.run([sys.executable, "-m", "robustbench_sfm", "weights"], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     row = next(line for line in out.stdout.splitlines() if line.startswith("mono_640x192"))
-    assert "storage.googleapis.com" in row  # the host the authors publish it on
+    assert "GCS niantic-lon-static" in row  # the service and bucket the authors publish it in
     assert "RBSFM_RELEASE_MIRROR=http://host/path/" in out.stdout and "without internet" in out.stdout
     # no route to the host (a closed port on the loopback): the error says how to go on offline
     with socket.socket() as s:

@@ -357,6 +357,23 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     return {"format": fmt, **read_mt_ckpt(path)}
 
 
+def build_and_load(make, checkpoint, loaded: dict | None, device: str | None = None, prepare=None):
+    """The model ``make()`` builds, with ``loaded`` (read_checkpoint's contents of ``checkpoint``) loaded
+    strictly, checked first on a meta-device build (a wrong file is named before seconds go into a
+    paper-size build), on ``device``, in eval mode. ``prepare(model)``: before the load (ImageNet init)."""
+    if loaded is not None:
+        with torch.device("meta"):
+            make().load_checkpoint(checkpoint, loaded, dry_run=True)
+    model = make()
+    if prepare is not None:
+        prepare(model)
+    if loaded is not None:
+        model.load_checkpoint(checkpoint, loaded)
+    if device is not None:
+        model.to(device)
+    return model.eval()
+
+
 def sub_state(state: Mapping[str, torch.Tensor], prefix: str) -> dict:
     return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
 

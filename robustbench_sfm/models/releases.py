@@ -109,9 +109,16 @@ def get_release(name: str) -> Release:
 
 
 def host(release: Release) -> str:
-    """Where a release comes from: the host of its URL (and the mirror when one is set)."""
-    mirror = os.environ.get(MIRROR)
-    return urlsplit(release.url).netloc + (f" (via {MIRROR})" if mirror else "")
+    """Where a release comes from, in short: the service and bucket, or the host of its URL (and the mirror
+    when one is set)."""
+    netloc = urlsplit(release.url).netloc
+    if netloc == "storage.googleapis.com":
+        where = f"GCS {urlsplit(release.url).path.split('/')[1]}"
+    elif netloc.endswith(".s3.amazonaws.com"):
+        where = f"S3 {netloc.removesuffix('.s3.amazonaws.com')}"
+    else:
+        where = netloc
+    return where + (f" (via {MIRROR})" if os.environ.get(MIRROR) else "")
 
 
 def source_url(release: Release) -> str:

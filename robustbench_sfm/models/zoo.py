@@ -17,6 +17,7 @@ import copy
 from collections.abc import Sequence
 
 # imported without torch (`rbsfm models` lists the zoo from PARAMS); the factories import it when they build
+from .field_zoo import FIELD_ENTRIES
 
 PAPER_SIZE, DEMO_SIZE = (192, 640), (96, 320)
 
@@ -132,9 +133,7 @@ def _monodepth2_config(loaded: dict, size: str) -> dict:
 def make_factory(name: str):
     def factory(checkpoint: str | None = None, *, size: str | None = None,
                 pretrained: Sequence[str] = (), device: str | None = None, **_ignored):
-        import torch
-
-        from .checkpoints import read_checkpoint
+        from .checkpoints import build_and_load, read_checkpoint
         from .sfm import SfMModel
 
         # the file is read (and checked against the architecture on the meta device) before the network
@@ -143,17 +142,12 @@ def make_factory(name: str):
         size = size or _default_size(loaded)
         cfg = (_monodepth2_config(loaded, size) if name == "monodepth2" and loaded is not None
                else zoo_config(name, size))
-        if loaded is not None:
-            with torch.device("meta"):
-                SfMModel(cfg).load_checkpoint(checkpoint, loaded, dry_run=True)
-        model = SfMModel(cfg)
-        if pretrained:
-            model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
-        if loaded is not None:
-            model.load_checkpoint(checkpoint, loaded)
-        if device is not None:
-            model.to(device)
-        return model.eval()
+
+        def prepare(model):
+            if pretrained:
+                model.load_imagenet([pretrained] if isinstance(pretrained, str) else list(pretrained))
+
+        return build_and_load(lambda: SfMModel(cfg), checkpoint, loaded, device, prepare)
 
     factory.__name__ = name
     family = zoo_config(name)["family"]
@@ -212,9 +206,10 @@ def _entry(name: str) -> dict:
             "source": "bundled", "demo_weights": True, "meta": meta}
 
 
-#: every bundled model, written out (so a search for a model's name finds where it is registered)
+#: every bundled model, written out (so a search for a model's name finds where it is registered); the field's
+#: release architectures (HR-Depth, ...) are listed in models/field_zoo.py
 ENTRIES = tuple(_entry(name) for name in (
     "monodepth2", "monodepth2_k", "cc", "cc_k", "ct", "ct_k", "tc", "tc_k", "tt_deit", "tt_deit_k",
     "tt_pvt", "tt_pvt_k",
     "monodepth2_noise_aug", "monodepth2_blur_aug", "monodepth2_adv4", "monodepth2_prefilter",  # KNOWN_ANSWERS
-))
+)) + FIELD_ENTRIES

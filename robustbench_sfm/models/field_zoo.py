@@ -1,0 +1,65 @@
+"""The field's models by name: architectures of RoboDepth's KITTI-C table beyond Monodepth2, re-implemented
+clean-room (models/release_depth.py) and registered like the bundled pairs (zoo.ENTRIES includes these).
+
+Each entry says what a user must know before trusting a number of it: the paper, the architecture, its
+parameter count at its release resolution (tests/test_field_zoo.py checks it against a meta-device build),
+how its input is normalised, its output scales, and the licence of its code and of its weights. These
+models have no demo weights: they run on a release (`--weights NAME`, `rbsfm weights`) or a folder of the
+authors' files (`--checkpoint DIR`), or on random weights when asked (`--random-weights`). Imported without
+torch (the listing reads it); the factories import it when they build.
+"""
+from __future__ import annotations
+
+#: name -> what `rbsfm models` and every card's model.meta say of it
+FIELD = {
+    "hr_depth": {
+        "depth": {"type": "hr_depth", "resnet_depth": 18},
+        "input_size": [192, 640],
+        "params": 14613644,
+        "paper": "HR-Depth: High Resolution Self-Supervised Monocular Depth Estimation (Lyu et al.)",
+        "venue": "AAAI 2021",
+        "architecture": "ResNet-18 encoder + nested decoder with feature squeeze-excitation (fSE); depth only "
+                        "(no pose network released)",
+        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
+        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
+                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+        "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
+    },
+}
+
+
+def field_config(name: str, input_size=None) -> dict:
+    import copy
+
+    spec = FIELD[name]
+    return {"name": name, "input_size": list(input_size or spec["input_size"]), "depth": copy.deepcopy(spec["depth"])}
+
+
+def make_field_factory(name: str):
+    def factory(checkpoint: str | None = None, *, device: str | None = None, **_ignored):
+        from .checkpoints import build_and_load, read_checkpoint
+        from .release_depth import ReleaseDepthModel
+
+        loaded = None if checkpoint is None else read_checkpoint(checkpoint)
+        cfg = field_config(name, loaded.get("input_size") if loaded else None)
+        return build_and_load(lambda: ReleaseDepthModel(cfg), checkpoint, loaded, device)
+
+    factory.__name__ = name
+    spec = FIELD[name]
+    factory.__doc__ = f"{spec['paper'].split(':')[0]} ({spec['venue']}): {spec['architecture']}; {spec['licence']}"
+    return factory
+
+
+def field_entry(name: str) -> dict:
+    """`register_model`'s arguments for one of the field's models."""
+    spec = FIELD[name]
+    meta = {k: spec[k] for k in ("paper", "venue", "architecture", "training_data", "normalisation", "outputs",
+                                 "licence")}
+    info = {"capabilities": ("depth",), "sizes": {"release": {"input_size": spec["input_size"],
+                                                              "params": spec["params"]}}}
+    return {"fn": make_field_factory(name), "name": name, "info": info, "source": "bundled",
+            "demo_weights": False, "weights_required": True, "meta": meta}
+
+
+FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth",))

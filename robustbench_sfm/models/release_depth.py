@@ -1,0 +1,104 @@
+"""`ReleaseDepthModel`: a depth network of the field, as an adapter, loading its authors' release files.
+
+The architectures of RoboDepth's table that rbsfm re-implements beside Monodepth2 and MT-SfMLearner
+(docs/PROTOCOLS.md §14): each is an (encoder, decoder) pair whose release is a folder of `encoder.pth`
+(with Monodepth2's `height` / `width` entries) and `depth.pth`, loaded strictly (a missing, unexpected or
+mis-shaped key is named with its file). Depth only where the authors released no pose network. Depth in
+metres from the full-resolution sigmoid disparity with Monodepth2's disp_to_depth (0.1..100), as every
+one of these releases' evaluation scripts converts it. The config is plain JSON:
+
+    {"name": "hr_depth", "input_size": [192, 640], "depth": {"type": "hr_depth", "resnet_depth": 18}}
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch
+from torch import nn
+
+from .. import geometry
+from ..adapter import ModelAdapter
+from . import checkpoints as ck
+
+
+class HRDepthNet(nn.Module):
+    """HR-Depth: Monodepth2's ResNet encoder (normalising (x - 0.45) / 0.225 itself) + the nested fSE decoder."""
+
+    def __init__(self, resnet_depth: int = 18):
+        super().__init__()
+        from .hr_depth import HRDepthDecoder
+        from .monodepth2 import ResnetEncoder
+
+        self.encoder = ResnetEncoder(resnet_depth)
+        self.decoder = HRDepthDecoder(self.encoder.num_ch_enc)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        return self.decoder(self.encoder(x))
+
+    def load_release(self, data: dict, folder, dry_run: bool = False) -> None:
+        from .hr_depth import release_decoder_state
+
+        enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
+        ck.load_strict(self.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
+        dec = release_decoder_state(data["depth.pth"], f"{folder}/depth.pth")
+        ck.load_strict(self.decoder.convs, dec, f"{folder}/depth.pth", dry_run=dry_run)
+
+
+ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18))}
+
+
+def build_depth(cfg: dict) -> nn.Module:
+    if cfg["type"] not in ARCHITECTURES:
+        raise ValueError(f"unknown release depth network type {cfg['type']!r}")
+    return ARCHITECTURES[cfg["type"]](cfg)
+
+
+def count_parameters(config: dict) -> int:
+    """The depth network's parameters, built on the meta device."""
+    with torch.device("meta"):
+        return sum(p.numel() for p in build_depth(config["depth"]).parameters())
+
+
+class ReleaseDepthModel(ModelAdapter):
+    #: its identity is its tensors' digest (loader.model_identity), as for the bundled pairs
+    config_from_tensors = True
+
+    def __init__(self, config: dict):
+        self._config = copy.deepcopy(config)
+        self.name = config["name"]
+        self.input_size = tuple(config["input_size"])
+        self.depth_net = build_depth(config["depth"])
+        self.checkpoint_sha256: str | None = None
+        self.checkpoint_path: str | None = None
+
+    def disparities(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Sigmoid disparities at H, H/2, H/4, H/8."""
+        return self.depth_net(images)
+
+    def depth(self, images: torch.Tensor) -> torch.Tensor:
+        return geometry.disp_to_depth(self.disparities(images)[0])[1]
+
+    def depth_scales(self, images: torch.Tensor) -> list[torch.Tensor]:
+        return [geometry.disp_to_depth(d)[1] for d in self.disparities(images)]
+
+    @property
+    def capabilities(self) -> frozenset[str]:
+        return frozenset({"depth"})
+
+    def modules(self) -> list[nn.Module]:
+        return [self.depth_net]
+
+    def config(self) -> dict[str, Any]:
+        return copy.deepcopy(self._config)
+
+    def load_checkpoint(self, path, loaded: dict | None = None, dry_run: bool = False) -> ReleaseDepthModel:
+        """Load a release folder (encoder.pth + depth.pth) strictly; records its digest."""
+        data = loaded if loaded is not None else ck.read_checkpoint(path)
+        if data["format"] != "monodepth2":
+            raise ck.CheckpointError(f"{path}: {self.name} loads its authors' release folder (encoder.pth + "
+                                     f"depth.pth), not a {data['format']} checkpoint")
+        self.depth_net.load_release(data, path, dry_run)
+        if not dry_run:
+            self.checkpoint_sha256, self.checkpoint_path = data["sha256"], str(path)
+        return self

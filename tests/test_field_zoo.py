@@ -1,0 +1,142 @@
+"""The field's models by name (models/field_zoo.py): each architecture of RoboDepth's table that rbsfm
+re-implements computes what its authors' code computes (golden outputs of that code on rule-made weights,
+tests/data/golden/<dir>), loads its release files strictly, names a wrong key with its file, and says
+what it is (parameters, normalisation, outputs, licence)."""
+from __future__ import annotations
+
+import golden
+import pytest
+import torch
+
+import robustbench_sfm as rb
+from robustbench_sfm.errors import InputError
+from robustbench_sfm.models.checkpoints import CheckpointError
+
+TOL = 1e-4  # of the reference's largest magnitude: float32 round-off (tests/test_golden.py)
+
+
+@pytest.fixture(scope="module")
+def x():
+    return golden.inputs()
+
+
+@pytest.fixture(scope="module")
+def hr_depth_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("hr") / "HR_Depth_K_M_640x192"
+    state = golden.write_release_folder(folder, "hr_depth_r18_keys.txt")
+    return folder, state
+
+
+def test_the_rule_regenerates_the_tensors_hr_depth_was_given(hr_depth_folder):
+    _, state = hr_depth_folder
+    digests = golden.weight_digests("hr_depth_r18")
+    for stem in ("encoder", "depth"):
+        got = {f"{stem}/{k}": golden.tensor_sha256(t) for k, t in state[stem].items()}
+        assert got == digests[stem], [k for k in got if got[k] != digests[stem].get(k)][:3]
+
+
+def test_hr_depth_computes_what_its_authors_code_computes_at_every_scale(hr_depth_folder, x):
+    folder, _ = hr_depth_folder
+    model = rb.create_model("hr_depth", checkpoint=str(folder))
+    ref = golden.arrays("hr_depth_r18", "depth.npz")
+    assert model.input_size == (192, 640) and model.capabilities == {"depth"}
+    with torch.no_grad():
+        for tag in ("a", "b"):
+            disps = model.disparities(x[tag])
+            assert len(disps) == 4
+            for s, d in enumerate(disps):
+                assert golden.rel_err(d, ref[f"disp{s}_{tag}"]) < TOL, (tag, s)
+            depth = model.depth(x[tag])
+            assert torch.allclose(depth, 1 / (0.01 + 9.99 * disps[0]), rtol=1e-5)  # disp_to_depth, 0.1..100 m
+
+
+def test_a_release_folder_with_a_wrong_key_or_twin_is_refused_naming_key_and_file(hr_depth_folder, tmp_path):
+    folder, state = hr_depth_folder
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    enc = torch.load(folder / "encoder.pth", weights_only=True)
+    torch.save(enc, bad / "encoder.pth")
+    dep = dict(state["depth"])
+    dep["convs.dispConvScale9.conv.weight"] = dep.pop("convs.dispConvScale3.conv.weight")
+    torch.save(dep, bad / "depth.pth")
+    renamed = r"(?s)depth\.pth.*missing keys \(1\): dispConvScale3.*unexpected keys \(1\): dispConvScale9"
+    with pytest.raises(CheckpointError, match=renamed):
+        rb.create_model("hr_depth", checkpoint=str(bad))
+    dep = dict(state["depth"])
+    dep["decoder.32.conv.weight"] = dep["decoder.32.conv.weight"] + 1  # one registration edited, not its twin
+    torch.save(dep, bad / "depth.pth")
+    with pytest.raises(CheckpointError, match=r"depth\.pth: decoder\.32\.conv\.weight differs from its twin "
+                                              r"convs\.dispConvScale3\.conv\.weight"):
+        rb.create_model("hr_depth", checkpoint=str(bad))
+    enc.pop("encoder.layer4.1.bn2.weight")
+    torch.save(enc, bad / "encoder.pth")
+    with pytest.raises(CheckpointError, match=r"(?s)encoder\.pth.*missing keys \(1\): encoder\.layer4\.1\.bn2\.weight"):
+        rb.create_model("hr_depth", checkpoint=str(bad))
+
+
+def test_a_release_architecture_never_runs_silently_on_random_weights(tmp_path):
+    with pytest.raises(InputError, match="hr_depth has no weights of its own: name them with --weights"):
+        rb.benchmark("hr_depth", "clean", limit=2, results=str(tmp_path / "r"), progress=False)
+    df = rb.benchmark("hr_depth", "clean", limit=2, random_weights=True, results=str(tmp_path / "r"),
+                      progress=False)
+    assert df["weights"].tolist() == ["random"]
+
+
+def test_each_entry_says_its_parameters_normalisation_outputs_and_licence():
+    from robustbench_sfm.models.field_zoo import FIELD, field_config
+    from robustbench_sfm.models.release_depth import count_parameters
+    from robustbench_sfm.registry import get_spec
+
+    for name in FIELD:
+        spec = get_spec(name)
+        assert spec.info["sizes"]["release"]["params"] == count_parameters(field_config(name)), name
+        for key in ("normalisation", "outputs", "licence", "paper", "architecture"):
+            assert spec.meta[key], (name, key)
+        assert "non-commercial" in spec.meta["licence"]  # Niantic-derived weights: said wherever it is listed
+    assert round(get_spec("hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 14.614  # ZOO.md's count
+
+
+def test_rbsfm_models_lists_the_field_s_models_with_their_licence(capsys):
+    from robustbench_sfm.cli import main
+
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("hr_depth "))
+    assert "depth " in row and "14.6M" in row and "AAAI 2021" in row
+    assert "non-commercial" in out.split("hr_depth ", 1)[1].split("\nmonodepth2")[0]
+
+
+def test_hr_depth_s_releases_are_named_and_one_loads_by_name_from_a_loopback_s3(hr_depth_folder, tmp_path, x,
+                                                                                monkeypatch):
+    """The S3 bucket serves plain HTTP GETs; a mirror at the same paths stands in for it (as on a machine
+    without internet). No checksum is published: the first download's digest is recorded (trust on first
+    use), and the release loads into the architecture it names."""
+    import io
+    import zipfile
+
+    from test_releases import Server
+
+    from robustbench_sfm.models.releases import get_release, releases
+
+    names = {n for n, r in releases().items() if r.model == "hr_depth"}
+    assert {"HR_Depth_K_M_640x192", "HR_Depth_CS_K_MS_640x192", "HR_Depth_K_MS_1024x320",
+            "HR_Depth_K_M_1280x384"} <= names
+    assert "mCE 103.73" in get_release("HR_Depth_K_M_640x192").training  # the RoboDepth row it reproduces
+    folder, _ = hr_depth_folder
+    blob = io.BytesIO()
+    with zipfile.ZipFile(blob, "w") as z:  # the authors' zips hold one folder
+        for f in ("encoder.pth", "depth.pth"):
+            z.write(folder / f, f"HR_Depth_K_M_640x192/{f}")
+    srv = Server()
+    try:
+        srv.files["/HR_Depth_K_M_640x192.zip"] = blob.getvalue()
+        monkeypatch.setenv("RBSFM_RELEASE_MIRROR", srv.url)
+        monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
+        model = rb.create_model("hr_depth", weights="HR_Depth_K_M_640x192", progress=False)
+    finally:
+        srv.httpd.shutdown()
+    ref = golden.arrays("hr_depth_r18", "depth.npz")
+    with torch.no_grad():
+        assert golden.rel_err(model.disparities(x["a"])[0], ref["disp0_a"]) < TOL
+    with pytest.raises(InputError, match="holds hr_depth weights, not monodepth2's"):
+        rb.create_model("monodepth2", weights="HR_Depth_K_M_640x192", progress=False)
