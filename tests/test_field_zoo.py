@@ -20,26 +20,35 @@ def x():
     return golden.inputs()
 
 
+#: rbsfm name -> its golden dir (tests/data/golden/<dir>, key list <dir>_keys.txt)
+GOLDEN_DIRS = {"hr_depth": "hr_depth_r18", "lite_hr_depth": "lite_hr_depth"}
+
+
+def release_folder(tmp_path_factory, name: str):
+    folder = tmp_path_factory.mktemp(name) / name
+    return folder, golden.write_release_folder(folder, f"{GOLDEN_DIRS[name]}_keys.txt")
+
+
 @pytest.fixture(scope="module")
 def hr_depth_folder(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("hr") / "HR_Depth_K_M_640x192"
-    state = golden.write_release_folder(folder, "hr_depth_r18_keys.txt")
-    return folder, state
+    return release_folder(tmp_path_factory, "hr_depth")
 
 
-def test_the_rule_regenerates_the_tensors_hr_depth_was_given(hr_depth_folder):
-    _, state = hr_depth_folder
-    digests = golden.weight_digests("hr_depth_r18")
+@pytest.mark.parametrize("name", GOLDEN_DIRS)
+def test_the_rule_regenerates_the_tensors_the_authors_network_was_given(name, tmp_path_factory):
+    _, state = release_folder(tmp_path_factory, name)
+    digests = golden.weight_digests(GOLDEN_DIRS[name])
     for stem in ("encoder", "depth"):
         got = {f"{stem}/{k}": golden.tensor_sha256(t) for k, t in state[stem].items()}
         assert got == digests[stem], [k for k in got if got[k] != digests[stem].get(k)][:3]
 
 
-def test_hr_depth_computes_what_its_authors_code_computes_at_every_scale(hr_depth_folder, x):
-    folder, _ = hr_depth_folder
-    model = rb.create_model("hr_depth", checkpoint=str(folder))
-    ref = golden.arrays("hr_depth_r18", "depth.npz")
-    assert model.input_size == (192, 640) and model.capabilities == {"depth"}
+@pytest.mark.parametrize("name", GOLDEN_DIRS)
+def test_it_computes_what_its_authors_code_computes_at_every_scale(name, tmp_path_factory, x):
+    folder, _ = release_folder(tmp_path_factory, name)
+    model = rb.create_model(name, checkpoint=str(folder))
+    ref = golden.arrays(GOLDEN_DIRS[name], "depth.npz")
+    assert model.input_size == (192, 640) and model.capabilities == {"depth"}  # the folder's height / width
     with torch.no_grad():
         for tag in ("a", "b"):
             disps = model.disparities(x[tag])
@@ -93,7 +102,9 @@ def test_each_entry_says_its_parameters_normalisation_outputs_and_licence():
         for key in ("normalisation", "outputs", "licence", "paper", "architecture"):
             assert spec.meta[key], (name, key)
         assert "non-commercial" in spec.meta["licence"]  # Niantic-derived weights: said wherever it is listed
-    assert round(get_spec("hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 14.614  # ZOO.md's count
+    # ZOO.md's counts (from the authors' code)
+    assert round(get_spec("hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 14.614
+    assert round(get_spec("lite_hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 3.112
 
 
 def test_rbsfm_models_lists_the_field_s_models_with_their_licence(capsys):

@@ -26,6 +26,20 @@ FIELD = {
                    "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
     },
+    "lite_hr_depth": {
+        "depth": {"type": "lite_hr_depth"},
+        "input_size": [384, 1280],
+        "params": 3112000,
+        "paper": "HR-Depth: High Resolution Self-Supervised Monocular Depth Estimation (Lyu et al.), Lite-HR-Depth",
+        "venue": "AAAI 2021",
+        "architecture": "MobileNetV3-Large encoder + the lite nested fSE decoder; depth only (no pose network "
+                        "released)",
+        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
+        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
+                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+        "training_data": "release: KITTI raw, 1280x384; supervision listed as 'T' in the authors' table",
+    },
 }
 
 
@@ -62,4 +76,4 @@ def field_entry(name: str) -> dict:
             "demo_weights": False, "weights_required": True, "meta": meta}
 
 
-FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth",))
+FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth"))

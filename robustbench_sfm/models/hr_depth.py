@@ -25,6 +25,8 @@ from torch import nn
 from .monodepth2 import Conv3x3, ConvBlock
 
 DEC_CHANNELS = (16, 32, 64, 128, 256)
+#: Lite-HR-Depth's (MobileNetV3 encoder): every nested node X_ij carries 2 x this at row i, no 1x1 reductions
+LITE_DEC_CHANNELS = (4, 12, 20, 40, 80)
 #: the nodes in the order the forward pass computes them (each needs the previous column)
 NODES = ("01", "11", "21", "31", "02", "12", "22", "03", "13", "04")
 ATTENTION = ("31", "22", "13", "04")
@@ -61,12 +63,14 @@ class Conv1x1(nn.Module):
 
 
 class HRDepthDecoder(nn.Module):
-    """HR-Depth's decoder over ResNet features (`num_ch_enc`, e.g. 64, 64, 128, 256, 512)."""
+    """HR-Depth's decoder over ResNet features (`num_ch_enc`, e.g. 64, 64, 128, 256, 512), or with ``lite``
+    Lite-HR-Depth's over MobileNetV3 features (16, 24, 40, 80, 160)."""
 
-    def __init__(self, num_ch_enc, dec=DEC_CHANNELS):
+    def __init__(self, num_ch_enc, lite: bool = False):
         super().__init__()
         enc = [int(c) for c in num_ch_enc]
-        self.num_ch_enc, self.num_ch_dec = enc, list(dec)
+        dec = LITE_DEC_CHANNELS if lite else DEC_CHANNELS
+        self.num_ch_enc, self.num_ch_dec, self.lite = enc, list(dec), lite
         convs: dict[str, nn.Module] = {}
         for j in range(5):
             for i in range(5 - j):
@@ -76,17 +80,22 @@ class HRDepthDecoder(nn.Module):
                     convs["X_04_Conv_1"] = ConvBlock(cin // 2, dec[0])
         for node in ATTENTION:
             r, c = int(node[0]), int(node[1])
-            convs[f"X_{node}_attention"] = FSE(enc[r + 1] // 2, enc[r] + dec[r + 1] * (c - 1))
+            convs[f"X_{node}_attention"] = FSE(enc[r + 1] // 2, enc[r] + dec[r] * 2 * (c - 1), dec[r] * 2) if lite \
+                else FSE(enc[r + 1] // 2, enc[r] + dec[r + 1] * (c - 1))
         for node in ("01", "11", "21", "02", "12", "03"):
             r, c = int(node[0]), int(node[1])
+            if lite:  # one 3x3 conv at every plain node
+                convs[f"X_{r + 1}{c - 1}_Conv_1"] = ConvBlock(enc[r] + enc[r + 1] // 2 + dec[r] * 2 * (c - 1),
+                                                                dec[r] * 2)
+                continue
             width = enc[r + 1] // 2 + enc[r] + dec[r + 1] * (c - 1)
             if c == 1:
                 convs[f"X_{r + 1}{c - 1}_Conv_1"] = ConvBlock(width, dec[r + 1])
             else:
                 convs[f"X_{node}_downsample"] = Conv1x1(width, dec[r + 1] * 2)
                 convs[f"X_{r + 1}{c - 1}_Conv_1"] = ConvBlock(dec[r + 1] * 2, dec[r + 1])
-        for s in range(4):
-            convs[f"dispConvScale{s}"] = Conv3x3(dec[s], 1)
+        for s, width in enumerate((4, 8, 24, 40) if lite else dec[:4]):  # lite: X_04 up, X_04, X_13, X_22
+            convs[f"dispConvScale{s}"] = Conv3x3(width, 1)
         self.convs = nn.ModuleDict(convs)
 
     def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
@@ -99,7 +108,7 @@ class HRDepthDecoder(nn.Module):
                 x[node] = self.convs[f"X_{node}_attention"](high, low)
                 continue
             fused = torch.cat([_up(high), *low], 1)
-            if c > 1:
+            if c > 1 and not self.lite:
                 fused = self.convs[f"X_{node}_downsample"](fused)
             x[node] = self.convs[f"X_{r + 1}{c - 1}_Conv_1"](fused)
         top = self.convs["X_04_Conv_1"](_up(self.convs["X_04_Conv_0"](x["04"])))

@@ -23,15 +23,17 @@ from . import checkpoints as ck
 
 
 class HRDepthNet(nn.Module):
-    """HR-Depth: Monodepth2's ResNet encoder (normalising (x - 0.45) / 0.225 itself) + the nested fSE decoder."""
+    """HR-Depth: Monodepth2's ResNet encoder + the nested fSE decoder; ``lite``: Lite-HR-Depth, MobileNetV3-Large
+    features + the lite decoder. Both encoders normalise (x - 0.45) / 0.225 themselves."""
 
-    def __init__(self, resnet_depth: int = 18):
+    def __init__(self, resnet_depth: int = 18, lite: bool = False):
         super().__init__()
         from .hr_depth import HRDepthDecoder
+        from .mobilenet_v3 import MobileEncoder
         from .monodepth2 import ResnetEncoder
 
-        self.encoder = ResnetEncoder(resnet_depth)
-        self.decoder = HRDepthDecoder(self.encoder.num_ch_enc)
+        self.encoder = MobileEncoder() if lite else ResnetEncoder(resnet_depth)
+        self.decoder = HRDepthDecoder(self.encoder.num_ch_enc, lite=lite)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         return self.decoder(self.encoder(x))
@@ -45,7 +47,8 @@ class HRDepthNet(nn.Module):
         ck.load_strict(self.decoder.convs, dec, f"{folder}/depth.pth", dry_run=dry_run)
 
 
-ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18))}
+ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18)),
+                 "lite_hr_depth": lambda _cfg: HRDepthNet(lite=True)}
 
 
 def build_depth(cfg: dict) -> nn.Module:
