@@ -168,8 +168,12 @@ def test_listings_wrap_to_the_terminal_width_and_a_pipe_gets_whole_lines(rbsfm_e
         assert max(map(len, out.splitlines())) <= 120, verb
     narrow = subprocess.run([sys.executable, "-m", "robustbench_sfm", "models"], env={**rbsfm_env, "COLUMNS": "100"},
                             capture_output=True, text=True).stdout
-    words = lambda text: sorted(" ".join(text.split()).replace("- ", "").split())  # noqa: E731
-    assert words(narrow.replace("-", "")) == words(wide.replace("-", ""))  # wrapped, nothing lost
+    from collections import Counter
+
+    def letters(text):  # every character but blanks and the rules' dashes (a line may break after a hyphen)
+        return Counter("".join(text.split()).replace("-", ""))
+
+    assert letters(narrow) == letters(wide)  # wrapped, nothing lost
 
 
 def test_a_listing_piped_into_a_reader_that_leaves_ends_quietly(rbsfm_env):

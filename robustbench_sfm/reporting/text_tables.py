@@ -20,14 +20,14 @@ def text_table(header: list, rows: list[list], rule: bool = False, width: int | 
     """The one plain-text table writer (the CLI's listings, `rbsfm compare`, `rbsfm check`): columns padded
     to their widest cell, two spaces apart, trailing blanks dropped; ``rule``: a dashed line under the header.
     ``width``: the terminal's; a table wider than it narrows its widest columns (never below their header,
-    their longest word or 12 characters: a word is never cut) and wraps their text onto continuation lines
-    within the column."""
+    their longest word or 12 characters: a word is only broken after a hyphen) and wraps their text onto
+    continuation lines within the column."""
     import textwrap
 
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
     if width is not None:
-        longest_word = [max((len(word) for x in col for word in str(x).split()), default=0)
-                        for col in zip(header, *rows, strict=True)]
+        longest_word = [max((len(part) for x in col for word in str(x).split() for part in word.split("-")),
+                            default=0) + 1 for col in zip(header, *rows, strict=True)]  # (+1: the hyphen)
         floor = [min(w, max(12, len(str(h)), lw)) for w, h, lw in zip(widths, header, longest_word, strict=True)]
         while sum(widths) + 2 * (len(widths) - 1) > width:
             i = max(range(len(widths)), key=lambda k: widths[k] - floor[k])
@@ -37,7 +37,7 @@ def text_table(header: list, rows: list[list], rule: bool = False, width: int | 
     lines = [list(header), *([["-" * w for w in widths]] if rule else []), *rows]
     out = []
     for r in lines:
-        cells = [textwrap.wrap(str(c), w, break_on_hyphens=False) or [""] if len(str(c)) > w else [str(c)]
+        cells = [textwrap.wrap(str(c), w, break_long_words=False) or [""] if len(str(c)) > w else [str(c)]
                  for c, w in zip(r, widths, strict=True)]
         for k in range(max(len(c) for c in cells)):
             out.append("  ".join((c[k] if k < len(c) else "").ljust(w) for c, w in zip(cells, widths,
