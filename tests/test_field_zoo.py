@@ -21,7 +21,7 @@ def x():
 
 
 #: rbsfm name -> its golden dir (tests/data/golden/<dir>, key list <dir>_keys.txt)
-GOLDEN_DIRS = {"hr_depth": "hr_depth_r18", "lite_hr_depth": "lite_hr_depth"}
+GOLDEN_DIRS = {"hr_depth": "hr_depth_r18", "lite_hr_depth": "lite_hr_depth", "dnet": "dnet_r18"}
 
 
 def release_folder(tmp_path_factory, name: str):
@@ -105,6 +105,7 @@ def test_each_entry_says_its_parameters_normalisation_outputs_and_licence():
     # ZOO.md's counts (from the authors' code)
     assert round(get_spec("hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 14.614
     assert round(get_spec("lite_hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 3.112
+    assert round(get_spec("dnet").info["sizes"]["release"]["params"] / 1e6, 3) == 14.858
 
 
 def test_rbsfm_models_lists_the_field_s_models_with_their_licence(capsys):

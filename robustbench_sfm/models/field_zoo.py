@@ -40,6 +40,21 @@ FIELD = {
                    "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
         "training_data": "release: KITTI raw, 1280x384; supervision listed as 'T' in the authors' table",
     },
+    "dnet": {
+        "depth": {"type": "dnet", "resnet_depth": 18},
+        "input_size": [192, 640],
+        "params": 14858108,
+        "paper": "Toward Hierarchical Self-Supervised Monocular Absolute Depth Estimation for Autonomous Driving "
+                 "Applications (Xue et al.): DNet",
+        "venue": "IROS 2020",
+        "architecture": "ResNet-18 encoder + Monodepth2's decoder with dense connected prediction (8-channel maps "
+                        "of every coarser scale at each disparity head); depth only here",
+        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
+        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m; scored "
+                   "median-scaled, as RoboDepth does (DNet's camera-height scale recovery is not applied)",
+        "licence": "code: Niantic's Monodepth2 licence (TJ-IPLab/DNet), non-commercial; weights: non-commercial",
+        "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
+    },
 }
 
 
@@ -76,4 +91,4 @@ def field_entry(name: str) -> dict:
             "demo_weights": False, "weights_required": True, "meta": meta}
 
 
-FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth"))
+FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth", "dnet"))

@@ -49,6 +49,17 @@ class ConvBlock(nn.Module):
         return self.nonlin(self.conv(x))
 
 
+def upconv_blocks(num_ch_enc, num_ch_dec) -> list[nn.Module]:
+    """Monodepth2's decoder body, `decoder.0-9`: upconv(i, 0), upconv(i, 1) for i = 4..0 (DNet's too)."""
+    mods = []
+    for i in range(4, -1, -1):
+        cin = num_ch_enc[-1] if i == 4 else num_ch_dec[i + 1]
+        mods.append(ConvBlock(cin, num_ch_dec[i]))
+        cin = num_ch_dec[i] + (num_ch_enc[i - 1] if i > 0 else 0)
+        mods.append(ConvBlock(cin, num_ch_dec[i]))
+    return mods
+
+
 class DepthDecoder(nn.Module):
     """Keys decoder.0-9: upconv(i, 0), upconv(i, 1) for i = 4..0; decoder.10-13:
     dispconv(s) for s = 0..3. Returns the sigmoid disparities [s0, s1, s2, s3]
@@ -57,25 +68,25 @@ class DepthDecoder(nn.Module):
     def __init__(self, num_ch_enc, num_ch_dec=DEFAULT_DEC_CHANNELS, scales=(0, 1, 2, 3)):
         super().__init__()
         self.num_ch_enc, self.num_ch_dec, self.scales = list(num_ch_enc), list(num_ch_dec), tuple(scales)
-        mods = []
-        for i in range(4, -1, -1):
-            cin = self.num_ch_enc[-1] if i == 4 else self.num_ch_dec[i + 1]
-            mods.append(ConvBlock(cin, self.num_ch_dec[i]))
-            cin = self.num_ch_dec[i] + (self.num_ch_enc[i - 1] if i > 0 else 0)
-            mods.append(ConvBlock(cin, self.num_ch_dec[i]))
+        mods = upconv_blocks(self.num_ch_enc, self.num_ch_dec)
         for s in self.scales:
             mods.append(Conv3x3(self.num_ch_dec[s], 1))
         self.decoder = nn.ModuleList(mods)
 
-    def forward(self, features):
+    def decoded(self, features):
+        """(i, the decoder's features at scale i) for i = 4..0, after upconv(i, 1)."""
         x = features[-1]
-        disps = {}
         for k, i in enumerate(range(4, -1, -1)):
             x = self.decoder[2 * k](x)
             x = [F.interpolate(x, scale_factor=2, mode="nearest")]
             if i > 0:
                 x.append(features[i - 1])
             x = self.decoder[2 * k + 1](torch.cat(x, 1))
+            yield i, x
+
+    def forward(self, features):
+        disps = {}
+        for i, x in self.decoded(features):
             if i in self.scales:
                 disps[i] = torch.sigmoid(self.decoder[10 + self.scales.index(i)](x))
         return [disps[s] for s in sorted(disps)]

@@ -47,8 +47,29 @@ class HRDepthNet(nn.Module):
         ck.load_strict(self.decoder.convs, dec, f"{folder}/depth.pth", dry_run=dry_run)
 
 
+class EncoderDecoderNet(nn.Module):
+    """Monodepth2's ResNet encoder + a decoder with Monodepth2's loading (`depth.pth` into it as it is): DNet."""
+
+    def __init__(self, decoder: str, resnet_depth: int = 18):
+        super().__init__()
+        from .dnet import DNetDecoder
+        from .monodepth2 import ResnetEncoder
+
+        self.encoder = ResnetEncoder(resnet_depth)
+        self.decoder = {"dnet": DNetDecoder}[decoder](self.encoder.num_ch_enc)
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        return self.decoder(self.encoder(x))
+
+    def load_release(self, data: dict, folder, dry_run: bool = False) -> None:
+        enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
+        ck.load_strict(self.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
+        ck.load_strict(self.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)
+
+
 ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18)),
-                 "lite_hr_depth": lambda _cfg: HRDepthNet(lite=True)}
+                 "lite_hr_depth": lambda _cfg: HRDepthNet(lite=True),
+                 "dnet": lambda cfg: EncoderDecoderNet("dnet", cfg.get("resnet_depth", 18))}
 
 
 def build_depth(cfg: dict) -> nn.Module:
