@@ -46,16 +46,29 @@ def download(url: str, dest: str | os.PathLike, *, sha256: str | None = None, md
              size: int | None = None, what: str | None = None, progress: bool = True,
              timeout: float = 60.0, tries: int = TRIES) -> dict:
     """Fetch ``url`` to ``dest``; returns its digests (`digests`). ``what``
-    names the thing in errors (e.g. "release mono_640x192")."""
+    names the thing in errors (e.g. "release mono_640x192"). A share link of a host that does not serve the
+    file at it (Google Drive, Nextcloud) is turned into the file's URL first, and Google Drive's confirm
+    page for a large file is answered (release_hosts.py)."""
+    from .release_hosts import direct_url
+
+    url = direct_url(url)
     dest = Path(dest)
     part = dest.with_name(dest.name + ".part")
     validator = part.with_name(part.name + ".json")  # the server's ETag / Last-Modified for a safe resume
     dest.parent.mkdir(parents=True, exist_ok=True)
     label = what or url
-    for attempt in range(1, tries + 1):
+    hops = 0
+    attempt = 1
+    while attempt <= tries:
         try:
-            if _transfer(url, part, validator, label, progress, timeout):
-                break
+            done = _transfer(url, part, validator, label, progress, timeout)
+            if isinstance(done, str):  # a confirm page: the same file at the URL it names (not an attempt)
+                hops += 1
+                if hops > 3:
+                    raise DownloadError(f"{label}: {url} keeps answering with a confirm page")
+                url = done
+                continue
+            break
         except (ConnectionError, TimeoutError, http.client.HTTPException, urllib.error.URLError, OSError) as exc:
             if isinstance(exc, urllib.error.HTTPError):
                 raise DownloadError(f"{label}: HTTP {exc.code} {exc.reason} for {url}") from None
@@ -67,6 +80,7 @@ def download(url: str, dest: str | os.PathLike, *, sha256: str | None = None, md
                                     f"{type(exc).__name__}: {exc}); {have:,} bytes are kept in {part}: run again "
                                     "to resume") from None
             time.sleep(min(2.0, 0.25 * attempt))
+            attempt += 1
     got = digests(part)
     expected = [("size", size, got["size"]), ("sha256", sha256, got["sha256"]), ("md5", md5, got["md5"])]
     for name, want, have in expected:
@@ -80,9 +94,10 @@ def download(url: str, dest: str | os.PathLike, *, sha256: str | None = None, md
     return got
 
 
-def _transfer(url: str, part: Path, validator: Path, label: str, progress: bool, timeout: float) -> bool:
+def _transfer(url: str, part: Path, validator: Path, label: str, progress: bool, timeout: float) -> bool | str:
     """One request: continue ``part`` if it exists. True when the whole body
-    arrived (as long as the server said); a broken connection raises."""
+    arrived (as long as the server said); a broken connection raises; Google Drive's confirm page: the
+    URL that confirms it."""
     have = part.stat().st_size if part.exists() else 0
     headers = {"User-Agent": USER_AGENT, "Accept-Encoding": "identity"}
     if have:
@@ -104,6 +119,16 @@ def _transfer(url: str, part: Path, validator: Path, label: str, progress: bool,
                 raise DownloadError(f"{label}: {url} answered a resume from byte {have} with bytes from {start}")
         elif status == 200:
             have = 0  # no resume offered (or the file changed): start over
+            from .release_hosts import confirmation, is_drive
+
+            if is_drive(url) and response.headers.get_content_type() == "text/html":
+                page = response.read(1 << 20).decode("utf-8", "replace")
+                confirmed = confirmation(page, url)
+                if confirmed is None:
+                    raise DownloadError(f"{label}: {url} answered with a web page, not the file (Google Drive: "
+                                        "not shared with anyone who has the link, or over its download quota "
+                                        "for today); download it in a browser and pass --checkpoint PATH")
+                return confirmed
         else:
             raise DownloadError(f"{label}: HTTP {status} {response.reason} for {url}")
         length = response.headers.get("Content-Length")

@@ -152,3 +152,91 @@ def test_hr_depth_s_releases_are_named_and_one_loads_by_name_from_a_loopback_s3(
         assert golden.rel_err(model.disparities(x["a"])[0], ref["disp0_a"]) < TOL
     with pytest.raises(InputError, match="holds hr_depth weights, not monodepth2's"):
         rb.create_model("monodepth2", weights="HR_Depth_K_M_640x192", progress=False)
+
+
+def drive_like(srv, blob: bytes, file_id: str, uuid: str = "u-123") -> None:
+    """A loopback server that behaves like Google Drive for a large file: the download URL answers with the
+    "can't scan this file for viruses" page, whose form (id, export, confirm, uuid) gets the bytes."""
+    page = (f'<html><body><form id="download-form" action="{srv.url}/download" method="get">'
+            f'<input type="hidden" name="id" value="{file_id}"><input type="hidden" name="export" value="download">'
+            f'<input type="hidden" name="confirm" value="t"><input type="hidden" name="uuid" value="{uuid}">'
+            '<input type="submit" value="Download anyway"></form></body></html>').encode()
+    srv.files[f"/download?id={file_id}&export=download"] = page
+    srv.files[f"/download?id={file_id}&export=download&confirm=t&uuid={uuid}"] = blob
+    srv.html = {f"/download?id={file_id}&export=download"}
+
+
+def test_a_google_drive_release_is_fetched_through_its_confirm_page_and_resumed(tmp_path, x, monkeypatch,
+                                                                              tmp_path_factory):
+    """DNet's release is a Drive share link: rbsfm turns it into the download URL, submits the confirm page
+    Drive shows for a large file, resumes a broken transfer with Range, records the digest (trust on first
+    use) and loads the files into the architecture the release names."""
+    import io
+    import zipfile
+
+    from test_releases import Server
+
+    from robustbench_sfm import release_hosts
+
+    folder, _ = release_folder(tmp_path_factory, "dnet")
+    blob = io.BytesIO()
+    with zipfile.ZipFile(blob, "w") as z:
+        for f in ("encoder.pth", "depth.pth"):
+            z.write(folder / f, f"dnet/{f}")
+    srv = Server()
+    try:
+        drive_like(srv, blob.getvalue(), "1DqDrZNt3q_U5sK5bFInzj835x-Q5S6Hh")
+        key = "/download?id=1DqDrZNt3q_U5sK5bFInzj835x-Q5S6Hh&export=download&confirm=t&uuid=u-123"
+        srv.cut[key], srv.cuts[key] = 4096, 1  # the first transfer breaks after 4 kB
+        monkeypatch.setattr(release_hosts, "DRIVE_HOSTS", (*release_hosts.DRIVE_HOSTS, "127.0.0.1"))
+        monkeypatch.setattr(release_hosts, "DRIVE_DOWNLOAD", f"{srv.url}/download")
+        monkeypatch.setenv("RBSFM_RELEASES", str(_manifest(tmp_path, "DNet_R18_640x192", srv.url)))
+        monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
+        model = rb.create_model("dnet", weights="DNet_R18_640x192", progress=False)
+        assert len(srv.gets(key)) == 2 and "Range" in srv.gets(key)[1]  # resumed where it broke
+    finally:
+        srv.httpd.shutdown()
+    ref = golden.arrays("dnet_r18", "depth.npz")
+    with torch.no_grad():
+        assert golden.rel_err(model.disparities(x["b"])[3], ref["disp3_b"]) < TOL
+
+
+def test_a_drive_page_that_is_not_a_confirm_page_is_named_and_nothing_is_installed(tmp_path, monkeypatch):
+    from test_releases import Server
+
+    from robustbench_sfm import release_hosts
+    from robustbench_sfm.downloads import DownloadError
+
+    srv = Server()
+    try:
+        srv.files["/download?id=QUOTA&export=download"] = b"<html><body>Too many users have viewed or downloaded"
+        srv.html = {"/download?id=QUOTA&export=download"}
+        monkeypatch.setattr(release_hosts, "DRIVE_HOSTS", (*release_hosts.DRIVE_HOSTS, "127.0.0.1"))
+        monkeypatch.setattr(release_hosts, "DRIVE_DOWNLOAD", f"{srv.url}/download")
+        monkeypatch.setenv("RBSFM_RELEASES", str(_manifest(tmp_path, "quota", srv.url, file_id="QUOTA")))
+        monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
+        with pytest.raises(DownloadError, match="answered with a web page, not the file .*--checkpoint PATH"):
+            rb.create_model("dnet", weights="quota", progress=False)
+    finally:
+        srv.httpd.shutdown()
+    assert not list((tmp_path / "cache").rglob("*.pth"))
+
+
+def _manifest(tmp_path, name, base, file_id="1DqDrZNt3q_U5sK5bFInzj835x-Q5S6Hh"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'[{name}]\nmodel = "dnet"\nurl = "{base}/file/d/{file_id}/view?usp=sharing"\n'
+                    'format = "monodepth2-zip"\n')
+    return path
+
+
+def test_share_links_of_each_host_become_the_file_s_url():
+    from robustbench_sfm.release_hosts import direct_url
+
+    assert direct_url("https://drive.google.com/file/d/ABC_d-1/view?usp=sharing") == \
+        "https://drive.usercontent.google.com/download?id=ABC_d-1&export=download"
+    assert direct_url("https://drive.google.com/open?id=XYZ") == \
+        "https://drive.usercontent.google.com/download?id=XYZ&export=download"
+    assert direct_url("https://surfdrive.surf.nl/files/index.php/s/CUjiK221EFLyXDY") == \
+        "https://surfdrive.surf.nl/files/index.php/s/CUjiK221EFLyXDY/download"
+    s3 = "http://hr-depth-pretrain-model.s3.amazonaws.com/HR_Depth_K_M_640x192.zip"
+    assert direct_url(s3) == s3

@@ -28,6 +28,7 @@ class Server:
 
     def __init__(self):
         self.files, self.cut, self.cuts, self.requests, self.ignore_range = {}, {}, {}, [], False
+        self.html = set()  # paths answered as a web page (text/html), as Google Drive's confirm page is
         server = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -54,6 +55,8 @@ class Server:
                 else:
                     self.send_response(200)
                 self.send_header("Content-Length", str(len(body) - start))
+                self.send_header("Content-Type", "text/html; charset=utf-8" if self.path in server.html
+                                 else "application/octet-stream")
                 self.send_header("ETag", '"' + hashlib.sha256(body).hexdigest()[:16] + '"')
                 self.end_headers()
                 chunk = body[start:]
