@@ -55,6 +55,22 @@ FIELD = {
         "licence": "code: Niantic's Monodepth2 licence (TJ-IPLab/DNet), non-commercial; weights: non-commercial",
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
     },
+    "cadepth": {
+        "depth": {"type": "cadepth", "resnet_depth": 50},
+        "input_size": [192, 640],
+        "params": 58341484,
+        "paper": "Channel-Wise Attention-Based Network for Self-Supervised Monocular Depth Estimation (Yan et al.): "
+                 "CADepth",
+        "venue": "3DV 2021",
+        "architecture": "ResNet-50 encoder + Monodepth2's decoder with structure perception (channel "
+                        "self-attention on the deepest feature) and detail emphasis modules; depth (its release "
+                        "folders' Monodepth2 pose files are not read)",
+        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
+        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "licence": "code: MIT (kamiLight/CADepth-master), on Monodepth2-derived parts (Niantic, non-commercial); "
+                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+        "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular (M) or mono+stereo (MS)",
+    },
 }
 
 
@@ -91,4 +107,4 @@ def field_entry(name: str) -> dict:
             "demo_weights": False, "weights_required": True, "meta": meta}
 
 
-FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth", "dnet"))
+FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth", "dnet", "cadepth"))

@@ -48,15 +48,17 @@ class HRDepthNet(nn.Module):
 
 
 class EncoderDecoderNet(nn.Module):
-    """Monodepth2's ResNet encoder + a decoder with Monodepth2's loading (`depth.pth` into it as it is): DNet."""
+    """Monodepth2's ResNet encoder + a decoder with Monodepth2's loading (`depth.pth` into it as it is): DNet,
+    CADepth."""
 
     def __init__(self, decoder: str, resnet_depth: int = 18):
         super().__init__()
+        from .cadepth import CADepthDecoder
         from .dnet import DNetDecoder
         from .monodepth2 import ResnetEncoder
 
         self.encoder = ResnetEncoder(resnet_depth)
-        self.decoder = {"dnet": DNetDecoder}[decoder](self.encoder.num_ch_enc)
+        self.decoder = {"dnet": DNetDecoder, "cadepth": CADepthDecoder}[decoder](self.encoder.num_ch_enc)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         return self.decoder(self.encoder(x))
@@ -69,7 +71,8 @@ class EncoderDecoderNet(nn.Module):
 
 ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18)),
                  "lite_hr_depth": lambda _cfg: HRDepthNet(lite=True),
-                 "dnet": lambda cfg: EncoderDecoderNet("dnet", cfg.get("resnet_depth", 18))}
+                 "dnet": lambda cfg: EncoderDecoderNet("dnet", cfg.get("resnet_depth", 18)),
+                 "cadepth": lambda cfg: EncoderDecoderNet("cadepth", cfg.get("resnet_depth", 50))}
 
 
 def build_depth(cfg: dict) -> nn.Module:
