@@ -10,6 +10,12 @@ torch (the listing reads it); the factories import it when they build.
 """
 from __future__ import annotations
 
+#: what most of them share: Monodepth2's input normalisation, output and conversion, and weights trained with
+#: Niantic's non-commercial code
+MONODEPTH2_INPUT = "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself"
+FOUR_DISPARITIES = "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m"
+NIANTIC_WEIGHTS = "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use"
+
 #: name -> what `rbsfm models` and every card's model.meta say of it
 FIELD = {
     "hr_depth": {
@@ -20,10 +26,10 @@ FIELD = {
         "venue": "AAAI 2021",
         "architecture": "ResNet-18 encoder + nested decoder with feature squeeze-excitation (fSE); depth only "
                         "(no pose network released)",
-        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
-        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "normalisation": MONODEPTH2_INPUT,
+        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
-                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+                   + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
     },
     "lite_hr_depth": {
@@ -34,10 +40,10 @@ FIELD = {
         "venue": "AAAI 2021",
         "architecture": "MobileNetV3-Large encoder + the lite nested fSE decoder; depth only (no pose network "
                         "released)",
-        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
-        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "normalisation": MONODEPTH2_INPUT,
+        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
-                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+                   + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw, 1280x384; supervision listed as 'T' in the authors' table",
     },
     "dnet": {
@@ -49,7 +55,7 @@ FIELD = {
         "venue": "IROS 2020",
         "architecture": "ResNet-18 encoder + Monodepth2's decoder with dense connected prediction (8-channel maps "
                         "of every coarser scale at each disparity head); depth only here",
-        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
+        "normalisation": MONODEPTH2_INPUT,
         "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m; scored "
                    "median-scaled, as RoboDepth does (DNet's camera-height scale recovery is not applied)",
         "licence": "code: Niantic's Monodepth2 licence (TJ-IPLab/DNet), non-commercial; weights: non-commercial",
@@ -65,10 +71,10 @@ FIELD = {
         "architecture": "ResNet-50 encoder + Monodepth2's decoder with structure perception (channel "
                         "self-attention on the deepest feature) and detail emphasis modules; depth (its release "
                         "folders' Monodepth2 pose files are not read)",
-        "normalisation": "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself",
-        "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m",
+        "normalisation": MONODEPTH2_INPUT,
+        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (kamiLight/CADepth-master), on Monodepth2-derived parts (Niantic, non-commercial); "
-                   "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use",
+                   + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular (M) or mono+stereo (MS)",
     },
 }
