@@ -22,7 +22,7 @@ def x():
 
 #: rbsfm name -> its golden dir (tests/data/golden/<dir>, key list <dir>_keys.txt)
 GOLDEN_DIRS = {"hr_depth": "hr_depth_r18", "lite_hr_depth": "lite_hr_depth", "dnet": "dnet_r18",
-               "cadepth": "cadepth_r50"}
+               "cadepth": "cadepth_r50", "fsre_depth": "fsre_depth_r18"}
 
 
 def release_folder(tmp_path_factory, name: str):
@@ -39,7 +39,7 @@ def hr_depth_folder(tmp_path_factory):
 def test_the_rule_regenerates_the_tensors_the_authors_network_was_given(name, tmp_path_factory):
     _, state = release_folder(tmp_path_factory, name)
     digests = golden.weight_digests(GOLDEN_DIRS[name])
-    for stem in ("encoder", "depth"):  # (a release folder's pose files, CADepth's, are not read)
+    for stem in state.keys() & {"encoder", "depth", "decoder"}:  # (a folder's pose files, CADepth's, are not read)
         got = {f"{stem}/{k}": golden.tensor_sha256(t) for k, t in state[stem].items()}
         assert got == digests[stem], [k for k in got if got[k] != digests[stem].get(k)][:3]
 
@@ -108,6 +108,7 @@ def test_each_entry_says_its_parameters_normalisation_outputs_and_licence():
     assert round(get_spec("lite_hr_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 3.112
     assert round(get_spec("dnet").info["sizes"]["release"]["params"] / 1e6, 3) == 14.858
     assert round(get_spec("cadepth").info["sizes"]["release"]["params"] / 1e6, 3) == 58.341
+    assert round(get_spec("fsre_depth").info["sizes"]["release"]["params"] / 1e6, 3) == 25.762
 
 
 def test_rbsfm_models_lists_the_field_s_models_with_their_licence(capsys):

@@ -137,7 +137,8 @@ def load_strict(module: nn.Module, state: Mapping[str, Any], source: str, *, ign
 
 
 # ----------------------------------------------------------------- Monodepth2 folders
-MONODEPTH2_FILES = ("encoder.pth", "depth.pth", "pose_encoder.pth", "pose.pth")
+#: a Monodepth2-layout release folder's files (FSRE-Depth's decoder is `decoder.pth` instead of `depth.pth`)
+MONODEPTH2_FILES = ("encoder.pth", "depth.pth", "decoder.pth", "pose_encoder.pth", "pose.pth")
 ENCODER_EXTRAS = ("height", "width", "use_stereo")
 
 
@@ -167,14 +168,16 @@ def read_monodepth2_folder(folder: str | os.PathLike) -> dict:
     for name in MONODEPTH2_FILES:
         path = folder / name
         if not path.exists():
-            if name in ("encoder.pth", "depth.pth"):
+            if name == "encoder.pth":
                 raise CheckpointError(f"Monodepth2 folder {folder} has no {name}")
-            continue  # stereo-only models have no pose network
+            continue  # stereo-only models have no pose network; a decoder is depth.pth or decoder.pth
         state = safe_torch_load(path)
         if not isinstance(state, Mapping):
             raise CheckpointError(f"{path}: expected a state dict, got {type(state).__name__}")
         out[name] = dict(state)
         out["paths"].append(path)
+    if "depth.pth" not in out and "decoder.pth" not in out:
+        raise CheckpointError(f"Monodepth2 folder {folder} has no depth.pth (nor a decoder.pth)")
     enc = out["encoder.pth"]
     for key in ("height", "width"):
         if key not in enc:

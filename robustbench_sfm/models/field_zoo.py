@@ -77,6 +77,22 @@ FIELD = {
                    + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular (M) or mono+stereo (MS)",
     },
+    "fsre_depth": {
+        "depth": {"type": "fsre_depth", "resnet_depth": 18},
+        "input_size": [192, 640],
+        "params": 25762079,
+        "paper": "Fine-grained Semantics-aware Representation Enhancement for Self-supervised Monocular Depth "
+                 "Estimation (Jung, Park, Yoo): FSRE-Depth",
+        "venue": "ICCV 2021",
+        "architecture": "ResNet-18 encoder + a depth and a 19-class segmentation decoder with cross-modal attention "
+                        "at three levels; depth (the segmentation path shapes it, its logits are not returned)",
+        "normalisation": MONODEPTH2_INPUT,
+        "outputs": FOUR_DISPARITIES,
+        "licence": "code: MIT (hyBlue/FSRE-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
+                   + NIANTIC_WEIGHTS,
+        "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video with "
+                         "pre-computed semantic segmentation",
+    },
 }
 
 
@@ -113,4 +129,4 @@ def field_entry(name: str) -> dict:
             "demo_weights": False, "weights_required": True, "meta": meta}
 
 
-FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth", "dnet", "cadepth"))
+FIELD_ENTRIES = tuple(field_entry(name) for name in ("hr_depth", "lite_hr_depth", "dnet", "cadepth", "fsre_depth"))

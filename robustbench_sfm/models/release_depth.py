@@ -48,17 +48,23 @@ class HRDepthNet(nn.Module):
 
 
 class EncoderDecoderNet(nn.Module):
-    """Monodepth2's ResNet encoder + a decoder with Monodepth2's loading (`depth.pth` into it as it is): DNet,
-    CADepth."""
+    """Monodepth2's ResNet encoder + a decoder loaded from its release file as it is: DNet, CADepth (`depth.pth`),
+    FSRE-Depth (`decoder.pth`)."""
+
+    #: the release file each decoder's tensors are in (FSRE-Depth's CMA decoder: decoder.pth)
+    DECODER_FILE = {"dnet": "depth.pth", "cadepth": "depth.pth", "fsre_depth": "decoder.pth"}
 
     def __init__(self, decoder: str, resnet_depth: int = 18):
         super().__init__()
         from .cadepth import CADepthDecoder
         from .dnet import DNetDecoder
+        from .fsre_depth import CMADecoder
         from .monodepth2 import ResnetEncoder
 
         self.encoder = ResnetEncoder(resnet_depth)
-        self.decoder = {"dnet": DNetDecoder, "cadepth": CADepthDecoder}[decoder](self.encoder.num_ch_enc)
+        self.decoder_file = self.DECODER_FILE[decoder]
+        self.decoder = {"dnet": DNetDecoder, "cadepth": CADepthDecoder, "fsre_depth": CMADecoder}[decoder](
+            self.encoder.num_ch_enc)
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         return self.decoder(self.encoder(x))
@@ -66,13 +72,16 @@ class EncoderDecoderNet(nn.Module):
     def load_release(self, data: dict, folder, dry_run: bool = False) -> None:
         enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
         ck.load_strict(self.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
-        ck.load_strict(self.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)
+        if self.decoder_file not in data:
+            raise ck.CheckpointError(f"{folder} has no {self.decoder_file} (this architecture's decoder file)")
+        ck.load_strict(self.decoder, data[self.decoder_file], f"{folder}/{self.decoder_file}", dry_run=dry_run)
 
 
 ARCHITECTURES = {"hr_depth": lambda cfg: HRDepthNet(cfg.get("resnet_depth", 18)),
                  "lite_hr_depth": lambda _cfg: HRDepthNet(lite=True),
                  "dnet": lambda cfg: EncoderDecoderNet("dnet", cfg.get("resnet_depth", 18)),
-                 "cadepth": lambda cfg: EncoderDecoderNet("cadepth", cfg.get("resnet_depth", 50))}
+                 "cadepth": lambda cfg: EncoderDecoderNet("cadepth", cfg.get("resnet_depth", 50)),
+                 "fsre_depth": lambda cfg: EncoderDecoderNet("fsre_depth", cfg.get("resnet_depth", 18))}
 
 
 def build_depth(cfg: dict) -> nn.Module:

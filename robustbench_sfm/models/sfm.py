@@ -221,6 +221,9 @@ class SfMModel(ModelAdapter):
         if self._config["depth"]["type"] != "monodepth2":
             raise ck.CheckpointError(f"{folder} is a Monodepth2 folder, but {self.name}'s depth network is not "
                                      "Monodepth2")
+        if "depth.pth" not in data:
+            raise ck.CheckpointError(f"Monodepth2 folder {folder} has no depth.pth (its decoder.pth is another "
+                                     "architecture's: FSRE-Depth's? --model fsre_depth)")
         enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
         ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
         ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)
