@@ -32,6 +32,9 @@ class ModelAdapter:
     name: str = "model"
     #: (H, W) of the images the model expects; inputs are resized to it.
     input_size: tuple[int, int] = (192, 640)
+    #: its depth is metric at Monodepth2's stereo baseline (trained with stereo pairs): KITTI's protocol then
+    #: scores it x5.4 without median scaling (harness/context.py), as its authors and RoboDepth do
+    trained_with_stereo: bool = False
 
     def depth(self, images: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -243,3 +243,41 @@ def test_share_links_of_each_host_become_the_file_s_url():
         "https://surfdrive.surf.nl/files/index.php/s/CUjiK221EFLyXDY/download"
     s3 = "http://hr-depth-pretrain-model.s3.amazonaws.com/HR_Depth_K_M_640x192.zip"
     assert direct_url(s3) == s3
+
+
+def test_a_stereo_trained_release_is_scored_x5_4_without_median_scaling_as_robodepth_scores_it(tmp_path):
+    """A release folder whose encoder.pth says use_stereo (Monodepth2's stereo and mono+stereo zips, CADepth
+    MS) is scored with KITTI's stereo protocol: depth x5.4, no per-image median scaling, named on the card;
+    --protocol kitti_eigen keeps median scaling; a mono folder keeps the mono protocol."""
+    import json
+
+    import numpy as np
+
+    from robustbench_sfm import results as R
+    from robustbench_sfm.metrics import get_protocol
+
+    folder = tmp_path / "stereo"
+    golden.write_release_folder(folder, "dnet_r18_keys.txt", height=96, width=320)
+    enc = torch.load(folder / "encoder.pth", weights_only=True)
+    torch.save({**enc, "use_stereo": True}, folder / "encoder.pth")
+    kw = dict(suite="clean", limit=2, checkpoint=str(folder), progress=False)
+    df = rb.benchmark("dnet", results=str(tmp_path / "r"), **kw)
+    card = R.load_cards_list(tmp_path / "r")[0]
+    assert card["protocol"]["name"] == "kitti_eigen_stereo"
+    assert card["protocol"]["params"]["scale"] == 5.4 and card["protocol"]["params"]["median_scaling"] is False
+    model = rb.create_model("dnet", checkpoint=str(folder))
+    ds = __import__("robustbench_sfm.data.synthetic", fromlist=["x"]).SyntheticDataset("test")
+    want = []
+    for i in range(2):  # the same numbers by hand: x5.4, clamp, no median ratio
+        s = ds[i]
+        with torch.no_grad():
+            pred = model.depth(s.image[None])[0, 0]
+        from robustbench_sfm.metrics import resize_depth
+
+        p = resize_depth(pred[None, None], s.depth_gt.shape[-2:])[0, 0].numpy()
+        want.append(get_protocol("kitti_eigen").with_(median_scaling=False).per_image(
+            s.depth_gt[0].numpy(), p * 5.4)[0])
+    assert float(df["rmse"].iloc[0]) == pytest.approx(float(np.mean([w[2] for w in want])), rel=1e-6)
+    mono = rb.benchmark("dnet", results=str(tmp_path / "m"), protocol="kitti_eigen", **kw)
+    assert json.loads(next((tmp_path / "m").rglob("clean*.json")).read_text())["protocol"]["name"] == "kitti_eigen"
+    assert float(mono["rmse"].iloc[0]) != pytest.approx(float(df["rmse"].iloc[0]))

@@ -185,6 +185,12 @@ def build_context(setup: RunSetup, adapter, provenance: Provenance, progress: bo
     dataset, n = open_split(run.data, run.split, size=adapter.input_size, split_file=run.split_file,
                             limit=run.limit, fit=run.fit)
     proto = protocol_of(dataset, run.protocol)
+    if run.protocol is None and proto.name == "kitti_eigen" and getattr(adapter, "trained_with_stereo", False):
+        # a stereo-trained release (its encoder.pth says use_stereo) is scored as its authors and RoboDepth
+        # score it: x5.4, no median scaling (docs/PROTOCOLS.md §4); --protocol kitti_eigen keeps median scaling
+        from ..metrics import get_protocol
+
+        proto = get_protocol("kitti_eigen_stereo")
     reference = run.reference or default_reference(dataset, n, "pose" in adapter.capabilities)
     trajectory = None
     label_free = reference == CLEAN_PREDICTION

@@ -94,6 +94,8 @@ def with_clean_reference(model, batches: list, device, protocol) -> list:
                 torch.from_numpy(garg_crop_mask(tuple(preds.shape[-2:])))
             med = torch.stack([p[0][crop & (p[0] > 0)].median() for p in preds])
             preds = preds / med.clamp(min=1e-12).view(-1, 1, 1, 1)
+        else:  # metric depth: the reference in metres, as the protocol scales every prediction (x5.4: stereo)
+            preds = preds * protocol.scale
         samples = [replace(s, depth_gt=p.clone()) for s, p in zip(b.samples, preds, strict=True)]
         out.append(replace(b, samples=samples))
     return out

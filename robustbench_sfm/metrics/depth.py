@@ -216,18 +216,25 @@ class DepthProtocol:
     #: MT-SfMLearner: resize depth bilinearly with align_corners=True)
     resize: str = "disp_bilinear"
     version: str = "1"
+    #: a fixed factor on every prediction (5.4: Monodepth2's stereo baseline, 0.1 in training for 0.54 m; with
+    #: median scaling off, as Monodepth2's and RoboDepth's evaluations score stereo-trained models)
+    scale: float = 1.0
 
     def metric_kwargs(self) -> dict:
         d = asdict(self)
         for k in ("name", "resize", "version"):
             d.pop(k)
+        if d["scale"] == 1.0:  # (the protocols without a fixed factor record what they always did)
+            d.pop("scale")
         return d
 
     def evaluate(self, gt, pred, *, pooled: bool = False, scale: float = 1.0) -> dict[str, float]:
-        return depth_errors(gt, pred, pooled=pooled, scale=scale, **self.metric_kwargs())
+        kw = self.metric_kwargs()
+        return depth_errors(gt, pred, pooled=pooled, scale=scale * kw.pop("scale", 1.0), **kw)
 
     def per_image(self, gt, pred, *, scale: float = 1.0) -> np.ndarray:
-        return per_image_depth_errors(gt, pred, scale=scale, **self.metric_kwargs())
+        kw = self.metric_kwargs()
+        return per_image_depth_errors(gt, pred, scale=scale * kw.pop("scale", 1.0), **kw)
 
     def valid_mask(self, gt: np.ndarray) -> np.ndarray:
         return valid_gt_mask(gt, self.min_depth, self.max_depth, self.gt_max, self.crop)
@@ -239,6 +246,9 @@ class DepthProtocol:
 PROTOCOLS: dict[str, DepthProtocol] = {
     # Monodepth2 Eigen: 1e-3 < gt < 80, Garg crop, clamp [1e-3, 80]
     "kitti_eigen": DepthProtocol("kitti_eigen", 1e-3, 80.0, "garg"),
+    # the same for a stereo-trained model (Monodepth2 --eval_stereo, RoboDepth's stereo and M+S rows): x5.4, no
+    # median scaling
+    "kitti_eigen_stereo": DepthProtocol("kitti_eigen_stereo", 1e-3, 80.0, "garg", median_scaling=False, scale=5.4),
     # MT-SfMLearner / PackNet Eigen: 0 < gt < 80, Garg crop, clamp [0, 80]
     "kitti_eigen_mt": DepthProtocol("kitti_eigen_mt", 0.0, 80.0, "garg", resize="depth_bilinear_ac"),
     # eigen_benchmark (improved GT): gt > 0 only, no crop, predictions still clamped to [1e-3, 80]

@@ -135,6 +135,7 @@ class ReleaseDepthModel(ModelAdapter):
             raise ck.CheckpointError(f"{path}: {self.name} loads its authors' release folder (encoder.pth + "
                                      f"depth.pth), not a {data['format']} checkpoint")
         self.depth_net.load_release(data, path, dry_run)
+        self.trained_with_stereo = bool(data.get("use_stereo", False))  # (the folder's encoder.pth says)
         if not dry_run:
             self.checkpoint_sha256, self.checkpoint_path = data["sha256"], str(path)
         return self

@@ -227,6 +227,7 @@ class SfMModel(ModelAdapter):
         enc = {k: v for k, v in data["encoder.pth"].items() if k not in ck.ENCODER_EXTRAS}
         ck.load_strict(self.depth_net.encoder, enc, f"{folder}/encoder.pth", dry_run=dry_run)
         ck.load_strict(self.depth_net.decoder, data["depth.pth"], f"{folder}/depth.pth", dry_run=dry_run)
+        self.trained_with_stereo = bool(data.get("use_stereo", False))
         if "pose_encoder.pth" in data and "pose.pth" in data:
             if self._config["pose"]["type"] != "monodepth2":
                 raise ck.CheckpointError(f"{folder} holds a Monodepth2 pose network, but {self.name}'s is not one")
