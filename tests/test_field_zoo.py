@@ -281,3 +281,29 @@ def test_a_stereo_trained_release_is_scored_x5_4_without_median_scaling_as_robod
     mono = rb.benchmark("dnet", results=str(tmp_path / "m"), protocol="kitti_eigen", **kw)
     assert json.loads(next((tmp_path / "m").rglob("clean*.json")).read_text())["protocol"]["name"] == "kitti_eigen"
     assert float(mono["rmse"].iloc[0]) != pytest.approx(float(df["rmse"].iloc[0]))
+
+
+def test_the_readme_zoo_table_names_releases_that_exist_for_the_architecture_it_names():
+    """Each RoboDepth row of the README's table: its --weights name is in the manifest and holds weights of
+    the --model it names, and every rbsfm architecture it names is registered (37 rows, in RoboDepth's order)."""
+    import re
+
+    from conftest import ROOT
+
+    from robustbench_sfm.models.releases import releases
+    from robustbench_sfm.registry import list_models
+
+    text = (ROOT / "README.md").read_text().split("## The field's models: RoboDepth's KITTI-C rows")[1]
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in text.split("\n## ")[0].splitlines()
+            if re.match(r"^\| \d+ \|", line)]
+    assert [int(r[0]) for r in rows] == list(range(1, 38))
+    table = releases()
+    for _, _, _, _, _, _, model, weights in rows:
+        names = re.findall(r"`([^`]+)`", model)
+        if not names:
+            assert model.startswith("not yet"), model
+            continue
+        assert names[0] in list_models(), names[0]
+        release = re.match(r"^`([^`]+)`", weights)
+        if release:
+            assert release.group(1) in table and table[release.group(1)].model == names[0], release.group(1)

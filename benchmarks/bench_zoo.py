@@ -1,0 +1,58 @@
+"""How fast is each of the field's networks here, and beside its authors' code? For every architecture in
+models/field_zoo.py: parameters, and the median forward time per image of the re-implementation (CPU,
+batch 1, float32, eval, no_grad, 2 threads, at 192x640 as the golden runs), side by side with the single
+forward times the golden manifests record for the authors' code on the same inputs
+(tests/data/golden/<dir>/manifest.json: another run on a shared 2-core machine, so the ratio is indicative;
+the target is a ratio at or below 1).
+
+    python benchmarks/bench_zoo.py [--repeat 5]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+
+def main() -> None:
+    import golden
+
+    from robustbench_sfm.models.field_zoo import FIELD, field_config
+    from robustbench_sfm.models.release_depth import ReleaseDepthModel, count_parameters
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    dirs = {"hr_depth": "hr_depth_r18", "lite_hr_depth": "lite_hr_depth", "dnet": "dnet_r18",
+            "cadepth": "cadepth_r50", "fsre_depth": "fsre_depth_r18"}
+    x = golden.inputs()["a"]
+    print(f"| model | parameters | rbsfm s / image (median of {a.repeat}) | authors' code s / image (golden run) "
+          "| ratio |\n|---|---|---|---|---|")
+    for name in FIELD:
+        model = ReleaseDepthModel(field_config(name, (192, 640))).eval()
+        with torch.no_grad():
+            model.depth(x)  # warm-up
+            times = []
+            for _ in range(a.repeat):
+                t = time.perf_counter()
+                model.depth(x)
+                times.append(time.perf_counter() - t)
+        mine = statistics.median(times)
+        manifest = json.loads((golden.GOLDEN / dirs[name] / "manifest.json").read_text())
+        theirs = [v for k, v in manifest.get("forward_time_s", {}).items() if k.startswith("depth")]
+        ref = statistics.median(theirs) if theirs else float("nan")
+        print(f"| {name} | {count_parameters(field_config(name)) / 1e6:.3f} M | {mine:.3f} | {ref:.3f} | "
+              f"{mine / ref:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
