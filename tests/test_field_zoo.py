@@ -307,3 +307,41 @@ def test_the_readme_zoo_table_names_releases_that_exist_for_the_architecture_it_
         release = re.match(r"^`([^`]+)`", weights)
         if release:
             assert release.group(1) in table and table[release.group(1)].model == names[0], release.group(1)
+
+
+def test_a_kitti_c_run_of_a_release_says_the_row_it_reproduces_and_its_published_scores(tmp_path):
+    """KITTI-C cards of a release that reproduces a RoboDepth row (the manifest's `robodepth`): the run's summary
+    prints the published mCE / mRR beside its own, and the report's published table marks the row."""
+    import pandas as pd
+
+    from corruptions import KITTI_C_NAMES
+
+    from robustbench_sfm import cards as C
+    from robustbench_sfm import results as R
+    from robustbench_sfm.reporting.aggregates import run_summary
+    from robustbench_sfm.reporting.report import render_report
+
+    def write(name, level, abs_rel, a1):
+        R.write_card(C.make_card(
+            model={"name": "hr_depth", "weights_sha256": "feedbeef01", "weights": "release",
+                   "release": {"name": "HR_Depth_K_M_640x192", "verified": "trust-on-first-use"}},
+            dataset={"name": "kitti@abc", "split": "test", "kind": "kitti"},
+            perturbation={"kind": "clean" if name == "clean" else "corruption", "name": name, "level": level},
+            protocol={"name": "kitti_eigen", "version": "1"}, seed=0,
+            metrics={"rmse": 4.0, "abs_rel": abs_rel, "a1": a1}, n_images=4, suite={"name": "kitti-c", "version": "1"}),
+            tmp_path / "r")
+
+    write("clean", None, 0.11, 0.88)
+    for n in KITTI_C_NAMES:
+        for s in range(1, 6):
+            write(n, float(s), 0.12 + 0.01 * s, 0.86 - 0.02 * s)
+    cards = R.load_cards_list(tmp_path / "r")
+    lines = run_summary(pd.DataFrame([C.flatten_card(c) for c in cards]), cards)
+    mce = next(line for line in lines if line.startswith("mCE (RoboDepth)"))
+    assert "RoboDepth published 103.73 for 'HR-Depth, Mono'" in mce
+    assert "RoboDepth published 82.93" in next(line for line in lines if line.startswith("mRR (RoboDepth)"))
+    render_report(str(tmp_path / "r"), str(tmp_path / "out"), resamples=200)
+    md = (tmp_path / "out" / "leaderboard.md").read_text()
+    published = md.split('<a id="kitti_c_published"></a>')[1]
+    row = next(line for line in published.splitlines() if line.startswith("| HR-Depth, Mono"))
+    assert "hr\\_depth (feedbeef)" in row

@@ -48,6 +48,9 @@ class Release:
     training: str | None = None
     published: str | None = None
     source: str | None = None
+    #: the row of RoboDepth's KITTI-C table this release reproduces, as its table names it
+    #: (reporting/published.json robodepth_kitti_c): a KITTI-C run prints that row's mCE / mRR beside its own
+    robodepth: str | None = None
     manifest: str = field(default="bundled", compare=False)
 
     @property

@@ -267,12 +267,18 @@ def _robodepth_summary(cards_df: pd.DataFrame, ev) -> list[str]:
         return [f"mCE (RoboDepth): incomplete, missing {', '.join(k.missing[:5])}{more}"]
     why = not_comparable(cards_df)
     note = f" ({NOT_COMPARABLE}: {why})" if why else ""
+    from .published import release_name, robodepth_row
+
     fns, lines = interval_functions(), []
+    releases = {release_name(r) for r in cards_df["release"]} - {None} if "release" in cards_df else set()
+    row = robodepth_row(next(iter(releases))) if len(releases) == 1 else None
     for name, label, value in (("robodepth_mce", "mCE (RoboDepth)", k.mce), ("robodepth_mrr", "mRR (RoboDepth)", k.mrr),
                                ("robodepth_rmce", "RmCE (RoboDepth)", k.rmce)):
         iv = ev.combine(list(k.sources), fns[name], k.raw[name.removeprefix("robodepth_")])
         ci = f" {APPROXIMATE if iv.approximate else ''}[{iv.lo:.2f}, {iv.hi:.2f}]" if iv.available else ""
-        lines.append(f"{label} {value:.2f}{ci}{note}")
+        published = {"robodepth_mce": "mce", "robodepth_mrr": "mrr"}.get(name)
+        beside = f"; RoboDepth published {row[published]:.2f} for '{row['model']}'" if row and published else ""
+        lines.append(f"{label} {value:.2f}{ci}{beside}{note}")
     return lines
 
 

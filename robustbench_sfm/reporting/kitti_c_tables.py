@@ -78,10 +78,11 @@ def kitti_c_ce_table(df: pd.DataFrame, which: int) -> pd.DataFrame:
     return t
 
 
-def kitti_c_published() -> pd.DataFrame:
+def kitti_c_published(reproduced: dict | None = None) -> pd.DataFrame:
     """RoboDepth's whole KITTI-C table (docs/RESULT.md; docs/PROTOCOLS.md §11.9): modality, resolution, mCE /
     mRR as listed, RmCE from its listed DEE2 (RoboDepth's arithmetic), clean and the 18 DEE2; sorted by mCE,
-    as RoboDepth ranks; reported, not reproduced, never ranked with measured rows."""
+    as RoboDepth ranks; reported, not reproduced, never ranked with measured rows. ``reproduced``: row name ->
+    the rows of this report measured with the release that reproduces it (marked in a column of its own)."""
     from corruptions import KITTI_C_NAMES
 
     from .kitti_c_scores import scores
@@ -95,6 +96,9 @@ def kitti_c_published() -> pd.DataFrame:
         rows[r["model"]] = {"modality": r.get("modality"), "resolution": r.get("resolution"),
                             "mCE (RoboDepth)": r["mce"], "mRR (RoboDepth)": r["mrr"], "RmCE (from its DEE2)": rmce,
                             **d}
+    for name, by in (reproduced or {}).items():
+        if name in rows:
+            rows[name] = {"reproduced here by": ", ".join(sorted(by)), **rows[name]}
     t = pd.DataFrame.from_dict(rows, orient="index").sort_values("mCE (RoboDepth)")
     t.attrs = {"metric": "dee2", "metrics": {"mCE (RoboDepth)": "robodepth_mce", "mRR (RoboDepth)": "robodepth_mrr",
                                              "RmCE (from its DEE2)": "robodepth_mce"},

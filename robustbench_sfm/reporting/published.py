@@ -15,3 +15,23 @@ def _read() -> str:
 def load_published() -> dict:
     """The published rows (a fresh copy per call: callers may edit theirs)."""
     return json.loads(_read())
+
+
+def release_name(card_release: str | None) -> str | None:
+    """The release name in a card row's `release` text ('NAME (verified by ...)'), or None."""
+    if not isinstance(card_release, str) or not card_release:
+        return None
+    return card_release.split(" (verified by", 1)[0]
+
+
+def robodepth_row(release: str | None) -> dict | None:
+    """The row of RoboDepth's KITTI-C table that release ``release`` reproduces (its manifest's `robodepth`),
+    or None (no such release, or not a row of that table)."""
+    if not release:
+        return None
+    from ..models.releases import releases
+
+    entry = releases().get(release)
+    if entry is None or not entry.robodepth:
+        return None
+    return next((r for r in load_published().get("robodepth_kitti_c", []) if r["model"] == entry.robodepth), None)

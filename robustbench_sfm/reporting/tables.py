@@ -70,7 +70,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     if not out["kitti_c"].empty:
         for which in (1, 3):  # RoboDepth's CE on its two other scores, beside DEE2's
             out[f"kitti_c_dee{which}"] = kitti_c_ce_table(df, which)
-        out["kitti_c_published"] = kitti_c_published()
+        out["kitti_c_published"] = kitti_c_published(reproduced_rows(df))
     out = {name: t for name, t in out.items() if not t.empty}
     out["leaderboard"] = leaderboard(full, df, out, baseline_model, rank_by, label_free=label_free)
     t9 = table9(out["leaderboard"])
@@ -86,6 +86,24 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
     for t in out.values():  # a number from an older suite version's card is marked so in every output
         t.attrs["stale"] = {rc for rc, cell in t.attrs.get("cells", {}).items()
                             if any(k in stale for k, _ in cell.sources)}
+    return out
+
+
+def reproduced_rows(df: pd.DataFrame) -> dict:
+    """RoboDepth row name -> the report rows (model (weights)) whose release reproduces it (the manifest's
+    `robodepth` field), for the rows that have KITTI-C cards."""
+    from corruptions import EXTRA_NAMES
+
+    from .published import release_name, robodepth_row
+
+    out: dict = {}
+    if "release" not in df:
+        return out
+    kc = df[df["perturbation"].isin(EXTRA_NAMES)]
+    for (row, release), _ in kc.groupby(["row", "release"]):
+        published = robodepth_row(release_name(release))
+        if published:
+            out.setdefault(published["model"], set()).add(str(row))
     return out
 
 
