@@ -315,7 +315,6 @@ def test_a_kitti_c_run_of_a_release_says_the_row_it_reproduces_and_its_published
     import pandas as pd
 
     from corruptions import KITTI_C_NAMES
-
     from robustbench_sfm import cards as C
     from robustbench_sfm import results as R
     from robustbench_sfm.reporting.aggregates import run_summary
