@@ -372,6 +372,10 @@ def _cmd_sweep(args) -> int:
     from .results import ResultsStore
 
     sweep = read_sweep(args.file)
+    if sweep.left_out:
+        print(f"rbsfm sweep: {len(sweep.left_out)} release(s) not in the cache, their runs left out (releases = "
+              f"\"cached\"; fetch one with `rbsfm weights --fetch NAME`): "
+              + ", ".join(f"{w} ({m})" for m, w in sweep.left_out), file=sys.stderr)
     stores: dict = {}
 
     def store(run):  # one listing of each results folder for the whole sweep, not one per run

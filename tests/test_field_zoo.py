@@ -344,3 +344,30 @@ def test_a_kitti_c_run_of_a_release_says_the_row_it_reproduces_and_its_published
     published = md.split('<a id="kitti_c_published"></a>')[1]
     row = next(line for line in published.splitlines() if line.startswith("| HR-Depth, Mono"))
     assert "hr\\_depth (feedbeef)" in row
+
+
+def test_the_robodepth_sweep_runs_every_row_whose_release_is_in_the_cache(tmp_path, monkeypatch):
+    """examples/robodepth.toml lists every release that reproduces a RoboDepth row; with `releases = "cached"`
+    only the fetched ones run and the others are named as left out."""
+    import json
+
+    from conftest import ROOT
+
+    from robustbench_sfm.harness.sweep import read_sweep
+    from robustbench_sfm.models.releases import get_release, installed_path, releases
+
+    monkeypatch.setenv("RBSFM_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "robodepth.toml"  # beside the data it names, as a user puts it
+    path.write_text((ROOT / "examples" / "robodepth.toml").read_text())
+    (tmp_path / "kitti_data").mkdir()
+    (tmp_path / "splits" / "eigen").mkdir(parents=True)
+    (tmp_path / "splits" / "eigen" / "test_files.txt").write_text("2011_09_26/2011_09_26_drive_0002_sync 69 l\n")
+    sweep = read_sweep(path)
+    rows = {n for n, r in releases().items() if r.robodepth}
+    assert sweep.runs == [] and {w for _, w in sweep.left_out} == rows
+    release = get_release("HR_Depth_K_M_640x192")  # as `rbsfm weights --fetch` leaves it
+    installed_path(release).mkdir(parents=True)
+    (installed_path(release).parent / f"{release.name}.json").write_text(json.dumps({"sha256": "0" * 64}))
+    sweep = read_sweep(path)
+    assert [(r.model, r.weights, r.suite.name) for r in sweep.runs] == [("hr_depth", "HR_Depth_K_M_640x192", "kitti-c")]
+    assert sweep.runs[0].corrupted_from == str(path.parent / "kitti_c") and len(sweep.left_out) == len(rows) - 1

@@ -8,6 +8,8 @@
     corruptions = ["fog", "snow"]    # optional: only these corruptions (suites with corruptions)
     eps = "1,4"                      # optional: attack eps (suites with attacks)
     device = "cpu"                   # optional; also batch_size, workers, alignment, threads
+    releases = "cached"              # optional: only the runs whose release (--weights) is already in the
+                                     # cache (the others are listed as left out); default "all" fetches them
 
     [executor]                       # optional; command-line flags override it
     kind = "ray"                     # local | ray
@@ -38,7 +40,9 @@ from ..errors import InputError
 from ..options import ExecutionOptions, RunOptions, sweep_field, sweep_keys
 
 TOP_OPTIONS = {**sweep_keys(RunOptions, "top"), **sweep_keys(ExecutionOptions, "top")}
-TOP_KEYS = {**TOP_OPTIONS, "suites": list, "seeds": list, "executor": dict, "models": list, "datasets": list}
+TOP_KEYS = {**TOP_OPTIONS, "suites": list, "seeds": list, "executor": dict, "models": list, "datasets": list,
+            "releases": str}
+RELEASES = ("all", "cached")
 MODEL_KEYS = sweep_keys(RunOptions, "model")
 DATASET_KEYS = sweep_keys(RunOptions, "dataset")
 EXECUTOR_KEYS = sweep_keys(ExecutionOptions, "executor")
@@ -50,6 +54,7 @@ class Sweep:
     results: str
     runs: list[RunOptions]  # one per (model, dataset, suite, seed)
     executor: dict = field(default_factory=dict)  # the file's execution options (top-level threads included)
+    left_out: list = field(default_factory=list)  # (model, release) of the runs `releases = "cached"` left out
 
 
 def _check(table: dict, allowed: dict, where: str, source: Path) -> None:
@@ -165,6 +170,8 @@ def read_sweep(path: str | Path) -> Sweep:
         raise InputError(f"{source}: seeds = {seeds!r} should be a list of integers")
     results = _relative(doc.get("results", "results"), base)
     common = _common(doc, source)
+    if common.get("corrupted_from"):  # a stored tree's folder, relative to the file like every path in it
+        common["corrupted_from"] = _relative(common["corrupted_from"], base)
     runs = []
     for i, m in enumerate(doc["models"]):
         model = _model_entry(m, i, base, source)
@@ -181,7 +188,17 @@ def read_sweep(path: str | Path) -> Sweep:
                                                   "seed": seed, "results": results}))
                     except InputError as exc:  # a value RunOptions refuses (a range, a spec, a level): name the file
                         raise InputError(f"{source}: {exc}") from None
-    return Sweep(source, results, runs, executor)
+    which = doc.get("releases", "all")
+    if which not in RELEASES:
+        raise InputError(f"{source}: releases = {which!r}: expected one of {', '.join(RELEASES)}")
+    left_out = []
+    if which == "cached":  # the runs whose release is not fetched yet wait for `rbsfm weights --fetch NAME`
+        from ..models.releases import get_release, status
+
+        cached = [r for r in runs if r.weights is None or status(get_release(r.weights)) == "fetched"]
+        left_out = sorted({(r.model, r.weights) for r in runs if r not in cached})
+        runs = cached
+    return Sweep(source, results, runs, executor, left_out)
 
 
 def executor_options(sweep: Sweep, overrides: dict[str, Any]) -> ExecutionOptions:
