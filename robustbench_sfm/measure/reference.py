@@ -21,7 +21,7 @@ The metric names carry the prefix on every card, so a stability number is never 
 as an error against ground truth (reporting groups cards by their reference). A clean card in this
 mode scores the clean prediction against itself (zero change): the row the others are paired with.
 Attacks here use label-free losses only; a label-based one (pgd_gt, APGD on it, the worst case,
-declared by `uses_labels`) is refused at planning (`check_reference`).
+declared by `uses_labels`) is refused at planning (harness/plan.py `check_scorable`).
 """
 from __future__ import annotations
 

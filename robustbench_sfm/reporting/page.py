@@ -23,7 +23,6 @@ from .choice import STALE
 from .intervals import APPROXIMATE, SMALL_SAMPLE
 from .table_cells import row_label
 from .table_formats import (
-    NO_INTERVAL,
     NOT_CONVERGED,
     SHARED,
     best_marks,
@@ -182,22 +181,6 @@ def _published(published: dict) -> dict:
             "table": table_context(t, css="sortable published", marks=False)}
 
 
-def _marks_used(sections: list[dict]) -> set:
-    """Which marks the page's tables carry, so the legend explains each one that appears."""
-    used = set()
-    for sec in sections:
-        for t in sec["tables"].values():
-            if t.attrs.get("lower_bounds"):
-                used.add("lower_bound")
-            if any(iv is not None and iv.available and iv.approximate for iv in t.attrs.get("intervals", {}).values()):
-                used.add("approximate")
-            if t.attrs.get("versus"):
-                used.add("versus")
-        if (sec["cards"]["flags"].fillna("") != "").any():
-            used.add("flag")
-    return used
-
-
 def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *, results: str, errors: list) -> str:
     from .captions import LABEL_FREE_NOTE, caption
 
@@ -234,6 +217,6 @@ def render_page(sections: list[dict], unranked: pd.DataFrame, published: dict, *
         errors_text="; ".join(f"{p}: {r}" for p, r in errors[:5]), sections=context_sections, unranked=not_ranked,
         published=_published(published),
         shared=has_partial(t for sec in sections for t in sec["tables"].values()),
-        stale=has_stale(t for sec in sections for t in sec["tables"].values()), marks=_marks_used(sections),
-        symbols={"lower_bound": NOT_CONVERGED, "no_interval": NO_INTERVAL, "approximate": APPROXIMATE,
-                 "shared": SHARED, "stale": STALE})
+        stale=has_stale(t for sec in sections for t in sec["tables"].values()),
+        # the legend lists every mark, each with one meaning (the same symbols as the tables' text)
+        symbols={"lower_bound": NOT_CONVERGED, "approximate": APPROXIMATE, "shared": SHARED, "stale": STALE})
