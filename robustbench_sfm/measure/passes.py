@@ -47,7 +47,7 @@ from ..vocabulary import Kind
 from .attack_effects import EffectTally
 from .attack_losses import attack_loss, gt_rmse_closure
 from .depth_scoring import mean_metrics, predict_depth, score_depth
-from .inputs import Batch, card_inputs, load_batch, sample_generators, uniform_noise
+from .inputs import Batch, card_inputs, k_source_offset, load_batch, sample_generators, uniform_noise
 from .measurement import Measurement
 from .pipeline import StageClock, chunk_bounds, prepared
 from .reference import CLEAN_PREDICTION, GROUND_TRUTH, clean_intrinsics, renamed, with_clean_reference
@@ -175,7 +175,7 @@ class CardTally:
             if self.reference == GROUND_TRUTH:
                 ref = torch.stack([s.K for s in batch.samples])
             else:  # the K the model predicts from the clean pair
-                ref = clean_intrinsics(model, batch, torch.stack([s.context[max(batch.offsets)]
+                ref = clean_intrinsics(model, batch, torch.stack([s.context[k_source_offset(batch)]
                                                                   for s in batch.samples]))
             self.k_rows.append((ref, K))
             self.k_positions.append(batch.positions)

@@ -70,6 +70,14 @@ def scored_names(card: dict) -> dict:
     return out
 
 
+def scored_frame(rows):
+    """A pandas frame of label-free cards' rows as the tables read them (scored_names, for flattened cards):
+    the stability columns under the ground-truth names, the frame's own GT columns (other cards') dropped."""
+    twins = [c for c in rows.columns if str(c).startswith(PREFIX)]
+    return rows.drop(columns=[base_name(c) for c in twins if base_name(c) in rows.columns]).rename(
+        columns={c: base_name(c) for c in twins})
+
+
 def stability_label(text: str) -> str:
     """A column title of a label-free table: the metric it shows named as stability."""
     for a, b in (("µRMSE", "µ stability RMSE"), ("RMSE", "stability RMSE"), ("abs rel", "stability abs rel"),

@@ -16,18 +16,18 @@ MONODEPTH2_INPUT = "RGB in [0, 1]; the encoder applies (x - 0.45) / 0.225 itself
 FOUR_DISPARITIES = "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m"
 NIANTIC_WEIGHTS = "weights: no licence stated, trained with Niantic's non-commercial code: non-commercial use"
 
-#: name -> what `rbsfm models` and every card's model.meta say of it
-FIELD = {
+#: what an entry says unless it says otherwise: the golden runs' build size, Monodepth2's input and outputs
+COMMON = {"input_size": [192, 640], "normalisation": MONODEPTH2_INPUT, "outputs": FOUR_DISPARITIES}
+
+#: name -> what `rbsfm models` and every card's model.meta say of it (COMMON where an entry is silent)
+_FACTS = {
     "hr_depth": {
         "depth": {"type": "hr_depth", "resnet_depth": 18},
-        "input_size": [192, 640],
         "params": 14613644,
         "paper": "HR-Depth: High Resolution Self-Supervised Monocular Depth Estimation (Lyu et al.)",
         "venue": "AAAI 2021",
         "architecture": "ResNet-18 encoder + nested decoder with feature squeeze-excitation (fSE); depth only "
                         "(no pose network released)",
-        "normalisation": MONODEPTH2_INPUT,
-        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
                    + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video",
@@ -40,22 +40,18 @@ FIELD = {
         "venue": "AAAI 2021",
         "architecture": "MobileNetV3-Large encoder + the lite nested fSE decoder; depth only (no pose network "
                         "released)",
-        "normalisation": MONODEPTH2_INPUT,
-        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (shawLyu/HR-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
                    + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw, 1280x384; supervision listed as 'T' in the authors' table",
     },
     "dnet": {
         "depth": {"type": "dnet", "resnet_depth": 18},
-        "input_size": [192, 640],
         "params": 14858108,
         "paper": "Toward Hierarchical Self-Supervised Monocular Absolute Depth Estimation for Autonomous Driving "
                  "Applications (Xue et al.): DNet",
         "venue": "IROS 2020",
         "architecture": "ResNet-18 encoder + Monodepth2's decoder with dense connected prediction (8-channel maps "
                         "of every coarser scale at each disparity head); depth only here",
-        "normalisation": MONODEPTH2_INPUT,
         "outputs": "sigmoid disparity at 4 scales (H, H/2, H/4, H/8); depth = 1 / (0.01 + 9.99 disp) m; scored "
                    "median-scaled, as RoboDepth does (DNet's camera-height scale recovery is not applied)",
         "licence": "code: Niantic's Monodepth2 licence (TJ-IPLab/DNet), non-commercial; weights: non-commercial",
@@ -63,7 +59,6 @@ FIELD = {
     },
     "cadepth": {
         "depth": {"type": "cadepth", "resnet_depth": 50},
-        "input_size": [192, 640],
         "params": 58341484,
         "paper": "Channel-Wise Attention-Based Network for Self-Supervised Monocular Depth Estimation (Yan et al.): "
                  "CADepth",
@@ -71,29 +66,25 @@ FIELD = {
         "architecture": "ResNet-50 encoder + Monodepth2's decoder with structure perception (channel "
                         "self-attention on the deepest feature) and detail emphasis modules; depth (its release "
                         "folders' Monodepth2 pose files are not read)",
-        "normalisation": MONODEPTH2_INPUT,
-        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (kamiLight/CADepth-master), on Monodepth2-derived parts (Niantic, non-commercial); "
                    + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular (M) or mono+stereo (MS)",
     },
     "fsre_depth": {
         "depth": {"type": "fsre_depth", "resnet_depth": 18},
-        "input_size": [192, 640],
         "params": 25762079,
         "paper": "Fine-grained Semantics-aware Representation Enhancement for Self-supervised Monocular Depth "
                  "Estimation (Jung, Park, Yoo): FSRE-Depth",
         "venue": "ICCV 2021",
         "architecture": "ResNet-18 encoder + a depth and a 19-class segmentation decoder with cross-modal attention "
                         "at three levels; depth (the segmentation path shapes it, its logits are not returned)",
-        "normalisation": MONODEPTH2_INPUT,
-        "outputs": FOUR_DISPARITIES,
         "licence": "code: MIT (hyBlue/FSRE-Depth), on Monodepth2-derived parts (Niantic, non-commercial); "
                    + NIANTIC_WEIGHTS,
         "training_data": "release: KITTI raw (Eigen-Zhou split), self-supervised monocular video with "
                          "pre-computed semantic segmentation",
     },
 }
+FIELD = {name: {**COMMON, **facts} for name, facts in _FACTS.items()}
 
 
 def field_config(name: str, input_size=None) -> dict:

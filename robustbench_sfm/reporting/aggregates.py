@@ -215,7 +215,7 @@ def aggregates_of(cards: pd.DataFrame) -> list[Aggregate]:
 def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
     """What a finished run says of itself: each aggregate its cards make, with its 95 %
     interval when complete, or what it still misses when some of its cards are there."""
-    from ..measure.reference import PREFIX, base_name, scored_names, stability_label
+    from ..measure.reference import PREFIX, scored_frame, scored_names, stability_label
     from ..metrics.table import metric
     from .evidence import Evidence
     from .intervals import APPROXIMATE
@@ -224,10 +224,7 @@ def run_summary(cards_df: pd.DataFrame, cards: list[dict]) -> list[str]:
         return []
     label_free = any(str(c).startswith(PREFIX) for c in cards_df.columns) and "rmse" not in cards_df
     if label_free:  # a run against the clean prediction: the same aggregates of its stability metrics
-        twins = [c for c in cards_df.columns if str(c).startswith(PREFIX)]
-        cards_df = cards_df.drop(columns=[base_name(c) for c in twins if base_name(c) in cards_df]).rename(
-            columns={c: base_name(c) for c in twins})
-        cards = [scored_names(c) for c in cards]
+        cards_df, cards = scored_frame(cards_df), [scored_names(c) for c in cards]
     ev, lines = Evidence(cards), []
     perturbed = cards_df[cards_df["kind"] != Kind.CLEAN]
     names_of = dict(zip(perturbed["key"], perturbed["perturbation"], strict=True))

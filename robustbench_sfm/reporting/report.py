@@ -16,7 +16,7 @@ import pandas as pd
 
 from ..cards import flatten_card
 from ..files import write_atomic
-from ..measure.reference import GROUND_TRUTH, PREFIX, base_name, scored_names, stability_label
+from ..measure.reference import GROUND_TRUTH, scored_frame, scored_names, stability_label
 from ..results import load_cards_list
 from ..vocabulary import Origin
 from . import figures
@@ -261,11 +261,8 @@ def _render_section(dataset: str, split: str, label_free: bool, part: pd.DataFra
     (its Markdown lines, the section the page renders, the files written)."""
     keys = set(part["key"])
     section_cards = [scored_names(c) for c in cards if c["key"] in keys]
-    if label_free:  # the tables read the ground-truth names (reference.scored_names); the frame's GT
-        # columns (other sections' cards) hold nothing here
-        twins = [m for m in part.columns if str(m).startswith(PREFIX)]
-        part = part.drop(columns=[base_name(m) for m in twins if base_name(m) in part.columns]).rename(
-            columns={m: base_name(m) for m in twins})
+    if label_free:  # the tables read the ground-truth names (reference.scored_frame)
+        part = scored_frame(part)
     evidence = Evidence(section_cards, resamples)
     t = tables(part, baseline_model=baseline_model, rank_by=rank_by, label_free=label_free)
     for table in t.values():
