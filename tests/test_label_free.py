@@ -124,6 +124,20 @@ def test_pose_drift_from_the_clean_trajectory_without_gt_poses(tmp_path, frames)
     assert by.loc["gaussian_noise", "stability_ate"] > 0.0
     card = cards_of(tmp_path / "r")["gaussian_noise"]
     assert card["pose"]["reference"] == "the model's trajectory on the clean frames" and card["pose"]["pairs"] == 7
+    # drift in units of the clean path's own step: the same pose network with translations x10 drifts alike
+    base = rb.load_model("monodepth2")[0]  # its demo weights, as benchmark() opened them above
+
+    def pose10(target, source):
+        T = base.pose(target, source).clone()
+        T[:, :3, 3] *= 10
+        return T
+
+    tenfold = rb.CallableAdapter(base.depth, pose=pose10, input_size=base.input_size, name="x10",
+                                 modules=[base.depth_net, base.pose_net], fingerprint="pose-x10")
+    df10 = benchmark(tenfold, "corruptions", f"folder:{root}", corruptions="gaussian_noise",
+                     results=str(tmp_path / "r10"), progress=False).set_index("perturbation")
+    assert df10.loc["gaussian_noise", "stability_ate"] == pytest.approx(by.loc["gaussian_noise", "stability_ate"],
+                                                                        rel=1e-4)
 
 
 def test_intrinsics_are_compared_with_those_predicted_from_clean_frames(tmp_path, frames):

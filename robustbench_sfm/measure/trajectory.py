@@ -17,7 +17,8 @@ segments of all sequences pooled, the trajectory aligned by `alignment`
 A gap in a sequence (a frame missing, e.g. with --limit) starts a new
 trajectory. Label-free (reference clean-prediction: measure/reference.py) the
 reference trajectory is the model's own on the clean frames, chained the same
-way, and the scores are the perturbed trajectory's drift from it; no GT pose is read.
+way (its positions in units of its mean step), and the scores are the perturbed trajectory's drift from
+it; no GT pose is read.
 """
 from __future__ import annotations
 
@@ -95,8 +96,17 @@ class _Track:
     clean_rel: list = field(default_factory=list)  # label-free: the same pairs predicted from clean frames
 
     def reference(self, label_free: bool) -> np.ndarray:
-        """The camera-to-world poses the trajectory is scored against: GT, or the clean prediction chained."""
-        return chain_relative_poses(np.stack(self.clean_rel)) if label_free else np.stack(self.gt)
+        """The camera-to-world poses the trajectory is scored against: GT, or the clean prediction chained,
+        its positions in units of its own mean step (a monocular pose net's translation has no scale of
+        its own: so a model's drift compares with another's, as stability RMSE does for depth)."""
+        if not label_free:
+            return np.stack(self.gt)
+        ref = chain_relative_poses(np.stack(self.clean_rel))
+        step = float(np.linalg.norm(np.diff(ref[:, :3, 3], axis=0), axis=1).mean()) if len(ref) > 1 else 0.0
+        if step > 0:
+            ref = ref.copy()
+            ref[:, :3, 3] /= step
+        return ref
 
 
 class TrajectoryTally:
