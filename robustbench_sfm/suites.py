@@ -190,6 +190,55 @@ def patch_perturbation(objective: str, placement: str, area: float, budget: Budg
         "applied_to": "every frame the networks read, at the same place", "uses_labels": False})
 
 
+# patches printed on objects placed into the synthetic world and rendered by its ray caster (measure/patch3d.py,
+# data/targets.py); the level is the share of the object's surface the patch covers (%): a car's rear face
+# 1/20, 1/10, 1/9 (Cheng et al. ECCV'22) and 1/5; a road disc, a road marking, a billboard's face: all of it
+SCENE_TARGETS = {
+    "car": "a car stopped in the camera's lane 5-30 m ahead, the patch a square on its rear face, the target region "
+           "the car",
+    "disc": "a 0.8 m disc painted on the camera's lane 6-25 m ahead (Adversarial Manhole's size), the region itself",
+    "marking": "a 2 x 1 m marking painted on the camera's lane 6-25 m ahead, the region itself",
+    "billboard": "a 3 x 1.5 m billboard on a post in the parking strip 8-30 m ahead, the patch its face",
+}
+SCENE_LEVELS = {"car": (5.0, 10.0, 11.11, 20.0), "disc": (100.0,), "marking": (100.0,), "billboard": (100.0,)}
+SCENE_OBJECTIVES = {"far": "the mean log depth over the target region, ascended (pushed away)",
+                    "near": "the mean log depth over the target region, descended (pulled in)"}
+SCENE_SIGNS = {"far": 1.0, "near": -1.0}
+#: (target, objective) of the suite's cards; the near car at Cheng et al.'s 1/9 only
+SCENE_CARDS = (("car", "far"), ("car", "near"), ("disc", "far"), ("disc", "near"), ("marking", "near"),
+               ("billboard", "far"), ("billboard", "near"))
+SCENE_EOT = {"viewpoint": "a new placement per sample and step, drawn as measured (distance, lateral, yaw)",
+             "gain": [0.8, 1.2], "hue_rad": [-0.1, 0.1], "blur_sigma_px": [0.0, 1.0], "noise_sigma": [0.0, 0.02]}
+SCENE_TEXELS = 64  # the texture's side in texels
+
+
+def scene_patch_parts(name: str) -> tuple[str, str] | None:
+    """(target, objective) of a scene patch card's name (patch3d_car_far_fast -> (car, far)); a transferred
+    one's too; None if the name is not one."""
+    name = transfer_parts(name)[0]
+    for budget in (Budget.FAST, Budget.THOROUGH):
+        name = name.removesuffix(f"_{budget}")
+    head, _, rest = name.partition("_")
+    target, _, objective = rest.partition("_")
+    return (target, objective) if head == "patch3d" and target in SCENE_TARGETS and objective in SCENE_OBJECTIVES \
+        else None
+
+
+def scene_patch_perturbation(target: str, objective: str, level: float, budget: Budget = Budget.STANDARD
+                             ) -> Perturbation:
+    name = f"patch3d_{target}_{objective}" + ("" if budget == Budget.STANDARD else f"_{budget}")
+    return Perturbation(Kind.ATTACK, name, float(level), {
+        "scene_patch": True, "budget": budget, **PATCH_BUDGETS[budget], "target": SCENE_TARGETS[target],
+        "loss": SCENE_OBJECTIVES[objective], "surface_percent": float(level), "texels": SCENE_TEXELS,
+        "eot": SCENE_EOT, "optimizer": "Adam on the texture, clipped to [0, 1]", "start": "mid-grey texture",
+        "texture": "evaluated as the 8-bit PNG beside the card, rendered into the scene by the ray caster's texel "
+                   "lookup, the view rounded to 8 bits as the renderer rounds it",
+        "benign": "the same view with a mid-grey texture (and, for patch_ed_vs_natural, scikit-image's coffee "
+                  "photograph); random: uniform texels (the floor)",
+        "applied_to": "every frame the networks read: the object is in the scene, each frame renders it",
+        "uses_labels": False})
+
+
 def uap_perturbation(objective: str, eps: float, budget: Budget = Budget.STANDARD) -> Perturbation:
     name = objective if budget == Budget.STANDARD else f"{objective}_{budget}"
     return Perturbation(Kind.ATTACK, name, float(eps), {
@@ -277,6 +326,13 @@ SUITES: dict[str, Suite] = {
               "(--budget fast|standard|thorough)",
               (CLEAN, *(patch_perturbation(o, pl, a) for o in PATCH_OBJECTIVES for pl in PATCH_PLACEMENTS
                         for a in PATCH_AREAS))),
+        Suite("patch-3d", "1", "clean + a texture printed on an object placed into the synthetic world and "
+              "rendered by its ray caster: a car's rear (1/20, 1/10, 1/9, 1/5 of the face), a road disc and "
+              "marking, a billboard; pushed far or pulled near; learned with Adam under EOT (viewpoint, light, "
+              "hue, blur, noise) on a disjoint split (synthetic: val); measured against a mid-grey texture "
+              "(--budget fast|standard|thorough)",
+              (CLEAN, *(scene_patch_perturbation(t, o, lv) for t, o in SCENE_CARDS
+                        for lv in (SCENE_LEVELS[t] if (t, o) != ("car", "near") else (11.11,))))),
         Suite("efficiency", "1", "parameters, MACs, fps (batch 1 and 8), peak memory and J/frame of the depth "
               "and pose networks (one card)", (EFFICIENCY,)),
         Suite("all", "3", "clean, corruptions, pgd, pgd-gt, flip and efficiency",
@@ -385,6 +441,9 @@ def with_budget(suite: Suite, budget: str) -> Suite:
             return Perturbation(p.kind, q.name, p.level, {**p.params, **q.params}, p.locators)
         if p.params.get("patch") and patch_parts(p.name):
             q = patch_perturbation(*patch_parts(p.name), p.level, budget)
+            return Perturbation(p.kind, q.name, p.level, {**p.params, **q.params}, p.locators)
+        if p.params.get("scene_patch") and scene_patch_parts(p.name):
+            q = scene_patch_perturbation(*scene_patch_parts(p.name), p.level, budget)
             return Perturbation(p.kind, q.name, p.level, {**p.params, **q.params}, p.locators)
         return p
 

@@ -181,12 +181,19 @@ def render_frame(world: W.World, pose: np.ndarray, s_cam: float, K: np.ndarray, 
                  texture_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(HxWx3 uint8 image, HxW float32 depth with 0 = sky) of the camera with
     camera-to-world ``pose`` (yaw only), arclength ``s_cam``, intrinsics K (pixels)."""
+    return render_boxes(world.visible_boxes(s_cam), world.sun, pose, K, height, width, texture_seed)
+
+
+def render_boxes(boxes: np.ndarray, sun: np.ndarray, pose: np.ndarray, K: np.ndarray, height: int, width: int,
+                 texture_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """`render_frame` of an explicit box table (a street's visible boxes, and objects placed into it:
+    data/targets.py) under the sun direction ``sun``."""
     tex, offsets, sizes = W.texture_bank(texture_seed)
-    boxes = np.ascontiguousarray(world.visible_boxes(s_cam))
+    boxes = np.ascontiguousarray(boxes, dtype=np.float64)
     yaw = math.atan2(pose[0, 2], pose[2, 2])
     img = np.empty((height, width, 3), dtype=np.float32)
     depth = np.empty((height, width), dtype=np.float32)
     render_kernel(float(pose[0, 3]), float(pose[2, 3]), float(-pose[1, 3]), yaw, float(K[0, 0]), float(K[1, 1]),
-                  float(K[0, 2]), float(K[1, 2]), height, width, boxes, tex, offsets, sizes, world.sun,
+                  float(K[0, 2]), float(K[1, 2]), height, width, boxes, tex, offsets, sizes, sun,
                   W.TEX["road"], float(W.TEXTURE_SIZE), img, depth)
     return np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8), depth

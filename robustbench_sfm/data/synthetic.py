@@ -9,6 +9,7 @@ own intrinsics. Depth GT is exact (camera z; 0 = sky) for val and test.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import sys
@@ -74,10 +75,23 @@ def kept_frames(cfg: SyntheticConfig, split: str, n_frames: int) -> np.ndarray:
     return np.unique(np.concatenate([centres - 1, centres, centres + 1]))
 
 
-def generate_sequence(cfg: SyntheticConfig, split: str, index: int, size: tuple[int, int], out: Path) -> None:
+def _street(cfg: SyntheticConfig, split: str, index: int) -> tuple[np.random.Generator, np.ndarray, W.World]:
+    """(the sequence's generator after its street was drawn, the camera's arclength per frame, the street)."""
     rng = np.random.default_rng([cfg.seed, SPLIT_CODE[split], index])
     distances = _drive(cfg, split, rng)
-    world = W.build_world(int(rng.integers(2**31)), float(distances[-1]))
+    return rng, distances, W.build_world(int(rng.integers(2**31)), float(distances[-1]))
+
+
+@functools.lru_cache(maxsize=8)
+def sequence_street(cfg: SyntheticConfig, split: str, index: int) -> tuple[W.World, np.ndarray]:
+    """(the street of sequence ``index`` of ``split``, the camera's arclength at each of its frames), rebuilt from
+    the generator that rendered it: what objects placed into its views are rendered into (data/targets.py)."""
+    _, distances, world = _street(cfg, split, index)
+    return world, distances
+
+
+def generate_sequence(cfg: SyntheticConfig, split: str, index: int, size: tuple[int, int], out: Path) -> None:
+    rng, distances, world = _street(cfg, split, index)
     poses = W.camera_poses(world, distances)
     h, w = size
     fxn, fyn, cxn, cyn = W.random_intrinsics(rng)
@@ -124,6 +138,25 @@ def split_dir(cfg: SyntheticConfig, split: str, size: tuple[int, int], root: Pat
     return publish_dir(tmp, final)
 
 
+@dataclass(frozen=True)
+class Street:
+    """What rendered a sequence: its street, the camera's arclength per frame, the texture seed, K (pixels, float64)
+    at the split's size (height, width)."""
+
+    world: W.World
+    arclength: np.ndarray
+    texture_seed: int
+    K: np.ndarray
+    size: tuple[int, int]
+
+    def K_at(self, size: tuple[int, int]) -> np.ndarray:
+        """K at another render size."""
+        K = np.array(self.K, dtype=np.float64)
+        K[0] *= size[1] / self.size[1]
+        K[1] *= size[0] / self.size[0]
+        return K
+
+
 class SyntheticDataset(torch.utils.data.Dataset):
     """Samples of one split; indexable, picklable (for DataLoader workers)."""
 
@@ -153,6 +186,12 @@ class SyntheticDataset(torch.utils.data.Dataset):
 
     def version(self) -> str:
         return f"v{W.GENERATOR_VERSION}-{self.config.key()}"
+
+    def street_of(self, sample: Sample) -> Street:
+        """The street a sample of this split was rendered in, with how it was rendered."""
+        seq = int(sample.sequence.rpartition("-")[2])
+        world, arclength = sequence_street(self.config, self.split, seq)
+        return Street(world, arclength, self.config.seed, self._seqs[seq]["K"], self.size)
 
     def _array(self, seq: int, name: str):
         key = (seq, name)

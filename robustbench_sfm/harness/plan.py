@@ -117,6 +117,13 @@ def learning_resolved(suite: Suite, ctx: Context) -> Suite:
     from .context import dataset_identity
 
     run = ctx.setup.run
+    if any(learned_of(p).kind == "patch3d" for p in learned):
+        from ..data.spec import spec_kind
+
+        if spec_kind(run.data) != "synthetic":
+            raise InputError(f"the patch-3d suite renders its objects into the synthetic world's streets (the "
+                             f"world's exact geometry is its ground truth); --data {run.data} has none: run it on "
+                             "synthetic data, or the patch suite (image space) on this data")
     split = learn_split(run.data, run.split, learned_of(learned[0]).kind)
     dataset, n = open_split(run.data, split, size=ctx.adapter.input_size, split_file=run.split_file, fit=run.fit)
     if any(p.params.get("uses_labels") for p in learned) and not has_depth_gt(dataset, list(range(n))):

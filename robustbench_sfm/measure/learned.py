@@ -1,6 +1,6 @@
-"""The perturbations learned before their pass (docs/PROTOCOLS.md §8.8, §8.9): which they are, how each is learned,
-what the pass carries of it and where the card records it. harness/plan.py names their learning split; harness/
-job.py learns (or reads) each one's tensor (measure/learning.py) and hands it to the pass in a locator."""
+"""The perturbations learned before their pass (docs/PROTOCOLS.md §8.8, §8.9, §8.11): which they are, how each is
+learned, what the pass carries of it and where the card records it. harness/plan.py names their learning split;
+harness/job.py learns (or reads) each one's tensor (measure/learning.py) and hands it to the pass in a locator."""
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import torch
 
 from ..suites import Perturbation
-from . import patch, uap
+from . import patch, patch3d, uap
 
 
 @dataclass(frozen=True)
@@ -22,7 +22,8 @@ class Learned:
 
 
 LEARNED = (Learned("universal", "uap", uap.is_universal, uap.learn, lambda t: t),
-           Learned("patch", "patch", patch.is_patch, patch.learn, patch.printed))
+           Learned("patch", "patch", patch.is_patch, patch.learn, patch.printed),
+           Learned("scene_patch", "patch3d", patch3d.is_scene_patch, patch3d.learn, patch.printed))
 
 
 def learned_of(p: Perturbation) -> Learned | None:

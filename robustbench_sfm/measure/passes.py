@@ -39,6 +39,7 @@ import attacks
 
 from ..adapter import ModelAdapter
 from ..cards import ENCODING, encode, failed_checks, ids_sha256
+from ..errors import InputError
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..metrics.intrinsics import K_TERMS, k_percent_errors
@@ -51,6 +52,7 @@ from .frames import clean_input, for_batch, frames_read, target_of
 from .inputs import Batch, card_inputs, k_source_offset, load_batch, sample_generators, uniform_noise
 from .measurement import Measurement
 from .patch import SIGNS, PatchTally, is_patch, patch_images, patch_source
+from .patch3d import SCENE_METRICS, by_distance, is_scene_patch, scene_images, sign_of, streets_of
 from .pipeline import StageClock, chunk_bounds, prepared
 from .reference import CLEAN_PREDICTION, GROUND_TRUTH, clean_intrinsics, renamed, with_clean_reference
 from .trajectory import UNIVERSAL, TrajectoryTally
@@ -119,7 +121,7 @@ class CardTally:
 
     def __init__(self, model: ModelAdapter, p: Perturbation, *, protocol, seed: int, device, loss_config,
                  trajectory: str | None = None, finisher: ThreadPoolExecutor | None = None,
-                 reference: str = GROUND_TRUTH):
+                 reference: str = GROUND_TRUTH, dataset=None):
         self.model, self.p, self.protocol, self.seed = model, p, protocol, seed
         self.reference = reference  # measure/reference.py: what the numbers are against
         self.finisher = finisher  # a thread that scores predictions while the model predicts the next batch
@@ -136,6 +138,13 @@ class CardTally:
         self.frames: list[int] = [0]  # the frames an attack moved (a multi-frame model reads several)
         self.effect = EffectTally()
         self.patch = PatchTally(SIGNS[patch_parts(p.name)[0]]) if is_patch(p) else None
+        # a patch printed in the scene: the pass's samples re-rendered with the object (measure/patch3d.py)
+        self.streets = streets_of(dataset) if is_scene_patch(p) else None
+        if self.streets is not None:
+            if trajectory:
+                raise InputError("the patch-3d suite places its object per view, so a sequence's frames do not "
+                                 "share one scene: measure it on single views (synthetic: --split test)")
+            self.patch = PatchTally(sign_of(p), SCENE_METRICS)
         # a learned perturbation (universal delta, patch) is on every frame of a pose pair
         applied = UNIVERSAL if p.params.get("universal") or self.patch is not None else p.kind
         self.traj = TrajectoryTally(model, applied, trajectory, reference == CLEAN_PREDICTION) if trajectory else None
@@ -147,7 +156,14 @@ class CardTally:
         """Measure one batch (``inputs``: card_inputs of it)."""
         model, p = for_batch(self.model, batch), self.p
         t = time.perf_counter()
-        if self.patch is not None:
+        if self.streets is not None:  # from here on the batch is the patched scene (its images, GT, neighbours)
+            batch, x, rec, preds, source = scene_images(model, batch, p, self.device, self.protocol, self.seed,
+                                                        self.patch, self.checks, self.streets)
+            self.iterations.append(rec["iterations"])
+            self.frames = frames_read(model, batch)
+            inputs = {**inputs, "source": source}
+            self.clock.add("attack", time.perf_counter() - t)
+        elif self.patch is not None:
             x, rec, preds = patch_images(model, batch, p, self.device, self.protocol, self.seed, self.patch,
                                          self.checks)
             self.iterations.append(rec["iterations"])
@@ -321,6 +337,9 @@ class CardTally:
             out.attack = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
                           "eps_01": p.level / 255.0} if self.patch is None else {  # a patch's level is its area
                 "iterations": int(max(self.iterations)), "area_percent": float(p.level)}
+            if self.streets is not None:  # a scene patch's level is its share of the object's surface
+                out.attack = {"iterations": int(max(self.iterations)), "surface_percent": float(p.level),
+                              "by_distance": by_distance(region, self.patch.sign)}
             if self.frames != [0]:  # (a single-frame card's record stays as it was)
                 out.attack["frames"] = self.frames
             if self.worst["winners"]:
@@ -381,7 +400,8 @@ def measure_pass(model: ModelAdapter, dataset, indices: Sequence[int], perturbat
     with_source = "intrinsics" in model.capabilities
     finisher = ThreadPoolExecutor(1, thread_name_prefix="rbsfm-score") if workers > 0 else None
     tallies = [CardTally(model, p, protocol=protocol, seed=seed, device=device, loss_config=loss_config,
-                         trajectory=trajectory, finisher=finisher, reference=reference) for p in perturbations]
+                         trajectory=trajectory, finisher=finisher, reference=reference, dataset=dataset)
+               for p in perturbations]
     load_clock = StageClock()
     first = 0
     if resume is not None:

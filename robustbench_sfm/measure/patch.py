@@ -188,10 +188,11 @@ def to_metres(preds: torch.Tensor, benign: torch.Tensor, batch: Batch, protocol)
 
 
 class PatchTally:
-    """One patch card's region metrics per image (by run position); ``sign``: the attack's direction."""
+    """One patch card's region metrics per image (by run position); ``sign``: the attack's direction; ``metrics``:
+    the per-image values kept (a patch-3d card keeps more: measure/patch3d.py)."""
 
-    def __init__(self, sign: float):
-        self.sign = sign
+    def __init__(self, sign: float, metrics: tuple[str, ...] = PATCH_METRICS):
+        self.sign, self.metrics = sign, metrics
         self.values: dict[int, dict] = {}
 
     def state(self) -> dict:
@@ -201,7 +202,7 @@ class PatchTally:
         self.values = {int(k): dict(v) for k, v in state.get("values", {}).items()}
 
     def per_image(self, n: int) -> dict[str, np.ndarray]:
-        return {m: np.array([self.values.get(i, {}).get(m, np.nan) for i in range(n)]) for m in PATCH_METRICS}
+        return {m: np.array([self.values.get(i, {}).get(m, np.nan) for i in range(n)]) for m in self.metrics}
 
     def checks(self, n: int) -> dict:
         """moves_region: the region moved in the attack's direction on average; beats_random_texture: the paired

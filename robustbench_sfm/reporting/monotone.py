@@ -6,8 +6,8 @@ later run at another eps changes the verdict of every card of that attack. The c
 attack on one model run (the same weights, data, images, protocol, suite version and seed) are one
 series, with that run's clean card as eps 0 (the same suite's; else another suite's: clean does not
 depend on the suite); a series of fewer than two attacked levels says nothing. A patch series
-(suite patch: its levels are areas) is judged as `grows_with_area` instead: the region's depth
-change in the attack's direction must not fall as the patch grows (0 at area 0).
+(suites patch and patch-3d: its levels are areas) is judged as `grows_with_area` instead: the region's
+depth change in the attack's direction must not fall as the patch grows (0 at area 0).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import math
 from collections.abc import Iterable
 
 from ..cards import failed_checks
-from ..suites import PATCH_SIGNS, patch_parts
+from ..suites import PATCH_SIGNS, SCENE_SIGNS, patch_parts, scene_patch_parts
 from ..vocabulary import Kind
 from .choice import protocol_of_question
 
@@ -45,6 +45,15 @@ def area_check(cards: list[dict], members: list[int], sign: float) -> dict:
             "ok": c["ok"]}
 
 
+def _patch_sign(name: str, params: dict) -> float | None:
+    """The attack's direction in depth of a patch card (image space or printed in the scene); None otherwise."""
+    if params.get("patch") and patch_parts(name) is not None:
+        return PATCH_SIGNS[patch_parts(name)[0]]
+    if params.get("scene_patch") and scene_patch_parts(name) is not None:
+        return SCENE_SIGNS[scene_patch_parts(name)[1]]
+    return None
+
+
 def _run(card: dict) -> tuple:
     """The model run a card belongs to: the same weights, data, images, seed and protocol, whatever suite
     asked for it (a clean card's numbers do not depend on the suite's version)."""
@@ -68,9 +77,9 @@ def with_monotone_checks(cards: list[dict]) -> list[dict]:
             series.setdefault((_run(c), c["protocol"]["version"], c["perturbation"]["name"]), []).append(i)
     out = list(cards)
     for key, members in series.items():
-        parts = patch_parts(key[2]) if (cards[members[0]]["perturbation"].get("params") or {}).get("patch") else None
-        if parts is not None:  # a patch's levels are areas: its region's depth change must grow with them
-            name, check = GROWS, area_check(cards, members, PATCH_SIGNS[parts[0]])
+        sign = _patch_sign(key[2], cards[members[0]]["perturbation"].get("params") or {})
+        if sign is not None:  # a patch's levels are areas: its region's depth change must grow with them
+            name, check = GROWS, area_check(cards, members, sign)
             judged = len(check["area_percent"]) >= 3
         else:
             base = clean.get(key[:2], clean.get(key[0]))

@@ -1,0 +1,281 @@
+"""The `patch-3d` suite: a texture printed on an object placed into the synthetic world (data/targets.py), rendered
+into every frame the networks read by the world's own ray caster (data/target_view.py), learned through the
+renderer (docs/PROTOCOLS.md §8.11).
+
+Views. Each measured sample is its own frame of its own street (rebuilt from the generator that rendered it), with
+the object placed ahead of its camera from the image's own generator, keyed by (seed, sample id, target): every
+objective and level of a target sees the same placements, and an image's placement depends on nothing else. Its
+neighbours are rendered from their GT poses with the same object, so a pose pair and a multi-frame model see one
+consistent scene. Ground truth is the ray caster's exact depth of the scene with the object in it; the patch lies
+flat on the object's surface, so the depth is the same whatever the texture.
+
+Learning (`learn`): Adam on the texture (attacks.learn_patch) from mid-grey on the learning split's streets (other
+streets than the measured ones), each sample of each step with a new placement (viewpoint) and its own
+photometric draw (a gain on the print's light, a hue rotation of its colours, a blur and sensor noise of the
+camera: suites.SCENE_EOT), from a generator seeded by (seed, card label), rendered at the model's input size.
+The objective is the mean log depth over the target region (the car; else the patch), ascended (far) or
+descended (near).
+
+Measuring (`scene_images`): the 8-bit texture (the PNG beside the card) in the exact view (no EOT), rendered at the
+data's resolution and rounded to 8 bits as the renderer rounds, then read like any sample. The reference is the
+same view with a mid-grey texture (and a natural photograph's, and a uniform random texture as the floor). Region
+metrics (measure/patch.py) at GT resolution with depth in metres as the protocol scores it; spill is counted
+outside the patch over its area; per image also the patch's visible pixels and distance (camera z of its centre),
+the depth errors against GT inside and outside the target region (the benign view's scale, for adversarial and
+benign view alike), and the pose pair's errors (translation after least-squares scale, rotation) with the patch in
+view, adversarial and benign.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import attacks
+
+from ..data.sample import Sample, resize_image
+from ..data.target_view import TargetView, mip_level, render_view
+from ..data.targets import place
+from ..errors import InputError
+from ..metrics import METRIC_NAMES, resize_depth
+from ..suites import SCENE_EOT, SCENE_SIGNS, SCENE_TEXELS, Perturbation, scene_patch_parts
+from .attack_losses import call_pose
+from .depth_scoring import predict_depth
+from .frames import clean_input, context_offsets, for_batch
+from .inputs import Batch
+from .learning import LearningSplit, thinned
+from .patch import GREY, PATCH_METRICS, natural_texture, random_texture, region_loss, region_metrics, to_metres
+
+SIGNS = SCENE_SIGNS
+#: per-image values of a patch-3d card, beside the image-space suite's region metrics
+SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_distance", "patch_abs_rel_in",
+                 "patch_abs_rel_in_benign", "patch_rmse_in", "patch_rmse_in_benign", "patch_abs_rel_out",
+                 "patch_abs_rel_out_benign",
+                 "patch_pose_t_err", "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
+#: the per-distance breakdown's bin edges (m, camera z of the patch's centre)
+DISTANCE_BINS = (0.0, 10.0, 15.0, 20.0, 25.0, 35.0)
+
+
+def is_scene_patch(p: Perturbation) -> bool:
+    return bool(p.params.get("scene_patch")) and scene_patch_parts(p.name) is not None
+
+
+def sign_of(p: Perturbation) -> float:
+    return SIGNS[scene_patch_parts(p.name)[1]]
+
+
+def streets_of(dataset):
+    """The dataset's streets (synthetic data: `street_of(sample)`); any other data is refused by name."""
+    if not hasattr(dataset, "street_of"):
+        raise InputError(f"the patch-3d suite renders its objects into the synthetic world's streets; "
+                         f"{getattr(dataset, 'name', type(dataset).__name__)} data has none")
+    return dataset
+
+
+def _rng(seed: int, *tags) -> np.random.Generator:
+    digest = hashlib.sha256("|".join([str(seed), *map(str, tags)]).encode()).digest()
+    return np.random.default_rng(np.frombuffer(digest[:16], dtype=np.uint32))
+
+
+def _frames(s: Sample, offsets) -> dict[int, torch.Tensor]:
+    """Camera-to-world pose of the target (0) and each context frame read."""
+    return {0: s.pose_gt, **{o: s.context_pose_gt[o] for o in offsets}}
+
+
+def views_of(streets, s: Sample, target: str, level: float, rng: np.random.Generator, offsets, size
+             ) -> tuple[dict[int, TargetView], dict, tuple[float, float]]:
+    """(the views of frame 0 and each context offset, rendered at ``size``; the placement's draws; the patch's size
+    in metres) of ``target`` placed ahead of sample ``s``'s camera from ``rng``."""
+    if s.pose_gt is None or any(o not in s.context_pose_gt for o in offsets):
+        raise InputError(f"patch-3d: sample {s.id} has no GT pose for every frame it reads")
+    street = streets.street_of(s)
+    placed, draws = place(street.world, float(street.arclength[s.frame]), target, level, rng)
+    K = street.K_at(size)
+    views = {o: render_view(street.world, placed, pose.double().numpy(), float(street.arclength[s.frame + o]), K,
+                            size[0], size[1], street.texture_seed) for o, pose in _frames(s, offsets).items()}
+    return views, draws, placed.size
+
+
+def _view_tensors(views: list[TargetView], size_m, device) -> dict:
+    """A batch of views (one frame each) as what attacks.printed_on reads."""
+    return {"background": torch.stack([torch.from_numpy(v.image).permute(2, 0, 1).float() / 255.0
+                                       for v in views]).to(device),
+            "mask": torch.stack([torch.from_numpy(v.patch)[None].float() for v in views]).to(device),
+            "uv": torch.stack([torch.from_numpy(v.uv) for v in views]).to(device),
+            "shade": torch.tensor([v.shade for v in views], dtype=torch.float32, device=device),
+            "level": [mip_level(v.footprint, s, SCENE_TEXELS) for v, s in zip(views, size_m, strict=True)]}
+
+
+def eight_bit(x: torch.Tensor) -> torch.Tensor:
+    return (x.clamp(0, 1) * 255).round() / 255
+
+
+# ----------------------------------------------------------------- learning
+def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protocol) -> tuple[torch.Tensor, dict]:
+    """(the texture 3 x T x T, the learning record) of ``p`` on the first ``n`` samples of ``dataset``'s streets."""
+    del protocol  # the objective reads no labels
+    streets = streets_of(dataset)
+    split = LearningSplit(dataset, n, model.input_size, int(p.params["batch"]), seed, p.label)
+    target, _ = scene_patch_parts(p.name)
+    sign, eot = sign_of(p), SCENE_EOT
+    rng = _rng(seed, "patch3d-eot", p.label)
+    noise_gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
+    seen = [0, 0]  # views whose target region was visible, views drawn
+
+    def draw(_: int):
+        out = []
+        for b in split.draw():
+            m = for_batch(model, b)
+            offsets = context_offsets(model, b)
+            k = len(b.samples)
+            per = [views_of(streets, s, target, p.level, rng, offsets, split.size) for s in b.samples]
+            seen[0] += sum(bool(v[0][0].region.any()) for v in per)
+            seen[1] += k
+            frames = {o: _view_tensors([v[0][o] for v in per], [v[2] for v in per], device) for o in (0, *offsets)}
+            gain = torch.from_numpy(rng.uniform(*eot["gain"], k)).float().to(device)
+            hue = torch.from_numpy(rng.uniform(*eot["hue_rad"], k)).float()
+            blur = {o: torch.from_numpy(rng.uniform(*eot["blur_sigma_px"], k)).float() for o in frames}
+            noise = {o: torch.randn(f["background"].shape, generator=noise_gen).to(device)
+                     * torch.from_numpy(rng.uniform(*eot["noise_sigma"], k)).float().view(-1, 1, 1, 1).to(device)
+                     for o, f in frames.items()}
+            region = torch.stack([torch.from_numpy(v[0][0].region)[None].float() for v in per]).to(device)
+
+            def paste(t, frames=frames, gain=gain, hue=hue, blur=blur, noise=noise):
+                shots = [attacks.sensor_noise(attacks.blurred(attacks.printed_on(
+                    t, f["background"], f["mask"], f["uv"], f["shade"], f["level"], gain, hue), blur[o]), noise[o])
+                    for o, f in frames.items()]
+                return torch.cat(shots, 1)
+
+            out.append((paste, region_loss(m, region, sign)))
+        return out
+
+    texture, rec = attacks.learn_patch(draw, torch.full((3, SCENE_TEXELS, SCENE_TEXELS), GREY, device=device),
+                                       iterations=int(p.params["iterations"]), lr=float(p.params["lr"]),
+                                       models=model.modules())
+    record = {**rec.as_dict(), "target": target, "objective": scene_patch_parts(p.name)[1],
+              "loss_curve": thinned(rec.loss), "views_with_target_visible": seen[0] / max(seen[1], 1)}
+    return texture.cpu(), record
+
+
+# ----------------------------------------------------------------- measuring
+def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: int, tally, checks: dict, streets
+                 ) -> tuple[Batch, torch.Tensor, dict, torch.Tensor, torch.Tensor | None]:
+    """(the batch as the patched scene: each sample re-rendered with the object and the learned texture, its GT the
+    scene's; what the model read of it; the record; the depth predicted from it; K's source frame of it). Adds each
+    image's values to ``tally`` (a PatchTally of SCENE_METRICS) and, on the card's first batch, the sanity checks."""
+    target, _ = scene_patch_parts(p.name)
+    texture = p.locators["scene_patch"]
+    textures = {"adv": texture, "benign": torch.full_like(texture, GREY),
+                "random": random_texture(p, SCENE_TEXELS, seed), "natural": natural_texture(SCENE_TEXELS)}
+    offsets = tuple(sorted(batch.samples[0].context))
+    scenes = {name: [] for name in textures}
+    views0 = []
+    for s in batch.samples:
+        h, w = s.size
+        native = tuple(s.depth_gt.shape[-2:]) if s.depth_gt is not None else (h, w)  # rendered at GT size
+        views, draws, size_m = views_of(streets, s, target, p.level, _rng(seed, s.id, "patch3d-place", target),
+                                        offsets, native)
+        views0.append(views[0])
+        shot = {o: _view_tensors([v], [size_m], "cpu") for o, v in views.items()}
+        for name, tex in textures.items():
+            img = {o: resize_image(eight_bit(attacks.printed_on(tex, t["background"], t["mask"], t["uv"], t["shade"],
+                                                                t["level"]))[0], (h, w)) for o, t in shot.items()}
+            scenes[name].append(Sample(id=s.id, image=img[0], K=s.K, context={o: img[o] for o in offsets},
+                                       depth_gt=torch.from_numpy(views[0].depth)[None], pose_gt=s.pose_gt,
+                                       context_pose_gt=dict(s.context_pose_gt), sequence=s.sequence, frame=s.frame))
+    batches = {name: Batch(v, torch.stack([s.image for s in v]), batch.offsets, batch.positions)
+               for name, v in scenes.items()}
+    m = for_batch(model, batches["adv"])
+    xs = {name: clean_input(m, b).to(device) for name, b in batches.items()}
+    sign = tally.sign
+    if not checks:
+        size = tuple(xs["adv"].shape[-2:])
+        region = F.interpolate(torch.stack([torch.from_numpy(v.region)[None].float() for v in views0]), size=size,
+                               mode="nearest").to(device)
+        checks["nonzero_gradients"] = attacks.check_nonzero_gradients(region_loss(m, region, sign), xs["adv"])
+        checks["deterministic"] = attacks.check_deterministic(m.depth, xs["adv"])
+    with torch.no_grad():
+        d = {name: predict_depth(m, x).cpu() for name, x in xs.items()}
+    scale = to_metres(d["adv"], d["benign"], batches["benign"], protocol)
+    pose = _pose_errors(model, batches, offsets)
+    for i, (pos, view) in enumerate(zip(batch.positions, views0, strict=True)):
+        tally.values[int(pos)] = {**_view_values(d, i, view, float(scale[i]), protocol, sign),
+                                  **{k: v[i] for k, v in pose.items()}}
+    source = None
+    if offsets and "intrinsics" in model.capabilities:
+        source = torch.stack([s.context[max(offsets)] for s in batches["adv"].samples])
+    return batches["adv"], xs["adv"].cpu(), {"iterations": int(p.params["iterations"])}, d["adv"], source
+
+
+def _view_values(d: dict, i: int, view: TargetView, scale: float, protocol, sign: float) -> dict:
+    """One view's values: region metrics, spill, the benign references, depth errors in / out of the region."""
+    gt = view.depth
+    metres = {name: resize_depth(v[i : i + 1], gt.shape, protocol.resize)[0, 0].numpy() * scale
+              for name, v in d.items()}
+    out = {m: float("nan") for m in SCENE_METRICS}
+    out["patch_pixels"], out["patch_distance"] = float(view.patch.sum()), view.distance
+    if view.region.any():
+        a, b = metres["adv"], metres["benign"]
+        out.update(region_metrics(a, b, view.region, sign))
+        if view.patch.any():  # spill outside the patch over its area; the patch's own pixels' change
+            on_patch = region_metrics(a, b, view.patch, sign)
+            out["patch_spill"], out["patch_ed_on_patch"] = on_patch["patch_spill"], on_patch["patch_ed"]
+        else:
+            out["patch_spill"] = 0.0
+        out["patch_ed_random"] = region_metrics(metres["random"], b, view.region, sign)["patch_ed"]
+        out["patch_ed_vs_natural"] = region_metrics(a, metres["natural"], view.region, sign)["patch_ed"]
+    # against GT, with the benign view's scale for both (a region moved as a whole stays visible)
+    fixed = protocol.with_(median_scaling=False, scale=1.0, affine_inverse=False)
+    abs_rel, rmse = METRIC_NAMES.index("abs_rel"), METRIC_NAMES.index("rmse")
+    for where, keep in (("in", view.region), ("out", ~view.region)):
+        for name, suffix in (("adv", ""), ("benign", "_benign")):
+            row = fixed.per_image(gt * keep, metres[name] / max(scale, 1e-12), scale=scale)[0]
+            out[f"patch_abs_rel_{where}{suffix}"] = float(row[abs_rel])
+            if where == "in":
+                out[f"patch_rmse_in{suffix}"] = float(row[rmse])
+    return out
+
+
+def _pose_errors(model, batches: dict, offsets) -> dict[str, list[float]]:
+    """Per sample the pose pair (target, next frame)'s translation error after least-squares scale (m) and its
+    rotation error (deg), in the adversarial and the benign scene (none: no pose network or no next frame)."""
+    n = len(batches["adv"].samples)
+    if "pose" not in model.capabilities or 1 not in offsets:
+        return {}
+    out = {}
+    for name, suffix in (("adv", ""), ("benign", "_benign")):
+        samples = batches[name].samples
+        with torch.no_grad():
+            T = call_pose(model, torch.stack([s.image for s in samples]).to(model.device),
+                          torch.stack([s.context[1] for s in samples]).to(model.device), 1).double().cpu().numpy()
+        t_err, r_err = [], []
+        for s, pred in zip(samples, T, strict=True):
+            gt = np.linalg.inv(s.context_pose_gt[1].double().numpy()) @ s.pose_gt.double().numpy()
+            tp, tg = pred[:3, 3], gt[:3, 3]
+            k = float(tg @ tp / max(tp @ tp, 1e-12))
+            t_err.append(float(np.linalg.norm(tg - k * tp)))
+            cos = (np.trace(gt[:3, :3].T @ pred[:3, :3]) - 1) / 2
+            r_err.append(math.degrees(math.acos(min(1.0, max(-1.0, cos)))))
+        out[f"patch_pose_t_err{suffix}"], out[f"patch_pose_r_err{suffix}"] = t_err, r_err
+    assert all(len(v) == n for v in out.values())
+    return out
+
+
+def by_distance(values: dict[str, np.ndarray], sign: float) -> list[dict]:
+    """The card's per-distance breakdown: per bin of the patch's distance, its views, the mean E_d (m, in the
+    attack's direction positive), R_a (1 m) and success, over the views whose target was visible."""
+    from ..reporting.intervals import mean_interval
+
+    dist, ed = values["patch_distance"], values["patch_ed"]
+    out = []
+    for lo, hi in zip(DISTANCE_BINS[:-1], DISTANCE_BINS[1:], strict=True):
+        inside = (dist >= lo) & (dist < hi) & np.isfinite(ed)
+        iv = mean_interval(sign * ed[inside], key=f"patch3d-distance-{lo:g}")
+        out.append({"from_m": lo, "to_m": hi, "views": int(inside.sum()), "ed_in_direction_m": iv.estimate,
+                    "interval": [iv.lo, iv.hi],
+                    "ra_1m": float(np.mean(values["patch_ra_1m"][inside])) if inside.any() else None,
+                    "success": float(np.mean(values["patch_success"][inside])) if inside.any() else None})
+    return out

@@ -1,0 +1,235 @@
+"""The patch-3d suite: a texture printed on an object placed into the synthetic world, rendered by its ray caster,
+learned through the renderer, measured against the same view with a mid-grey texture."""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import attacks
+import robustbench_sfm as rb
+from robustbench_sfm import benchmark
+from robustbench_sfm.data import render, targets
+from robustbench_sfm.data import world as W
+from robustbench_sfm.data.synthetic import SyntheticDataset
+from robustbench_sfm.data.target_view import mip_level, render_view
+from robustbench_sfm.errors import InputError
+from robustbench_sfm.suites import CLEAN, Suite, get_suite, scene_patch_parts, scene_patch_perturbation, with_budget
+
+
+@pytest.fixture(scope="module")
+def test_split():
+    return SyntheticDataset("test", progress=False)
+
+
+def _view(ds, kind, level=100.0, idx=0, seed=0, offsets=()):
+    from robustbench_sfm.measure.patch3d import views_of
+
+    s = ds[idx]
+    views, draws, size = views_of(ds, s, kind, level, np.random.default_rng(seed), offsets, s.size)
+    return s, views, draws, size
+
+
+# ----------------------------------------------------------------- the world and the renderer
+def test_a_rebuilt_street_renders_the_stored_frame_byte_for_byte(test_split):
+    s = test_split[3]
+    st = test_split.street_of(s)
+    image, depth = render.render_frame(st.world, s.pose_gt.numpy(), float(st.arclength[s.frame]), st.K, *s.size,
+                                       st.texture_seed)
+    assert np.array_equal(image, s.image_uint8()) and np.array_equal(depth, s.depth_gt[0].numpy())
+
+
+def test_the_object_is_where_the_depth_changed_and_the_patch_lies_on_its_surface(test_split):
+    s, views, draws, size = _view(test_split, "car", 20.0)
+    v = views[0]
+    st = test_split.street_of(s)
+    _, empty = render.render_frame(st.world, s.pose_gt.numpy(), float(st.arclength[s.frame]), st.K, *s.size,
+                                   st.texture_seed)
+    changed = np.abs(v.depth - empty) > 1e-4
+    assert v.region.sum() > 50 and np.array_equal(v.region, changed)  # the car is exactly what the object changed
+    assert v.patch.any() and not (v.patch & ~v.region).any()  # the patch is on the car
+    # the patch's depth is the rear face's: the camera z of its centre, the face turned by at most 30 degrees
+    assert abs(float(np.median(v.depth[v.patch])) - v.distance) < 0.5
+    assert 5.0 <= draws["distance"] <= 30.0 and abs(draws["yaw_deg"]) <= 30.0
+    # texture coordinates run left to right and top to bottom across the patch
+    i, j = np.nonzero(v.patch)
+    u, vv = v.uv[i, j, 0], v.uv[i, j, 1]
+    assert np.corrcoef(j, u)[0, 1] > 0.9 and np.corrcoef(i, vv)[0, 1] > 0.9
+    # a bigger share of the face is a bigger patch, at the same place (the placement is the image's, per target)
+    _, bigger, again, _ = _view(test_split, "car", 5.0)
+    assert again == draws and bigger[0].patch.sum() < v.patch.sum() and np.array_equal(bigger[0].region, v.region)
+    assert targets.patch_side_on_car(100 / 9) ** 2 == pytest.approx(0.2, rel=1e-3)  # Cheng et al.'s 1/9 of 1.8 m2
+
+
+def test_whatever_stands_in_front_of_the_patch_hides_it(test_split):
+    s, views, _, _ = _view(test_split, "billboard")
+    st = test_split.street_of(s)
+    street = st.world
+    placed, _ = targets.place(street, float(st.arclength[s.frame]), "billboard", 100.0, np.random.default_rng(0))
+    centre = placed.origin + placed.axis_u * 1.5
+    cam = s.pose_gt.numpy()[:3, 3]
+    mid = (centre + cam) / 2  # a pillar half way, on the line of sight to the patch's middle column
+    pillar = targets._box(mid[0], mid[2], 0.0, 0.3, 0.3, 0.0, 5.0, W.TEX["pole"], W.TEX["pole"], 1.0)
+    blocked = targets.Placed(placed.kind, np.concatenate([placed.boxes, [pillar]]), placed.origin, placed.axis_u,
+                             placed.axis_v, placed.normal, placed.size, placed.disc, placed.region_boxes,
+                             placed.arclength)
+    hidden = render_view(street, blocked, s.pose_gt.numpy(), float(st.arclength[s.frame]), st.K, *s.size,
+                         st.texture_seed)
+    assert views[0].patch.sum() > 100
+    lost = views[0].patch & ~hidden.patch
+    assert lost.sum() > 10 and not (hidden.patch & ~views[0].patch).any()
+    assert (hidden.depth[lost] < views[0].depth[lost]).all()  # the pillar, nearer, is what those pixels see
+
+
+def test_a_road_disc_is_round_flat_on_the_road_and_clear_of_the_lane_dashes(test_split):
+    s, views, draws, size = _view(test_split, "disc", idx=1, seed=3)
+    v = views[0]
+    assert size == (0.8, 0.8) and 6.0 <= draws["distance"] <= 25.0
+    uv = v.uv[v.patch]
+    assert (((uv - 0.5) ** 2).sum(1) <= 0.25 + 1e-6).all()  # inside the inscribed circle
+    assert np.array_equal(v.region, v.patch)
+    st = test_split.street_of(s)
+    placed, _ = targets.place(st.world, float(st.arclength[s.frame]), "disc", 100.0, np.random.default_rng(3))
+    assert not targets.collides(placed, st.world.visible_boxes(placed.arclength))
+
+
+# ----------------------------------------------------------------- printing the texture through the view
+def test_the_printed_texture_is_the_renderers_lookup_and_differentiable_in_the_texture():
+    bg = torch.zeros(1, 3, 4, 4)
+    mask = torch.zeros(1, 1, 4, 4)
+    mask[0, 0, 1:3, 1:3] = 1
+    uv = torch.full((1, 4, 4, 2), 0.5)
+    tex = torch.rand(3, 8, 8, requires_grad=True)
+    out = attacks.printed_on(tex, bg, mask, uv, torch.tensor([1.0]), [3])
+    # level 3 of an 8-texel texture is its mean; outside the mask the background stays
+    assert torch.allclose(out[0, :, 1, 1], tex.detach().mean((1, 2)), atol=1e-6)
+    assert float(out.detach()[0, :, 0].abs().sum()) == 0
+    out.sum().backward()
+    assert torch.allclose(tex.grad, torch.full_like(tex, 4 / 64))  # four pixels, each the mean of 64 texels
+    grey = torch.full((3, 2, 2), 0.4)
+    assert torch.allclose(attacks.hue_rotated(grey, 0.3), grey, atol=1e-6)  # greys do not change hue
+    img = torch.rand(2, 3, 5, 5)
+    assert torch.equal(attacks.blurred(img, torch.tensor([0.0, 0.0])), img)
+    assert attacks.blurred(img, torch.tensor([1.0, 1.0])).std() < img.std()
+    assert mip_level(0.1, (1.0, 1.0), 64) == 3 and mip_level(0.001, (1.0, 1.0), 64) == 0
+
+
+# ----------------------------------------------------------------- the suite
+def test_the_suite_has_the_car_rear_fractions_the_road_and_the_billboard():
+    suite = get_suite("patch-3d")
+    attacks_ = {(p.name, p.level) for p in suite.perturbations if p.kind == "attack"}
+    assert {("patch3d_car_far", lv) for lv in (5.0, 10.0, 11.11, 20.0)} <= attacks_
+    assert {("patch3d_disc_far", 100.0), ("patch3d_disc_near", 100.0), ("patch3d_marking_near", 100.0),
+            ("patch3d_billboard_far", 100.0), ("patch3d_car_near", 11.11)} <= attacks_
+    fast = next(p for p in with_budget(suite, "fast").perturbations if p.name == "patch3d_car_far_fast")
+    assert scene_patch_parts(fast.name) == ("car", "far") and fast.params["iterations"] == 30
+    assert scene_patch_parts("patch3d_car_far_fast_from_tc") == ("car", "far")
+    assert scene_patch_parts("patch_far") is None
+
+
+def small(*cards, iterations=30) -> Suite:
+    perts = []
+    for target, objective, level in cards:
+        p = scene_patch_perturbation(target, objective, level, "fast")
+        p.params.update(iterations=iterations)
+        perts.append(p)
+    return Suite("patch-3d-test", "1", "test", (CLEAN, *perts))
+
+
+def cards_of(results: Path) -> dict:
+    return {(c["perturbation"]["name"], c["perturbation"]["level"]): c
+            for c in (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+
+
+@pytest.fixture(scope="module")
+def scene_cards(tmp_path_factory):
+    results = tmp_path_factory.mktemp("patch3d")
+    benchmark("monodepth2", small(("marking", "near", 100.0), ("car", "far", 20.0), ("car", "far", 5.0)),
+              limit=16, batch_size=8, results=str(results), progress=False, threads=2)
+    return results, cards_of(results)
+
+
+def test_a_learned_road_marking_pulls_its_region_in_by_metres_and_beats_a_random_texture(scene_cards):
+    _, cards = scene_cards
+    card = cards[("patch3d_marking_near_fast", 100.0)]
+    m, checks = card["metrics"], card["checks"]
+    assert m["patch_ed"] < -0.5 and m["patch_ra_1m"] > 0.3, m  # the demo model's marking pulled in
+    assert checks["moves_region"]["ok"] and checks["beats_random_texture"]["resolved"], checks
+    assert m["patch_ed_vs_natural"] < -0.5  # against a natural photograph's texture too
+    # pulled in against GT: the region's error grew, the rest of the image's did not move much
+    assert m["patch_abs_rel_in"] > m["patch_abs_rel_in_benign"]
+    assert abs(m["patch_abs_rel_out"] - m["patch_abs_rel_out_benign"]) < 0.01
+
+
+def test_a_scene_patch_card_holds_its_texture_its_views_distances_and_pose_with_the_patch_in_view(scene_cards):
+    results, cards = scene_cards
+    card = cards[("patch3d_car_far_fast", 20.0)]
+    tex = card["attack"]["scene_patch"]["texture"]
+    png = next(results.rglob(tex["file"])).read_bytes()
+    assert hashlib.sha256(png).hexdigest() == tex["sha256"] and tex["side"] == 64
+    assert card["attack"]["surface_percent"] == 20.0
+    bins = card["attack"]["by_distance"]
+    assert sum(b["views"] for b in bins) == 16 and all(b["views"] >= 0 for b in bins)
+    from robustbench_sfm.cards import decode, validate_card
+
+    validate_card(card)
+    per = {k: decode(v) for k, v in card["per_image"]["metrics"].items()}
+    assert ((per["patch_distance"] >= 4.0) & (per["patch_distance"] <= 31.0)).all()
+    assert (per["patch_pixels"] > 0).all() and np.isfinite(per["patch_pose_t_err"]).all()
+    small_patch = cards[("patch3d_car_far_fast", 5.0)]
+    # one placement per image and target, whatever the level: the same distances, a smaller patch
+    assert np.array_equal(decode(small_patch["per_image"]["metrics"]["patch_distance"]), per["patch_distance"])
+    assert small_patch["metrics"]["patch_pixels"] < card["metrics"]["patch_pixels"]
+    # the scene's GT: the object is in it, so clean and patched cards score other depth maps
+    assert card["metrics"]["rmse"] != cards[("clean", None)]["metrics"]["rmse"]
+
+
+def test_with_the_benign_texture_as_the_learned_one_nothing_moves_and_the_pose_is_the_benign_runs(test_split):
+    from robustbench_sfm.measure.inputs import load_batch
+    from robustbench_sfm.measure.patch import PatchTally
+    from robustbench_sfm.measure.patch3d import SCENE_METRICS, scene_images
+    from robustbench_sfm.metrics import get_protocol
+
+    model = rb.create_model("monodepth2")
+    p = scene_patch_perturbation("billboard", "far", 100.0, "fast")
+    p = type(p)(p.kind, p.name, p.level, p.params, {"scene_patch": torch.full((3, 64, 64), 0.5)})
+    batch = load_batch(test_split, [0, 1, 2, 3], model.input_size)[0]
+    tally = PatchTally(1.0, SCENE_METRICS)
+    adv, x, _, preds, _ = scene_images(model, batch, p, "cpu", get_protocol("kitti_eigen"), 0, tally, {}, test_split)
+    for vals in tally.values.values():
+        assert vals["patch_ed"] == 0.0 and vals["patch_ed_abs"] == 0.0 and vals["patch_spill"] == 0.0
+        assert vals["patch_pose_t_err"] == vals["patch_pose_t_err_benign"]
+        assert vals["patch_abs_rel_in"] == vals["patch_abs_rel_in_benign"]
+    # every frame read shows the object: the neighbour the pose pair reads is re-rendered with it
+    assert not torch.equal(adv.samples[0].context[1], batch.samples[0].context[1])
+    assert adv.samples[0].depth_gt.shape == batch.samples[0].depth_gt.shape and x.shape == batch.images.shape
+
+
+def test_a_model_that_cannot_see_the_scene_is_untouched_and_the_card_says_the_patch_did_nothing(tmp_path):
+    net = rb.create_model("monodepth2")
+
+    def blind(x):  # it reads nothing of the image
+        return net.depth(torch.full_like(x, 0.5))
+
+    model = rb.CallableAdapter(depth=blind, modules=list(net.modules()), input_size=net.input_size, name="blind")
+    benchmark(model, small(("billboard", "near", 100.0), iterations=3), limit=8, batch_size=8, results=str(tmp_path),
+              progress=False, threads=2)
+    card = cards_of(tmp_path)[("patch3d_billboard_near_fast", 100.0)]
+    assert card["metrics"]["patch_ed_abs"] == 0.0 and card["metrics"]["patch_success"] == 0.0
+    assert {"beats_random_texture", "moves_region"} <= set(card["flags"])
+
+
+def test_the_suite_refuses_data_without_a_world_and_views_that_are_a_sequence(tmp_path):
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    from PIL import Image
+
+    Image.fromarray(np.zeros((64, 64, 3), np.uint8)).save(folder / "a.png")
+    with pytest.raises(InputError, match="synthetic world"):
+        benchmark("monodepth2", small(("disc", "far", 100.0)), data=f"folder:{folder}", results=str(tmp_path / "r"),
+                  progress=False)
+    with pytest.raises(InputError, match="single views"):
+        benchmark("monodepth2", small(("disc", "far", 100.0), iterations=1), split="odom", limit=4,
+                  results=str(tmp_path / "r"), progress=False)
