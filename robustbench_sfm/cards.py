@@ -353,7 +353,9 @@ def flatten_card(card: dict) -> dict:
     # universal perturbations: the learning's convergence, the learning split's numbers, the depth's scale
     uap = (card.get("attack") or {}).get("universal") or {}
     row["uap_still_moving"] = uap.get("still_moving")
-    row["patch_still_moving"] = ((card.get("attack") or {}).get("patch") or {}).get("still_moving")
+    attack = card.get("attack") or {}
+    row["patch_still_moving"] = (attack.get("patch") or attack.get("scene_patch") or {}).get("still_moving")
+    row["patch_by_distance"] = attack.get("by_distance")  # a patch-3d card's per-distance breakdown
     row["uap_train_rmse_clean"] = (uap.get("train") or {}).get("rmse_clean")
     row["uap_train_rmse_attacked"] = (uap.get("train") or {}).get("rmse_attacked")
     row["uap_depth_ratio"] = (uap.get("test") or {}).get("depth_ratio_median")

@@ -233,3 +233,22 @@ def test_the_suite_refuses_data_without_a_world_and_views_that_are_a_sequence(tm
     with pytest.raises(InputError, match="single views"):
         benchmark("monodepth2", small(("disc", "far", 100.0), iterations=1), split="odom", limit=4,
                   results=str(tmp_path / "r"), progress=False)
+
+
+def test_the_report_has_the_scene_patch_table_with_intervals_and_the_breakdown_by_distance(scene_cards, tmp_path):
+    from robustbench_sfm.reporting.report import render_report
+
+    results, cards = scene_cards
+    card = cards[("patch3d_marking_near_fast", 100.0)]
+    render_report(str(results), str(tmp_path / "rep"))
+    md = (tmp_path / "rep" / "leaderboard.md").read_text()
+    table = md.split('<a id="patch3d"></a>')[1].split("###")[0]
+    row = next(line for line in table.splitlines() if line.startswith("| monodepth2"))
+    assert f"{card['metrics']['patch_ed']:.3f}" in row and f"{card['metrics']['patch_pixels']:.3f}" in row
+    assert "[" in row
+    by = md.split('<a id="patch3d_distance"></a>')[1].split("###")[0]
+    line = next(x for x in by.splitlines() if "patch3d\\_marking\\_near\\_fast@100" in x)
+    views = [int(v) for v in __import__("re").findall(r"n=(\d+)", line)]
+    assert sum(views) == 16  # every view in one distance bin
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert 'id="patch3d"' in page and 'id="patch3d_distance"' in page

@@ -23,6 +23,8 @@ TABLE_CAPTIONS = {
     "published KITTI-C table (reported, not reproduced)",
     "uap": "Universal perturbations on held-out images", "uap_learning": "Universal perturbations: the learning "
     "split and the depth's scale", "patch": "Adversarial patches in image space, against a mid-grey patch",
+    "patch3d": "Adversarial textures printed in the scene, against a mid-grey texture",
+    "patch3d_distance": "Textures printed in the scene, by distance",
     "transfer": "Transfer: learned perturbations across models",
 }
 

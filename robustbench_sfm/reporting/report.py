@@ -77,6 +77,18 @@ TABLE_NOTES = {
              "moved more than 1 m the attack's way; spill the pixels outside the patch changed by more than 25 %, "
              "over the patch's area; success the share of views with R_a 1 m >= 0.5. ↑ after E_d: the learning's "
              "loss was still moving, a lower bound.",
+    "patch3d": "Patches printed in the scene (suite patch-3d): one texture per model, target and objective, printed "
+               "on an object placed into the synthetic world (a car stopped ahead: a square on its rear face, the "
+               "level its share of the face in %, the whole car the target region; a road disc or marking; a "
+               "billboard's face) and rendered into every frame by the world's ray caster (perspective, occlusion, "
+               "its light), learned on other streets under EOT. Against the same view with a mid-grey texture: E_d "
+               "of the target region and of the patch's own pixels, beside a natural photograph's and a random "
+               "texture's; R_a, spill (outside the patch), success, the patch's visible pixels; against GT, the "
+               "region's abs rel (patched, benign) and the pose pair's translation error (patched, benign). ↑: the "
+               "learning's loss was still moving, a lower bound.",
+    "patch3d_distance": "Patches printed in the scene, by the patch's distance (camera z of its centre): the mean "
+                        "E_d in the attack's direction (m, positive: the way it aims) with its 95 % interval and "
+                        "the views it rests on (too few: no interval).",
     "transfer": "Transfer: each model under the learned perturbation it learned itself (white box) and under the "
                 "ones other models learned (`--transfer-from`), on the same images: RMSE for a universal "
                 "perturbation, the region's E_d (m) for a patch. A transferred attack should not beat the white box.",
@@ -108,7 +120,7 @@ TABLE_NOTES = {
 #: the order of the tables, in leaderboard.md and on the page alike (one list: a table is in both or in neither):
 #: the leaderboard, the tables its columns come from, then the rest
 TABLE_ORDER = ("leaderboard", "table9", "corruptions", "worst_case", "pgd", "pgd_gt", "flip", "uap", "uap_learning",
-               "patch", "transfer", "kitti_c", "drop",
+               "patch", "patch3d", "patch3d_distance", "transfer", "kitti_c", "drop",
                "severities", "corruptions_3d", "worst_case_gaps", "validity", "paper_claims", "pose", "kitti_c_dee1",
                "kitti_c_dee3", "kitti_c_published")
 
@@ -231,9 +243,10 @@ def _preview_figures(cards: list[dict], out: Path, safe: str, title: str) -> lis
         if c.get("preview") and c.get("_path"):
             by_model.setdefault((c["model"]["name"], c["model"].get("weights_sha256")), []).append(c)
     # fog beside fog_3d: the depth-aware corruption next to its 2D counterpart
-    # (and the learned patches: a patched view, the largest patch first)
+    # (and the learned patches: a patched view, the largest patch first; a texture printed in the scene)
     wanted = ("clean", "fog", "fog_3d", "gaussian_noise", "snow", "pgd", "pgd_gt", "flip_h", "patch_far",
-              "patch_far_fast", "patch_near", "patch_near_fast")
+              "patch_far_fast", "patch_near", "patch_near_fast", *(f"patch3d_{t}{b}" for t in (
+                  "car_far", "marking_near", "billboard_near") for b in ("", "_fast")))
     for (model, sha), group in sorted(by_model.items(), key=lambda kv: str(kv[0])):
         group = sorted(group, key=lambda c: (wanted.index(c["perturbation"]["name"]) if c["perturbation"]["name"]
                                              in wanted else len(wanted), c["perturbation"]["name"],

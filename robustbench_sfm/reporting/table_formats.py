@@ -117,7 +117,7 @@ def row_caveats(t: pd.DataFrame) -> str:
 def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
     """The table for CSV: each column with intervals followed by `<column>_lo` and `<column>_hi`
     (and a `note` column where rows carry caveats)."""
-    flat = pd.DataFrame(index=t.index)
+    flat: dict[str, list] = {}  # built whole, then one frame (a wide table inserted column by column fragments)
     for c in t.columns:
         name = shown_label(t, c)
         flat[name] = [cell_text(t, r, c, v) if c == "rank" else v for r, v in t[c].items()]
@@ -129,7 +129,7 @@ def with_interval_columns(t: pd.DataFrame) -> pd.DataFrame:
                 flat[f"{name}_approximate"] = [bool(iv is not None and iv.approximate) for iv in ivs]
     if t.attrs.get("row_notes"):
         flat["note"] = [t.attrs["row_notes"].get(r, "") for r in t.index]
-    return flat
+    return pd.DataFrame(flat, index=t.index)
 
 
 def latex_escape(s) -> str:

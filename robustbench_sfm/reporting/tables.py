@@ -15,7 +15,7 @@ import pandas as pd
 from corruptions import NAMES as CORRUPTIONS
 
 from ..metrics.table import HIGHER, LOWER, better
-from ..suites import FLIP_EPSILONS, WORST_CASE_NAMES, patch_parts, transfer_parts, uap_objective
+from ..suites import FLIP_EPSILONS, WORST_CASE_NAMES, patch_parts, scene_patch_parts, transfer_parts, uap_objective
 from ..vocabulary import Kind
 from .choice import chosen, preference_order
 from .kitti_c_tables import kitti_c_ce_table, kitti_c_published, kitti_c_table
@@ -60,6 +60,7 @@ def tables(df: pd.DataFrame, metric: str = METRIC, baseline_model: str = "monode
              **{name: pgd_table(df, full, name, metric) for name in ("pgd", "pgd_gt")},
              "flip": flip_table(df, metric), "severities": severities_table(df, metric), "pose": pose_table(df),
              "uap": uap_table(df, metric), "uap_learning": uap_learning_table(df), "patch": patch_table(df),
+             "patch3d": patch3d_table(df), "patch3d_distance": patch3d_distance_table(df),
              "transfer": transfer_table(df, metric)}
     out = {name: t for name, t in built.items() if t is not None and not t.empty}
     if "corruptions" in out and not label_free:  # label-free, clean is 0: the drop is the number itself
@@ -217,12 +218,35 @@ def patch_table(df: pd.DataFrame) -> pd.DataFrame | None:
     """Models x (patch @ area, quantity): per image against the same view with a mid-grey patch, E_d (the
     region's signed mean depth change), the random texture's E_d beside it, R_a (share of the region moved > 1 m
     the attack's way), spill and success, each with its interval; ↑: the learning's loss was still moving."""
-    part = df[[patch_parts(str(n)) is not None and transfer_parts(str(n))[1] is None for n in df["perturbation"]]]
+    keep = [patch_parts(str(n)) is not None and transfer_parts(str(n))[1] is None for n in df["perturbation"]]
+    return _region_table(df[keep], PATCH_COLUMNS)
+
+
+SCENE_PATCH_COLUMNS = {"patch_ed": "E_d (m)", "patch_ed_on_patch": "E_d on patch (m)",
+                       "patch_ed_vs_natural": "E_d vs natural (m)", "patch_ed_random": "E_d random (m)",
+                       "patch_ra_1m": "R_a 1 m", "patch_spill": "spill", "patch_success": "success",
+                       "patch_pixels": "patch px", "patch_abs_rel_in": "abs rel in", "patch_abs_rel_in_benign":
+                       "abs rel in, benign", "patch_pose_t_err": "pose t err (m)",
+                       "patch_pose_t_err_benign": "pose t err, benign (m)"}
+
+
+def patch3d_table(df: pd.DataFrame) -> pd.DataFrame | None:
+    """Models x (scene patch @ share of the surface, quantity): the patch-3d suite's views against the same view
+    with a mid-grey texture: the target region's E_d, the patch's own pixels' E_d, the benign references, R_a,
+    spill, success, the patch's visible pixels, the region's abs rel against GT (patched and benign) and the pose
+    pair's translation error (patched and benign), each with its interval; ↑: the learning was still moving."""
+    keep = [scene_patch_parts(str(n)) is not None and transfer_parts(str(n))[1] is None for n in df["perturbation"]]
+    return _region_table(df[keep], SCENE_PATCH_COLUMNS)
+
+
+def _region_table(part: pd.DataFrame, columns: dict[str, str]) -> pd.DataFrame | None:
     if part.empty or "patch_ed" not in part:
         return None
     part = part.assign(column=[f"{n}@{lv:g}" for n, lv in zip(part["perturbation"], part["level"], strict=True)])
     pieces, cells = [], {}
-    for m, label in PATCH_COLUMNS.items():
+    for m, label in columns.items():
+        if m not in part or part[m].isna().all():
+            continue
         t = card_table(part, "row", "column", m)
         if t.empty:
             continue
@@ -232,13 +256,36 @@ def patch_table(df: pd.DataFrame) -> pd.DataFrame | None:
     if not pieces:
         return None
     out = pd.concat(pieces, axis=1)
-    out = out[sorted(out.columns, key=lambda c: (c[0], list(PATCH_COLUMNS.values()).index(c[1])))]
+    out = out[sorted(out.columns, key=lambda c: (c[0], list(columns.values()).index(c[1])))]
     moving = dict(zip(part["key"], part.get("patch_still_moving", [None] * len(part)), strict=True))
     out.attrs = {"metric": "patch_ed", "cells": cells,
                  "lower_bounds": {rc: "lower bound: the learning's loss was still moving over its last 20 % of "
                                       "iterations" for rc, cell in cells.items()
-                                  if rc[1][1] == PATCH_COLUMNS["patch_ed"] and moving.get(cell.sources[0][0]) is True}}
+                                  if rc[1][1] == columns["patch_ed"] and moving.get(cell.sources[0][0]) is True}}
     return out
+
+
+def patch3d_distance_table(df: pd.DataFrame) -> pd.DataFrame | None:
+    """(model, scene patch @ level) x distance bin: the mean E_d in the attack's direction (m) with its 95 %
+    interval and the views it rests on, from each card's per-distance breakdown (views whose target was seen)."""
+    rows = {}
+    for _, r in df.iterrows():
+        bins = r.get("patch_by_distance")
+        if scene_patch_parts(str(r["perturbation"])) is None or not isinstance(bins, list):
+            continue
+        cells = {}
+        for b in bins:
+            est, (lo, hi) = b["ed_in_direction_m"], b["interval"]
+            cells[f"{b['from_m']:g}-{b['to_m']:g} m"] = "-" if not b["views"] or est is None else (
+                f"{est:.2f} [{lo:.2f}, {hi:.2f}] (n={b['views']})" if lo is not None else
+                f"{est:.2f} (n={b['views']}, too few)")
+        rows[(r["row"], f"{r['perturbation']}@{r['level']:g}")] = cells
+    if not rows:
+        return None
+    t = pd.DataFrame.from_dict(rows, orient="index")
+    t.index = pd.MultiIndex.from_tuples(t.index, names=["model", "patch"])
+    t.attrs = {"metric": "patch_ed", "cells": {}}
+    return t
 
 
 def transfer_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
@@ -246,7 +293,8 @@ def transfer_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
     it learned itself (white box) and under each other model's (--transfer-from): the GT metric for a universal
     perturbation, the region's E_d for a patch; with intervals. Only where some card was transferred."""
     names = [str(n) for n in df["perturbation"]]
-    learned = [uap_objective(n) is not None or patch_parts(n) is not None for n in names]
+    learned = [uap_objective(n) is not None or patch_parts(n) is not None or scene_patch_parts(n) is not None
+               for n in names]
     part = df[learned]
     if not any(transfer_parts(n)[1] for n, keep in zip(names, learned, strict=True) if keep):
         return None
@@ -254,7 +302,7 @@ def transfer_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
                                for n, lv in zip(part["perturbation"], part["level"], strict=True)])
     cells, values = {}, {}
     for r, k, c, n in zip(part["row"], part["key"], part["column"], part["perturbation"], strict=True):
-        m = "patch_ed" if patch_parts(str(n)) is not None else metric
+        m = "patch_ed" if patch_parts(str(n)) is not None or scene_patch_parts(str(n)) is not None else metric
         if m in part and pd.notna(part.loc[part["key"] == k, m].iloc[0]):
             values[(r, c)] = float(part.loc[part["key"] == k, m].iloc[0])
             cells[(r, c)] = Cell(((k, m),))
