@@ -252,3 +252,29 @@ def test_the_report_has_the_scene_patch_table_with_intervals_and_the_breakdown_b
     assert sum(views) == 16  # every view in one distance bin
     page = (tmp_path / "rep" / "index.html").read_text()
     assert 'id="patch3d"' in page and 'id="patch3d_distance"' in page
+
+
+def test_a_scene_texture_another_model_learned_transfers_worse_than_the_white_box(scene_cards, tmp_path):
+    import shutil
+
+    from robustbench_sfm.reporting.report import render_report
+
+    results = tmp_path / "results"
+    shutil.copytree(scene_cards[0], results)
+    suite = small(("marking", "near", 100.0))
+    benchmark("tc", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2)
+    benchmark("monodepth2", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2,
+              transfer_from="tc")
+    by = {(c["model"]["name"], c["perturbation"]["name"]): c for c in
+          (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+    source = by[("tc", "patch3d_marking_near_fast")]
+    moved = by[("monodepth2", "patch3d_marking_near_fast_from_tc")]
+    white = by[("monodepth2", "patch3d_marking_near_fast")]
+    assert moved["attack"]["scene_patch"]["texture"]["sha256"] == source["attack"]["scene_patch"]["texture"]["sha256"]
+    assert white["metrics"]["patch_ed"] < moved["metrics"]["patch_ed"] - 0.3  # pulled in: the white box further
+    render_report(str(results), str(tmp_path / "rep"))
+    table = (tmp_path / "rep" / "leaderboard.md").read_text().split('<a id="transfer"></a>')[1].split("###")[0]
+    assert "random texture" in table
+    row = next(line for line in table.splitlines() if line.startswith("| monodepth2"))
+    assert f"{white['metrics']['patch_ed']:.3f}" in row and f"{white['metrics']['patch_ed_random']:.3f}" in row
+    assert f"{moved['metrics']['patch_ed']:.3f}" in row

@@ -91,7 +91,8 @@ TABLE_NOTES = {
                         "the views it rests on (too few: no interval).",
     "transfer": "Transfer: each model under the learned perturbation it learned itself (white box) and under the "
                 "ones other models learned (`--transfer-from`), on the same images: RMSE for a universal "
-                "perturbation, the region's E_d (m) for a patch. A transferred attack should not beat the white box.",
+                "perturbation, the region's E_d (m) for a patch, and a random texture's E_d (m) as the "
+                "floor. A transferred attack should not beat the white box.",
     "kitti_c": "RoboDepth's KITTI-C scores, computed as RoboDepth does: DEE2 = (abs rel - a1 + 1) / 2 averaged over "
                "severities 1-5; mCE / mRR / RmCE in % against RoboDepth's published MonoDepth2-R18 mono values (no "
                "baseline run). Distinct from mCE-15 / mRR-15 above.",

@@ -291,7 +291,8 @@ def patch3d_distance_table(df: pd.DataFrame) -> pd.DataFrame | None:
 def transfer_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
     """Models x (learned perturbation @ level, learned by): each evaluated model's number under the perturbation
     it learned itself (white box) and under each other model's (--transfer-from): the GT metric for a universal
-    perturbation, the region's E_d for a patch; with intervals. Only where some card was transferred."""
+    perturbation, the region's E_d for a patch, beside a random texture's (the floor); with intervals. Only where
+    some card was transferred."""
     names = [str(n) for n in df["perturbation"]]
     learned = [uap_objective(n) is not None or patch_parts(n) is not None or scene_patch_parts(n) is not None
                for n in names]
@@ -302,14 +303,20 @@ def transfer_table(df: pd.DataFrame, metric: str) -> pd.DataFrame | None:
                                for n, lv in zip(part["perturbation"], part["level"], strict=True)])
     cells, values = {}, {}
     for r, k, c, n in zip(part["row"], part["key"], part["column"], part["perturbation"], strict=True):
-        m = "patch_ed" if patch_parts(str(n)) is not None or scene_patch_parts(str(n)) is not None else metric
+        patch = patch_parts(str(n)) is not None or scene_patch_parts(str(n)) is not None
+        m = "patch_ed" if patch else metric
         if m in part and pd.notna(part.loc[part["key"] == k, m].iloc[0]):
             values[(r, c)] = float(part.loc[part["key"] == k, m].iloc[0])
             cells[(r, c)] = Cell(((k, m),))
+        floor = "patch_ed_random"  # a patch's floor: a uniform random texture's E_d, measured on the white box's card
+        if patch and c[1] == "white box" and floor in part and pd.notna(part.loc[part["key"] == k, floor].iloc[0]):
+            values[(r, (c[0], "random texture"))] = float(part.loc[part["key"] == k, floor].iloc[0])
+            cells[(r, (c[0], "random texture"))] = Cell(((k, floor),))
     t = pd.Series(values).unstack() if values else pd.DataFrame()
     if t.empty:
         return None
-    t = t[sorted(t.columns, key=lambda c: (c[0], c[1] != "white box", c[1]))]  # the white box first
+    # the white box first, the random texture's floor last
+    t = t[sorted(t.columns, key=lambda c: (c[0], c[1] != "white box", c[1] == "random texture", c[1]))]
     t.columns = pd.MultiIndex.from_tuples(t.columns)
     t.attrs = {"metric": metric, "cells": {rc: cell for rc, cell in cells.items() if rc[0] in t.index}}
     return t
