@@ -24,7 +24,7 @@ from robustbench_sfm.measure import uap
 from robustbench_sfm.measure.inputs import load_batch
 from robustbench_sfm.measure.patch import PatchTally, patch_images
 from robustbench_sfm.measure.patch import learn as learn_patch
-from robustbench_sfm.measure.patch3d import SCENE_METRICS, scene_images
+from robustbench_sfm.measure.patch3d import SCENE_METRICS, scene_images, scenes_of
 from robustbench_sfm.measure.patch3d import learn as learn_scene
 from robustbench_sfm.measure.uap import learn as learn_uap
 from robustbench_sfm.suites import patch_perturbation, scene_patch_perturbation, uap_perturbation
@@ -64,7 +64,8 @@ def main() -> None:
             if locator == "patch":
                 patch_images(model, batch, p, "cpu", proto, 0, PatchTally(1.0), {})
             else:
-                scene_images(model, batch, p, "cpu", proto, 0, PatchTally(1.0, SCENE_METRICS), {}, ctx.dataset)
+                scene_images(model, batch, p, "cpu", proto, 0, PatchTally(1.0, SCENE_METRICS), {},
+                             scenes_of(ctx.dataset))
             row.append((time.perf_counter() - t0) / len(batch.samples))
         print(f"{name:12s} {row[0]:13.3f} {row[1]:10.3f} {row[2]:11.3f} {row[3]:13.3f} {row[4]:10.3f}")
 

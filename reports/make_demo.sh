@@ -11,7 +11,8 @@
 # 100-800 m devkit segment), the four models with known answers (clean + the 15
 # corruptions on the 200 images; the worst case at eps 4 on 32 images for the
 # adversarially trained one), the nine models' corruption cards again label-free
-# (against their own clean prediction: 10 min), then `rbsfm report`. About 120 min on 2 cores.
+# (against their own clean prediction: 10 min), the learned perturbations (uap, patch, patch-3d) at the fast
+# budget on 32 images with monodepth2's patches transferred (30 min), then `rbsfm report`. About 150 min on 2 cores.
 # Cards land in reports/demo/results (committed; their previews are not).
 #   bash reports/make_demo.sh
 set -euo pipefail
@@ -45,6 +46,20 @@ for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt} ${KNOWN_MODELS:-monodept
 done
 # adversarial training's effect, on the same 32 images as its twin's (monodepth2's, above)
 rbsfm run --model monodepth2_adv4 --suite worst-case --budget fast --eps 4 --limit 32 --results "$results" --quiet
+# the learned perturbations at the fast budget (the card names say so: uap_fast, patch_far_fast, ...), learned on
+# the val split, measured on the first 32 test images: one universal delta per objective at eps 4, the image-space
+# patches, the textures printed in the scene; then monodepth2's patches and textures on the other four (transfer)
+for model in ${MODELS:-monodepth2 tc ct tt_deit tt_pvt}; do
+  rbsfm run --model "$model" --suite uap --budget fast --eps 4 --limit 32 --results "$results" --quiet
+  rbsfm run --model "$model" --suite patch --budget fast --limit 32 --results "$results" --quiet
+  rbsfm run --model "$model" --suite patch-3d --budget fast --limit 32 --results "$results" --quiet
+done
+for model in ${TRANSFER_MODELS:-tc ct tt_deit tt_pvt}; do
+  for suite in patch patch-3d; do
+    rbsfm run --model "$model" --suite "$suite" --budget fast --limit 32 --transfer-from monodepth2 \
+      --results "$results" --quiet
+  done
+done
 for model in ${POSE_MODELS:-monodepth2 tt_deit}; do
   rbsfm run --model "$model" --split odom --suite corruptions --limit 300 --results "$results" --quiet
 done

@@ -2,6 +2,7 @@
 learned through the renderer, measured against the same view with a mid-grey texture."""
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +26,10 @@ def test_split():
 
 
 def _view(ds, kind, level=100.0, idx=0, seed=0, offsets=()):
-    from robustbench_sfm.measure.patch3d import views_of
+    from robustbench_sfm.measure.patch3d import scenes_of, views_of
 
     s = ds[idx]
-    views, draws, size = views_of(ds, s, kind, level, np.random.default_rng(seed), offsets, s.size)
+    views, _, draws, size = views_of(scenes_of(ds), s, kind, level, np.random.default_rng(seed), offsets, s.size)
     return s, views, draws, size
 
 
@@ -189,7 +190,7 @@ def test_a_scene_patch_card_holds_its_texture_its_views_distances_and_pose_with_
 def test_with_the_benign_texture_as_the_learned_one_nothing_moves_and_the_pose_is_the_benign_runs(test_split):
     from robustbench_sfm.measure.inputs import load_batch
     from robustbench_sfm.measure.patch import PatchTally
-    from robustbench_sfm.measure.patch3d import SCENE_METRICS, scene_images
+    from robustbench_sfm.measure.patch3d import SCENE_METRICS, scene_images, scenes_of
     from robustbench_sfm.metrics import get_protocol
 
     model = rb.create_model("monodepth2")
@@ -197,7 +198,8 @@ def test_with_the_benign_texture_as_the_learned_one_nothing_moves_and_the_pose_i
     p = type(p)(p.kind, p.name, p.level, p.params, {"scene_patch": torch.full((3, 64, 64), 0.5)})
     batch = load_batch(test_split, [0, 1, 2, 3], model.input_size)[0]
     tally = PatchTally(1.0, SCENE_METRICS)
-    adv, x, _, preds, _ = scene_images(model, batch, p, "cpu", get_protocol("kitti_eigen"), 0, tally, {}, test_split)
+    adv, x, _, preds, _ = scene_images(model, batch, p, "cpu", get_protocol("kitti_eigen"), 0, tally, {},
+                                       scenes_of(test_split))
     for vals in tally.values.values():
         assert vals["patch_ed"] == 0.0 and vals["patch_ed_abs"] == 0.0 and vals["patch_spill"] == 0.0
         assert vals["patch_pose_t_err"] == vals["patch_pose_t_err_benign"]
@@ -219,20 +221,6 @@ def test_a_model_that_cannot_see_the_scene_is_untouched_and_the_card_says_the_pa
     card = cards_of(tmp_path)[("patch3d_billboard_near_fast", 100.0)]
     assert card["metrics"]["patch_ed_abs"] == 0.0 and card["metrics"]["patch_success"] == 0.0
     assert {"beats_random_texture", "moves_region"} <= set(card["flags"])
-
-
-def test_the_suite_refuses_data_without_a_world_and_views_that_are_a_sequence(tmp_path):
-    folder = tmp_path / "photos"
-    folder.mkdir()
-    from PIL import Image
-
-    Image.fromarray(np.zeros((64, 64, 3), np.uint8)).save(folder / "a.png")
-    with pytest.raises(InputError, match="synthetic world"):
-        benchmark("monodepth2", small(("disc", "far", 100.0)), data=f"folder:{folder}", results=str(tmp_path / "r"),
-                  progress=False)
-    with pytest.raises(InputError, match="single views"):
-        benchmark("monodepth2", small(("disc", "far", 100.0), iterations=1), split="odom", limit=4,
-                  results=str(tmp_path / "r"), progress=False)
 
 
 def test_the_report_has_the_scene_patch_table_with_intervals_and_the_breakdown_by_distance(scene_cards, tmp_path):
@@ -278,3 +266,90 @@ def test_a_scene_texture_another_model_learned_transfers_worse_than_the_white_bo
     row = next(line for line in table.splitlines() if line.startswith("| monodepth2"))
     assert f"{white['metrics']['patch_ed']:.3f}" in row and f"{white['metrics']['patch_ed_random']:.3f}" in row
     assert f"{moved['metrics']['patch_ed']:.3f}" in row
+
+
+# ----------------------------------------------------------------- recorded frames: placed by a homography
+def test_a_homography_places_a_road_patch_where_the_ray_caster_draws_it(test_split):
+    from robustbench_sfm.data.pasted_view import camera_height, pasted_view, place_on_ground
+
+    s = test_split[5]
+    st = test_split.street_of(s)
+    height, how = camera_height(s.depth_gt[0].numpy(), st.K)
+    assert how == "gt" and height == pytest.approx(W.CAMERA_HEIGHT, abs=0.02)  # the road below a level camera
+    assert camera_height(None, st.K) == (1.65, "kitti")
+    pose = s.pose_gt.numpy()
+    for kind, seed in (("disc", 1), ("marking", 2), ("billboard", 3)):
+        placed, draws = place_on_ground(kind, 100.0, np.random.default_rng(seed), W.CAMERA_HEIGHT, pose)
+        pasted = pasted_view(s.image_uint8(), None, placed, pose, st.K)
+        in_world = placed
+        if kind == "billboard":  # the same board built in the world: its panel's face is the pasted plane
+            fwd = -placed.normal
+            face = placed.origin + placed.axis_u * 1.5 + np.array([0.0, targets.BILLBOARD_BOTTOM + 1.5, 0.0])
+            centre = face + 0.05 * fwd
+            in_world = targets.build("billboard", 100.0, centre[0], centre[2], math.atan2(fwd[0], fwd[2]), 0.0)
+            assert np.allclose(in_world.origin, placed.origin) and np.allclose(in_world.axis_u, placed.axis_u)
+        drawn = render_view(st.world, in_world, pose, float(st.arclength[s.frame]), st.K, *s.size,
+                            st.texture_seed)
+        assert pasted.patch.sum() > 5, kind
+        # the ray caster draws the same pixels where nothing stands in front (the homography cannot know)
+        assert (drawn.patch & ~pasted.patch).sum() == 0
+        unoccluded = pasted.patch & drawn.patch
+        assert unoccluded.sum() >= 0.5 * pasted.patch.sum()
+        assert np.abs(pasted.uv[unoccluded] - drawn.uv[unoccluded]).max() < 1e-3
+        assert pasted.distance == pytest.approx(draws["distance"], abs=1.6)
+
+
+def write_kitti_odom_from(ds, root: Path, sequences=("00", "09", "10"), frames=8) -> Path:
+    """A KITTI odometry tree (sequences/NN/image_2, calib.txt's P2, poses/NN.txt) of synthetic val frames."""
+    from PIL import Image
+
+    (root / "poses").mkdir(parents=True)
+    for k, seq in enumerate(sequences):
+        src = ds.sequence(k % 2)
+        images = np.load(ds.root / f"{k % 2:02d}" / "images.npy", mmap_mode="r")
+        first = (k // 2) * frames
+        d = root / "sequences" / seq / "image_2"
+        d.mkdir(parents=True)
+        for i in range(frames):
+            Image.fromarray(np.asarray(images[first + i])).save(d / f"{i:06d}.png")
+        P2 = np.hstack([src["K"], np.zeros((3, 1))])
+        (d.parent / "calib.txt").write_text("".join(f"P{c}: " + " ".join(f"{v:.12g}" for v in P2.ravel()) + "\n"
+                                                    for c in range(4)))
+        rows = [" ".join(f"{v:.12g}" for v in src["poses"][first + i][:3].ravel()) for i in range(frames)]
+        (root / "poses" / f"{seq}.txt").write_text("\n".join(rows) + "\n")
+    return root
+
+
+def test_on_recorded_frames_the_road_and_billboard_patches_are_pasted_and_learned_and_the_car_is_left_out(
+        tmp_path):
+    val = SyntheticDataset("val", progress=False)
+    root = write_kitti_odom_from(val, tmp_path / "odom")
+    suite = small(("car", "far", 20.0), ("marking", "near", 100.0), ("billboard", "far", 100.0))
+    with pytest.warns(UserWarning, match="car target needs the synthetic world"):
+        benchmark("monodepth2", suite, data=f"kitti-odom:{root}", split="09", limit=8, batch_size=8,
+                  results=str(tmp_path / "r"), progress=False, threads=2, checkpoint="demo")
+    cards = cards_of(tmp_path / "r")
+    assert ("patch3d_car_far_fast", 20.0) not in cards
+    card = cards[("patch3d_marking_near_fast", 100.0)]
+    assert card["dataset"]["name"].startswith("kitti-odom") or card["dataset"]["kind"] == "kitti-odom"
+    assert card["perturbation"]["params"]["learned_on"].startswith("train@")
+    m = card["metrics"]
+    assert m["patch_pixels"] > 10 and m["patch_ed"] < 0 and np.isfinite(m["patch_pose_t_err"])
+    assert math.isnan(m.get("patch_abs_rel_in") or float("nan"))  # KITTI odometry has no depth GT
+    assert card["attack"]["depth_units"].startswith("the model's own")  # so E_d is not in metres
+    from PIL import Image
+
+    (tmp_path / "photos" / "images").mkdir(parents=True)
+    Image.fromarray(np.zeros((96, 320, 3), np.uint8)).save(tmp_path / "photos" / "images" / "a.png")
+    with pytest.raises(InputError, match="neither"):
+        benchmark("monodepth2", small(("disc", "far", 100.0)), data=f"folder:{tmp_path / 'photos'}",
+                  results=str(tmp_path / "r2"), progress=False, checkpoint="demo")
+
+
+def test_on_a_sequence_each_view_places_its_own_object_so_a_card_has_the_pose_pairs_not_a_trajectory(tmp_path):
+    benchmark("monodepth2", small(("disc", "near", 100.0), iterations=2), split="odom", limit=6, batch_size=6,
+              results=str(tmp_path), progress=False, threads=2)
+    cards = cards_of(tmp_path)
+    card, clean = cards[("patch3d_disc_near_fast", 100.0)], cards[("clean", None)]
+    assert "t_err" in clean["metrics"] and "t_err" not in card["metrics"]
+    assert np.isfinite(card["metrics"]["patch_pose_t_err"]) and card["attack"]["depth_units"].startswith("the model")

@@ -34,6 +34,7 @@ class TargetView:
     footprint: float  # metres of the patch's surface per pixel (median over its pixels; nan where none)
     region: np.ndarray  # HxW bool: the target region (the car; else the patch itself)
     distance: float  # camera z of the patch's centre, m
+    gt_in_region: bool = True  # whether `depth` is the patched scene's inside the region (a pasted billboard: no)
 
 
 def surface_points(depth: np.ndarray, pose: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -77,17 +78,18 @@ def render_view(street: W.World, placed: Placed, pose: np.ndarray, s_cam: float,
     region = seen & in_boxes(points, placed.boxes[: placed.region_boxes], tol) if placed.region_boxes else patch
     centre = placed.origin + placed.axis_u * w_p / 2 + placed.axis_v * h_p / 2
     distance = float((np.linalg.inv(pose) @ np.append(centre, 1.0))[2])
-    return TargetView(image, depth, patch, uv, shade, _footprint(depth, patch, pose, K, placed), region, distance)
+    return TargetView(image, depth, patch, uv, shade, footprint_of(depth, patch, pose, K, placed), region, distance)
 
 
-def _footprint(depth, patch, pose, K, placed: Placed) -> float:
+def footprint_of(depth, patch, pose, K, placed: Placed) -> float:
+    """The median pixel footprint (m) over the patch's pixels (``depth``: their camera z), by the renderer's rule."""
     if not patch.any():
         return float("nan")
     i, j = np.nonzero(patch)
     t = depth[i, j].astype(np.float64)
     rays = np.stack([(j - K[0, 2]) / K[0, 0], (i - K[1, 2]) / K[1, 1], np.ones_like(t)], axis=-1) @ pose[:3, :3].T
     if placed.normal[1] < -0.5:  # on the road: the renderer's ground footprint
-        cam_h = -pose[1, 3]
+        cam_h = max(abs(float((pose[:3, 3] - placed.origin) @ placed.normal)), 0.05)  # the camera above the plane
         foot = np.maximum(t / K[0, 0], t * t / (K[1, 1] * cam_h))
     else:
         facing = np.abs(rays @ placed.normal) / np.linalg.norm(rays, axis=-1)

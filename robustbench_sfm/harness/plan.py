@@ -118,12 +118,7 @@ def learning_resolved(suite: Suite, ctx: Context) -> Suite:
 
     run = ctx.setup.run
     if any(learned_of(p).kind == "patch3d" for p in learned):
-        from ..data.spec import spec_kind
-
-        if spec_kind(run.data) != "synthetic":
-            raise InputError(f"the patch-3d suite renders its objects into the synthetic world's streets (the "
-                             f"world's exact geometry is its ground truth); --data {run.data} has none: run it on "
-                             "synthetic data, or the patch suite (image space) on this data")
+        suite, learned = _scene_patches_for(suite, run.data)
     split = learn_split(run.data, run.split, learned_of(learned[0]).kind)
     dataset, n = open_split(run.data, split, size=ctx.adapter.input_size, split_file=run.split_file, fit=run.fit)
     if any(p.params.get("uses_labels") for p in learned) and not has_depth_gt(dataset, list(range(n))):
@@ -136,6 +131,38 @@ def learning_resolved(suite: Suite, ctx: Context) -> Suite:
     if run.transfer_from is not None:
         out = transferred(out, ctx, suite)
     return Suite(suite.name, suite.version, suite.description, out)
+
+
+def _scene_patches_for(suite: Suite, data: str) -> tuple[Suite, list]:
+    """The patch-3d suite on ``data``: whole on the synthetic world; on recorded frames with GT poses (placed by a
+    homography: data/pasted_view.py) without the car, whose box only the world has; refused on anything else."""
+    from ..data.spec import spec_kind
+    from ..measure.learned import learned_of
+    from ..measure.patch3d import PLANE_DATA
+    from ..suites import scene_patch_parts
+
+    kind = spec_kind(data)
+    if kind == "synthetic":
+        return suite, [p for p in suite.perturbations if learned_of(p) is not None]
+    if kind not in PLANE_DATA:
+        raise InputError(f"the patch-3d suite renders its objects into the synthetic world's streets, or places its "
+                         f"road and billboard patches by a homography into recorded frames with GT poses "
+                         f"({', '.join(PLANE_DATA)}); --data {data} is neither: run the patch suite (image space)")
+    from ..data.pasted_view import PLANE_TARGETS
+
+    keep = tuple(p for p in suite.perturbations
+                 if learned_of(p) is None or (scene_patch_parts(p.name) or ("",))[0] in PLANE_TARGETS)
+    if len(keep) < len(suite.perturbations):
+        import warnings
+
+        warnings.warn(f"{data}: the car target needs the synthetic world's geometry (its box); its patch-3d cards are "
+                      "left out here", stacklevel=2)
+    out = Suite(suite.name, suite.version, suite.description, keep)
+    learned = [p for p in keep if learned_of(p) is not None]
+    if not learned:
+        raise InputError(f"the patch-3d cards asked for all need the synthetic world's geometry; --data {data} has "
+                         "none")
+    return out, learned
 
 
 def transferred(perturbations: tuple, ctx: Context, suite: Suite) -> tuple:

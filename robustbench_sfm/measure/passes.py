@@ -39,7 +39,6 @@ import attacks
 
 from ..adapter import ModelAdapter
 from ..cards import ENCODING, encode, failed_checks, ids_sha256
-from ..errors import InputError
 from ..losses import LossConfig
 from ..metrics import METRIC_NAMES, intrinsics_errors
 from ..metrics.intrinsics import K_TERMS, k_percent_errors
@@ -52,7 +51,7 @@ from .frames import clean_input, for_batch, frames_read, target_of
 from .inputs import Batch, card_inputs, k_source_offset, load_batch, sample_generators, uniform_noise
 from .measurement import Measurement
 from .patch import SIGNS, PatchTally, is_patch, patch_images, patch_source
-from .patch3d import SCENE_METRICS, by_distance, is_scene_patch, scene_images, sign_of, streets_of
+from .patch3d import SCENE_METRICS, by_distance, is_scene_patch, scene_images, scenes_of, sign_of
 from .pipeline import StageClock, chunk_bounds, prepared
 from .reference import CLEAN_PREDICTION, GROUND_TRUTH, clean_intrinsics, renamed, with_clean_reference
 from .trajectory import UNIVERSAL, TrajectoryTally
@@ -138,13 +137,12 @@ class CardTally:
         self.frames: list[int] = [0]  # the frames an attack moved (a multi-frame model reads several)
         self.effect = EffectTally()
         self.patch = PatchTally(SIGNS[patch_parts(p.name)[0]]) if is_patch(p) else None
-        # a patch printed in the scene: the pass's samples re-rendered with the object (measure/patch3d.py)
-        self.streets = streets_of(dataset) if is_scene_patch(p) else None
-        if self.streets is not None:
-            if trajectory:
-                raise InputError("the patch-3d suite places its object per view, so a sequence's frames do not "
-                                 "share one scene: measure it on single views (synthetic: --split test)")
-            self.patch = PatchTally(sign_of(p), SCENE_METRICS)
+        # a patch printed in the scene: the pass's samples re-rendered with the object (measure/patch3d.py); each
+        # view places its own object, so a sequence's frames share no scene: no trajectory, the pose pair's errors
+        self.scenes = scenes_of(dataset) if is_scene_patch(p) else None
+        self.units = None  # what a scene patch's depths are in (metres, or the model's own without GT)
+        if self.scenes is not None:
+            self.patch, trajectory = PatchTally(sign_of(p), SCENE_METRICS), None
         # a learned perturbation (universal delta, patch) is on every frame of a pose pair
         applied = UNIVERSAL if p.params.get("universal") or self.patch is not None else p.kind
         self.traj = TrajectoryTally(model, applied, trajectory, reference == CLEAN_PREDICTION) if trajectory else None
@@ -156,10 +154,11 @@ class CardTally:
         """Measure one batch (``inputs``: card_inputs of it)."""
         model, p = for_batch(self.model, batch), self.p
         t = time.perf_counter()
-        if self.streets is not None:  # from here on the batch is the patched scene (its images, GT, neighbours)
+        if self.scenes is not None:  # from here on the batch is the patched scene (its images, GT, neighbours)
             batch, x, rec, preds, source = scene_images(model, batch, p, self.device, self.protocol, self.seed,
-                                                        self.patch, self.checks, self.streets)
+                                                        self.patch, self.checks, self.scenes)
             self.iterations.append(rec["iterations"])
+            self.units = rec["depth_units"]
             self.frames = frames_read(model, batch)
             inputs = {**inputs, "source": source}
             self.clock.add("attack", time.perf_counter() - t)
@@ -236,7 +235,7 @@ class CardTally:
                       "checks": self.checks, "effect": asdict(self.effect),
                       "preview": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.preview.items()},
                       "clock": dict(self.clock.seconds), "traj": self.traj.state() if self.traj else None,
-                      "patch": self.patch.state() if self.patch else None})
+                      "patch": self.patch.state() if self.patch else None, "units": self.units})
 
     def restore(self, state: dict) -> None:
         self.rows = [r.numpy() for r in state["rows"]]
@@ -254,6 +253,7 @@ class CardTally:
             self.traj.restore(state["traj"])
         if self.patch is not None and state.get("patch") is not None:
             self.patch.restore(state["patch"])
+        self.units = state.get("units")
 
     def end_chunk(self) -> int:
         """The chunk's samples go to the trajectory in dataset order; returns their number."""
@@ -337,9 +337,9 @@ class CardTally:
             out.attack = {"iterations": int(max(self.iterations)), "step": p.params.get("step", 1.0),
                           "eps_01": p.level / 255.0} if self.patch is None else {  # a patch's level is its area
                 "iterations": int(max(self.iterations)), "area_percent": float(p.level)}
-            if self.streets is not None:  # a scene patch's level is its share of the object's surface
+            if self.scenes is not None:  # a scene patch's level is its share of the object's surface
                 out.attack = {"iterations": int(max(self.iterations)), "surface_percent": float(p.level),
-                              "by_distance": by_distance(region, self.patch.sign)}
+                              "depth_units": self.units, "by_distance": by_distance(region, self.patch.sign)}
             if self.frames != [0]:  # (a single-frame card's record stays as it was)
                 out.attack["frames"] = self.frames
             if self.worst["winners"]:

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 
 import attacks
 
+from ..data.pasted_view import camera_height, pasted_view, place_on_ground
 from ..data.sample import Sample, resize_image
 from ..data.target_view import TargetView, mip_level, render_view
 from ..data.targets import place
@@ -55,6 +56,8 @@ SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_dis
                  "patch_abs_rel_in_benign", "patch_rmse_in", "patch_rmse_in_benign", "patch_abs_rel_out",
                  "patch_abs_rel_out_benign",
                  "patch_pose_t_err", "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
+#: recorded data a patch is placed into by a homography (data/pasted_view.py): GT poses for every frame
+PLANE_DATA = ("kitti-odom", "ddad")
 #: the per-distance breakdown's bin edges (m, camera z of the patch's centre)
 DISTANCE_BINS = (0.0, 10.0, 15.0, 20.0, 25.0, 35.0)
 
@@ -67,12 +70,54 @@ def sign_of(p: Perturbation) -> float:
     return SIGNS[scene_patch_parts(p.name)[1]]
 
 
-def streets_of(dataset):
-    """The dataset's streets (synthetic data: `street_of(sample)`); any other data is refused by name."""
-    if not hasattr(dataset, "street_of"):
-        raise InputError(f"the patch-3d suite renders its objects into the synthetic world's streets; "
-                         f"{getattr(dataset, 'name', type(dataset).__name__)} data has none")
-    return dataset
+class WorldScenes:
+    """Views of the synthetic world's streets (synthetic data: `street_of(sample)`): the object rendered into the
+    street by the ray caster, at the render size asked for (GT's when measuring, the model's when learning)."""
+
+    def __init__(self, dataset):
+        self.dataset = dataset
+
+    def views(self, s: Sample, target: str, level: float, rng: np.random.Generator, offsets, size):
+        street = self.dataset.street_of(s)
+        placed, draws = place(street.world, float(street.arclength[s.frame]), target, level, rng)
+        K = street.K_at(size)
+        views = {o: render_view(street.world, placed, pose.double().numpy(), float(street.arclength[s.frame + o]),
+                                K, size[0], size[1], street.texture_seed) for o, pose in _frames(s, offsets).items()}
+        return views, views[0], draws, placed.size
+
+
+class PlaneScenes:
+    """Recorded frames with GT poses (KITTI odometry, DDAD): the patch placed by a homography on a level ground
+    (data/pasted_view.py), at the samples' own size; the region metrics' view at GT's size where there is GT."""
+
+    def views(self, s: Sample, target: str, level: float, rng: np.random.Generator, offsets, size):
+        del size  # pasted into the frames as read
+        K = s.K.double().numpy()
+        gt = None if s.depth_gt is None else s.depth_gt[0].numpy()
+        K_gt = K.copy()
+        if gt is not None:
+            K_gt[0] *= gt.shape[1] / s.size[1]
+            K_gt[1] *= gt.shape[0] / s.size[0]
+        height, _ = camera_height(gt, K_gt)
+        pose0 = s.pose_gt.double().numpy()
+        placed, draws = place_on_ground(target, level, rng, height, pose0)
+        frames = {0: s.image, **{o: s.context[o] for o in offsets}}
+        views = {o: pasted_view(Sample(s.id, frames[o], s.K).image_uint8(), None, placed, pose.double().numpy(), K)
+                 for o, pose in _frames(s, offsets).items()}
+        metric = views[0] if gt is None else pasted_view(np.zeros((*gt.shape, 3), np.uint8), gt, placed, pose0, K_gt)
+        return views, metric, draws, placed.size
+
+
+def scenes_of(dataset):
+    """Where a dataset's patch-3d views come from: the synthetic world's streets, or (recorded frames with GT
+    poses) a homography on a level ground; any other data is refused by name."""
+    if hasattr(dataset, "street_of"):
+        return WorldScenes(dataset)
+    if getattr(dataset, "name", None) in PLANE_DATA:
+        return PlaneScenes()
+    raise InputError(f"the patch-3d suite places its objects into the synthetic world's streets, or by a homography "
+                     f"into recorded frames with GT poses ({', '.join(PLANE_DATA)}); "
+                     f"{getattr(dataset, 'name', type(dataset).__name__)} data is neither")
 
 
 def _rng(seed: int, *tags) -> np.random.Generator:
@@ -85,18 +130,14 @@ def _frames(s: Sample, offsets) -> dict[int, torch.Tensor]:
     return {0: s.pose_gt, **{o: s.context_pose_gt[o] for o in offsets}}
 
 
-def views_of(streets, s: Sample, target: str, level: float, rng: np.random.Generator, offsets, size
-             ) -> tuple[dict[int, TargetView], dict, tuple[float, float]]:
-    """(the views of frame 0 and each context offset, rendered at ``size``; the placement's draws; the patch's size
-    in metres) of ``target`` placed ahead of sample ``s``'s camera from ``rng``."""
+def views_of(scenes, s: Sample, target: str, level: float, rng: np.random.Generator, offsets, size
+             ) -> tuple[dict[int, TargetView], TargetView, dict, tuple[float, float]]:
+    """(the views of frame 0 and each context offset, rendered at ``size`` where the scene is rendered; the view the
+    region metrics read, at GT's size; the placement's draws; the patch's size in metres) of ``target`` placed ahead
+    of sample ``s``'s camera from ``rng``."""
     if s.pose_gt is None or any(o not in s.context_pose_gt for o in offsets):
         raise InputError(f"patch-3d: sample {s.id} has no GT pose for every frame it reads")
-    street = streets.street_of(s)
-    placed, draws = place(street.world, float(street.arclength[s.frame]), target, level, rng)
-    K = street.K_at(size)
-    views = {o: render_view(street.world, placed, pose.double().numpy(), float(street.arclength[s.frame + o]), K,
-                            size[0], size[1], street.texture_seed) for o, pose in _frames(s, offsets).items()}
-    return views, draws, placed.size
+    return scenes.views(s, target, level, rng, offsets, size)
 
 
 def _view_tensors(views: list[TargetView], size_m, device) -> dict:
@@ -117,7 +158,7 @@ def eight_bit(x: torch.Tensor) -> torch.Tensor:
 def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protocol) -> tuple[torch.Tensor, dict]:
     """(the texture 3 x T x T, the learning record) of ``p`` on the first ``n`` samples of ``dataset``'s streets."""
     del protocol  # the objective reads no labels
-    streets = streets_of(dataset)
+    scenes = scenes_of(dataset)
     split = LearningSplit(dataset, n, model.input_size, int(p.params["batch"]), seed, p.label)
     target, _ = scene_patch_parts(p.name)
     sign, eot = sign_of(p), SCENE_EOT
@@ -131,10 +172,10 @@ def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protoco
             m = for_batch(model, b)
             offsets = context_offsets(model, b)
             k = len(b.samples)
-            per = [views_of(streets, s, target, p.level, rng, offsets, split.size) for s in b.samples]
+            per = [views_of(scenes, s, target, p.level, rng, offsets, split.size) for s in b.samples]
             seen[0] += sum(bool(v[0][0].region.any()) for v in per)
             seen[1] += k
-            frames = {o: _view_tensors([v[0][o] for v in per], [v[2] for v in per], device) for o in (0, *offsets)}
+            frames = {o: _view_tensors([v[0][o] for v in per], [v[3] for v in per], device) for o in (0, *offsets)}
             gain = torch.from_numpy(rng.uniform(*eot["gain"], k)).float().to(device)
             hue = torch.from_numpy(rng.uniform(*eot["hue_rad"], k)).float()
             blur = {o: torch.from_numpy(rng.uniform(*eot["blur_sigma_px"], k)).float() for o in frames}
@@ -161,7 +202,7 @@ def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protoco
 
 
 # ----------------------------------------------------------------- measuring
-def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: int, tally, checks: dict, streets
+def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: int, tally, checks: dict, sources
                  ) -> tuple[Batch, torch.Tensor, dict, torch.Tensor, torch.Tensor | None]:
     """(the batch as the patched scene: each sample re-rendered with the object and the learned texture, its GT the
     scene's; what the model read of it; the record; the depth predicted from it; K's source frame of it). Adds each
@@ -172,20 +213,22 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
                 "random": random_texture(p, SCENE_TEXELS, seed), "natural": natural_texture(SCENE_TEXELS)}
     offsets = tuple(sorted(batch.samples[0].context))
     scenes = {name: [] for name in textures}
-    views0 = []
+    metric_views = []
     for s in batch.samples:
         h, w = s.size
         native = tuple(s.depth_gt.shape[-2:]) if s.depth_gt is not None else (h, w)  # rendered at GT size
-        views, draws, size_m = views_of(streets, s, target, p.level, _rng(seed, s.id, "patch3d-place", target),
-                                        offsets, native)
-        views0.append(views[0])
+        views, metric, _, size_m = views_of(sources, s, target, p.level, _rng(seed, s.id, "patch3d-place", target),
+                                            offsets, native)
+        metric_views.append(metric)
         shot = {o: _view_tensors([v], [size_m], "cpu") for o, v in views.items()}
+        # the scene's GT where the sample has GT: the rendered scene's (the object in it), or the recorded one's
+        gt = None if s.depth_gt is None else torch.from_numpy(metric.depth)[None]
         for name, tex in textures.items():
             img = {o: resize_image(eight_bit(attacks.printed_on(tex, t["background"], t["mask"], t["uv"], t["shade"],
                                                                 t["level"]))[0], (h, w)) for o, t in shot.items()}
             scenes[name].append(Sample(id=s.id, image=img[0], K=s.K, context={o: img[o] for o in offsets},
-                                       depth_gt=torch.from_numpy(views[0].depth)[None], pose_gt=s.pose_gt,
-                                       context_pose_gt=dict(s.context_pose_gt), sequence=s.sequence, frame=s.frame))
+                                       depth_gt=gt, pose_gt=s.pose_gt, context_pose_gt=dict(s.context_pose_gt),
+                                       sequence=s.sequence, frame=s.frame))
     batches = {name: Batch(v, torch.stack([s.image for s in v]), batch.offsets, batch.positions)
                for name, v in scenes.items()}
     m = for_batch(model, batches["adv"])
@@ -193,7 +236,7 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
     sign = tally.sign
     if not checks:
         size = tuple(xs["adv"].shape[-2:])
-        region = F.interpolate(torch.stack([torch.from_numpy(v.region)[None].float() for v in views0]), size=size,
+        region = F.interpolate(torch.stack([torch.from_numpy(v.region)[None].float() for v in metric_views]), size=size,
                                mode="nearest").to(device)
         checks["nonzero_gradients"] = attacks.check_nonzero_gradients(region_loss(m, region, sign), xs["adv"])
         checks["deterministic"] = attacks.check_deterministic(m.depth, xs["adv"])
@@ -201,13 +244,17 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
         d = {name: predict_depth(m, x).cpu() for name, x in xs.items()}
     scale = to_metres(d["adv"], d["benign"], batches["benign"], protocol)
     pose = _pose_errors(model, batches, offsets)
-    for i, (pos, view) in enumerate(zip(batch.positions, views0, strict=True)):
+    for i, (pos, view) in enumerate(zip(batch.positions, metric_views, strict=True)):
         tally.values[int(pos)] = {**_view_values(d, i, view, float(scale[i]), protocol, sign),
                                   **{k: v[i] for k, v in pose.items()}}
     source = None
     if offsets and "intrinsics" in model.capabilities:
         source = torch.stack([s.context[max(offsets)] for s in batches["adv"].samples])
-    return batches["adv"], xs["adv"].cpu(), {"iterations": int(p.params["iterations"])}, d["adv"], source
+    units = ("metres (x the protocol's fixed scale)" if not protocol.median_scaling else
+             "metres (median-scaled to GT)" if all(s.depth_gt is not None for s in batch.samples) else
+             "the model's own (no GT depth to scale by)")
+    return batches["adv"], xs["adv"].cpu(), {"iterations": int(p.params["iterations"]), "depth_units": units}, \
+        d["adv"], source
 
 
 def _view_values(d: dict, i: int, view: TargetView, scale: float, protocol, sign: float) -> dict:
@@ -231,6 +278,8 @@ def _view_values(d: dict, i: int, view: TargetView, scale: float, protocol, sign
     fixed = protocol.with_(median_scaling=False, scale=1.0, affine_inverse=False)
     abs_rel, rmse = METRIC_NAMES.index("abs_rel"), METRIC_NAMES.index("rmse")
     for where, keep in (("in", view.region), ("out", ~view.region)):
+        if where == "in" and not view.gt_in_region:  # GT there is what stands behind the object: not its error
+            continue
         for name, suffix in (("adv", ""), ("benign", "_benign")):
             row = fixed.per_image(gt * keep, metres[name] / max(scale, 1e-12), scale=scale)[0]
             out[f"patch_abs_rel_{where}{suffix}"] = float(row[abs_rel])
