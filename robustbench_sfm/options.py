@@ -131,10 +131,11 @@ class RunOptions:
     corrupted_from: str | None = option(None, "score corrupted targets stored in DIR (an `rbsfm export-corrupted` "
                                         "tree or RoboDepth's KITTI-C: <corruption>/<severity>/...) instead of "
                                         "drawing them", metavar="DIR")
-    transfer_from: str | None = option(None, "the uap and patch suites: measure the perturbation MODEL learned "
-                                       "(its cards in --results, on the same data, split, suite and budget) "
-                                       "instead of learning one: a transfer attack (cards <name>_from_MODEL)",
-                                       metavar="MODEL")
+    transfer_from: str | None = option(None, "the uap, patch and patch-3d suites: measure the perturbation MODEL "
+                                       "learned (its cards in --results, on the same data, split, suite and "
+                                       "budget) instead of learning one: a transfer attack (cards "
+                                       "<name>_from_MODEL); A+B: learn it here on the ensemble of A and B (each "
+                                       "on its default weights), never on the model under test", metavar="MODEL")
     budget: str = option("standard", "the worst-case ensemble's budget: standard (APGD 100 iterations x 1 restart + "
                          "the clean start, continued up to 700 more while still rising; 1000 queries) or fast "
                          "(10 x 1, 50: CI slices; its cards are named worst_case_fast) or thorough (continued up "

@@ -353,3 +353,34 @@ def test_on_a_sequence_each_view_places_its_own_object_so_a_card_has_the_pose_pa
     card, clean = cards[("patch3d_disc_near_fast", 100.0)], cards[("clean", None)]
     assert "t_err" in clean["metrics"] and "t_err" not in card["metrics"]
     assert np.isfinite(card["metrics"]["patch_pose_t_err"]) and card["attack"]["depth_units"].startswith("the model")
+
+
+def test_an_ensemble_of_other_models_learns_a_texture_the_model_under_test_never_saw(scene_cards, tmp_path):
+    import shutil
+
+    from robustbench_sfm.measure.ensemble import ensemble_adapter, members_of
+
+    # the ensemble's depth: the geometric mean of its members', each at its own input size
+    a = rb.CallableAdapter(depth=lambda x: torch.full_like(x[:, :1], 2.0), input_size=(8, 16), name="a")
+    b = rb.CallableAdapter(depth=lambda x: torch.full_like(x[:, :1], 8.0), input_size=(4, 8), name="b")
+    both = ensemble_adapter([a, b], (8, 16))
+    assert torch.allclose(both.depth(torch.zeros(1, 3, 8, 16)), torch.full((1, 1, 8, 16), 4.0))
+    assert both.name == "a+b" and members_of("a+b") == ["a", "b"] and members_of("a") is None
+    with pytest.raises(InputError, match="distinct model names"):
+        members_of("a+a")
+    results = tmp_path / "results"
+    shutil.copytree(scene_cards[0], results)
+    suite = small(("marking", "near", 100.0))
+    with pytest.raises(InputError, match="the model under test itself"):
+        benchmark("monodepth2", suite, limit=16, results=str(results), progress=False, transfer_from="tc+monodepth2")
+    benchmark("monodepth2", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2,
+              transfer_from="tc+tt_deit")
+    by = {(c["model"]["name"], c["perturbation"]["name"]): c for c in
+          (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+    moved = by[("monodepth2", "patch3d_marking_near_fast_from_tc+tt_deit")]
+    white = by[("monodepth2", "patch3d_marking_near_fast")]
+    origin = moved["perturbation"]["params"]["transfer_from"]
+    assert [m["model"] for m in origin["ensemble"]] == ["tc", "tt_deit"] and origin["card"].startswith("ensemble:")
+    assert all(len(m["weights_sha256"]) == 64 for m in origin["ensemble"])
+    assert moved["attack"]["scene_patch"]["texture"]["sha256"] != white["attack"]["scene_patch"]["texture"]["sha256"]
+    assert white["metrics"]["patch_ed"] < moved["metrics"]["patch_ed"] - 0.3  # the white box beats the black box

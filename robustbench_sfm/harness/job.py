@@ -162,7 +162,9 @@ def learned_tensor(ctx: Context, job: Job, entry: Learned, progress: bool = Fals
     if progress:
         print(f"rbsfm: learning {p.label} of {run.model} on {run.data} split {split!r} ({n} images, "
               f"{p.params['iterations']} iterations x batch {p.params['batch']})", file=sys.stderr)
-    tensor, record = entry.learn(ctx.adapter, dataset, n, p, seed=run.seed, device=run.device, protocol=ctx.proto)
+    # the model under test, or (a transfer from an ensemble of others: harness/plan.py) those models together
+    learner = p.locators.get("learner", ctx.adapter)
+    tensor, record = entry.learn(learner, dataset, n, p, seed=run.seed, device=run.device, protocol=ctx.proto)
     save_learned(path, job.key, tensor, record)
     return tensor, record, path
 

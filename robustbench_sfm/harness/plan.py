@@ -179,8 +179,13 @@ def transferred(perturbations: tuple, ctx: Context, suite: Suite) -> tuple:
 
     run = ctx.setup.run
     source = run.transfer_from
-    if source == ctx.model_card["name"]:
+    from ..measure.ensemble import members_of
+
+    members = members_of(source)
+    if source == ctx.model_card["name"] or ctx.model_card["name"] in (members or ()):
         raise InputError(f"--transfer-from {source}: the model under test itself (its own cards are the white box)")
+    if members is not None:
+        return _ensemble_transferred(perturbations, ctx, members)
     cards = [c for c in load_cards_list(run.results, errors=[], with_paths=True)
              if c["model"]["name"] == source and c["dataset"]["name"] == ctx.ident["name"]
              and c["dataset"]["split"] == run.split and c["seed"] == run.seed
@@ -204,6 +209,35 @@ def transferred(perturbations: tuple, ctx: Context, suite: Suite) -> tuple:
         out.append(Perturbation(p.kind, f"{p.name}{TRANSFER}{source}", p.level, {**p.params, "transfer_from": origin},
                                 {**p.locators, "learned_file": str(learned_path(Path(card["_path"]), entry.kind))}))
     return tuple(out)
+
+
+def _ensemble_transferred(perturbations: tuple, ctx: Context, members: list[str]) -> tuple:
+    """The learned perturbations learned anew on an ensemble of other models (measure/ensemble.py), each opened
+    as a run of it opens it by default: cards <name>_from_<a+b>, the members' names and weights digests in the
+    identity (`transfer_from.card`), the ensemble adapter in a locator (the learner: harness/job.py)."""
+    import hashlib
+    import json
+
+    from ..data.spec import spec_kind
+    from ..loader import model_identity, open_model, resolve_weights
+    from ..measure.ensemble import SEPARATOR, ensemble_adapter
+    from ..measure.learned import learned_of
+    from ..suites import TRANSFER
+
+    run = ctx.setup.run
+    adapters, who = [], []
+    for name in members:
+        resolved = resolve_weights(name, data_kind=spec_kind(run.data), seed=run.seed, progress=False)
+        adapter, provenance = open_model(name, resolved, run.device)
+        adapters.append(adapter)
+        who.append({"model": name, "weights_sha256": model_identity(adapter, provenance)["weights_sha256"]})
+    card = "ensemble:" + hashlib.sha256(json.dumps(who, sort_keys=True).encode()).hexdigest()
+    learner = ensemble_adapter(adapters, tuple(ctx.adapter.input_size))
+    source = SEPARATOR.join(members)
+    return tuple(p if learned_of(p) is None else Perturbation(
+        p.kind, f"{p.name}{TRANSFER}{source}", p.level,
+        {**p.params, "transfer_from": {"model": source, "ensemble": who, "card": card}},
+        {**p.locators, "learner": learner}) for p in perturbations)
 
 
 def plan(run: RunOptions, execution: ExecutionOptions | None = None, *, progress: bool = True,
