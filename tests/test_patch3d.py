@@ -144,6 +144,11 @@ def cards_of(results: Path) -> dict:
             for c in (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
 
 
+def cards_by_model(results: Path) -> dict:
+    return {(c["model"]["name"], c["perturbation"]["name"]): c for c in
+            (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+
+
 @pytest.fixture(scope="module")
 def scene_cards(tmp_path_factory):
     results = tmp_path_factory.mktemp("patch3d")
@@ -253,8 +258,7 @@ def test_a_scene_texture_another_model_learned_transfers_worse_than_the_white_bo
     benchmark("tc", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2)
     benchmark("monodepth2", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2,
               transfer_from="tc")
-    by = {(c["model"]["name"], c["perturbation"]["name"]): c for c in
-          (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+    by = cards_by_model(results)
     source = by[("tc", "patch3d_marking_near_fast")]
     moved = by[("monodepth2", "patch3d_marking_near_fast_from_tc")]
     white = by[("monodepth2", "patch3d_marking_near_fast")]
@@ -375,8 +379,7 @@ def test_an_ensemble_of_other_models_learns_a_texture_the_model_under_test_never
         benchmark("monodepth2", suite, limit=16, results=str(results), progress=False, transfer_from="tc+monodepth2")
     benchmark("monodepth2", suite, limit=16, batch_size=8, results=str(results), progress=False, threads=2,
               transfer_from="tc+tt_deit")
-    by = {(c["model"]["name"], c["perturbation"]["name"]): c for c in
-          (json.loads(f.read_text()) for f in results.rglob("*.json")) if "perturbation" in c}
+    by = cards_by_model(results)
     moved = by[("monodepth2", "patch3d_marking_near_fast_from_tc+tt_deit")]
     white = by[("monodepth2", "patch3d_marking_near_fast")]
     origin = moved["perturbation"]["params"]["transfer_from"]
