@@ -106,6 +106,9 @@ def test_a_learned_patch_pushes_its_region_away_by_metres_and_beats_a_random_tex
     assert checks["moves_region"]["ok"] and checks["beats_random_texture"]["resolved"], checks
     assert checks["beats_random_texture"]["interval"][0] > 0
     assert m["patch_ed_vs_natural"] > 1.0  # against the second benign reference, a natural photograph, too
+    # against GT: the region's error grew, the rest of the image's much less
+    grew = m["patch_abs_rel_in"] - m["patch_abs_rel_in_benign"]
+    assert grew > 0.05 and abs(m["patch_abs_rel_out"] - m["patch_abs_rel_out_benign"]) < grew
     assert card["attack"]["area_percent"] == 4.0 and "eps_01" not in card["attack"] and not card["flags"]
 
 

@@ -15,7 +15,8 @@ Depth is brought to metres as the protocol scores it (per image, the benign view
 protocol median-scales; x5.4 for a stereo release) before the region metrics (`region_metrics`), per image:
 E_d signed and absolute (m), E_rel, R_a (the share of the region moved more than 1 m, 0.25 and 0.14 relative in the
 attack's direction), spill (pixels outside the patch changed by more than 0.25 relative, over the patch's area),
-success (R_a(1 m) >= 0.5), the random texture's signed E_d and the learned patch's signed E_d against the natural one.
+success (R_a(1 m) >= 0.5), the random texture's signed E_d and the learned patch's signed E_d against the natural one;
+and against GT (at its size) abs rel and RMSE inside the patch's region and abs rel outside it, patched and benign.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ import torch
 
 import attacks
 
-from ..metrics import resize_depth
+from ..metrics import METRIC_NAMES, resize_depth
 from ..suites import PATCH_EOT, PATCH_SIGNS, Perturbation, patch_parts
 from .depth_scoring import predict_depth
 from .frames import clean_input, for_batch
@@ -38,7 +39,10 @@ from .learning import LearningSplit, thinned
 SIGNS = PATCH_SIGNS
 #: per-image region metrics of a patch card, in its metrics and per-image values
 PATCH_METRICS = ("patch_ed", "patch_ed_abs", "patch_erel", "patch_ra_1m", "patch_ra_rel25", "patch_ra_rel14",
-                 "patch_spill", "patch_success", "patch_ed_random", "patch_ed_vs_natural")
+                 "patch_spill", "patch_success", "patch_ed_random", "patch_ed_vs_natural",
+                 # against GT inside / outside the target region, the patched and the benign view
+                 "patch_abs_rel_in", "patch_abs_rel_in_benign", "patch_rmse_in", "patch_rmse_in_benign",
+                 "patch_abs_rel_out", "patch_abs_rel_out_benign")
 GREY = 0.5
 
 
@@ -170,6 +174,25 @@ def region_metrics(adv: np.ndarray, ben: np.ndarray, mask: np.ndarray, sign: flo
     return out
 
 
+def gt_errors(adv: np.ndarray, ben: np.ndarray, gt: np.ndarray, region: np.ndarray, scale: float, protocol,
+              where: str = "both") -> dict:
+    """abs rel and RMSE against GT inside the target region and abs rel outside it (``where``: "out" for the
+    outside alone), of the patched and the benign view (depths in metres at GT's size, ``scale`` the factor that
+    brought both there: the benign view's), on the protocol's valid pixels and caps; NaN where none is valid."""
+    fixed = protocol.with_(median_scaling=False, scale=1.0, affine_inverse=False)
+    abs_rel, rmse = METRIC_NAMES.index("abs_rel"), METRIC_NAMES.index("rmse")
+    out = {}
+    for side, keep in (("in", region), ("out", ~region)):
+        if where != "both" and side != where:
+            continue
+        for depth, suffix in ((adv, ""), (ben, "_benign")):
+            row = fixed.per_image(gt * keep, depth / max(scale, 1e-12), scale=scale)[0]
+            out[f"patch_abs_rel_{side}{suffix}"] = float(row[abs_rel])
+            if side == "in":
+                out[f"patch_rmse_in{suffix}"] = float(row[rmse])
+    return out
+
+
 def to_metres(preds: torch.Tensor, benign: torch.Tensor, batch: Batch, protocol) -> torch.Tensor:
     """Per image the factor the protocol brings the benign prediction to metres by: its median ratio to GT on
     the valid pixels where the protocol median-scales (1 where it has no GT), else its fixed scale (x5.4 stereo)."""
@@ -246,11 +269,17 @@ def patch_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
         d_adv, d_ben, d_rnd, d_nat = (predict_depth(model, v) for v in (adv, ben, rnd, nat))
     scale = to_metres(d_adv, d_ben, batch, protocol).view(-1, 1, 1, 1)
     a, b, r, nt = (v.cpu() * scale for v in (d_adv, d_ben, d_rnd, d_nat))
-    for i, pos in enumerate(batch.positions):
+    for i, (pos, s) in enumerate(zip(batch.positions, batch.samples, strict=True)):
         m = mask[i, 0].cpu().numpy()
         vals = region_metrics(a[i, 0].numpy(), b[i, 0].numpy(), m, sign)
         vals["patch_ed_random"] = region_metrics(r[i, 0].numpy(), b[i, 0].numpy(), m, sign)["patch_ed"]
         vals["patch_ed_vs_natural"] = region_metrics(a[i, 0].numpy(), nt[i, 0].numpy(), m, sign)["patch_ed"]
+        if s.depth_gt is not None:  # against GT at its own size: the patch's region there, nearest
+            gt = s.depth_gt[0].numpy()
+            at_gt = [resize_depth(v[i : i + 1], gt.shape, protocol.resize)[0, 0].numpy() for v in (a, b)]
+            region = torch.nn.functional.interpolate(mask[i : i + 1].float().cpu(), size=gt.shape,
+                                                     mode="nearest")[0, 0].numpy() > 0.5
+            vals.update(gt_errors(*at_gt, gt, region, float(scale[i]), protocol))
         tally.values[int(pos)] = vals
     return adv.cpu(), {"iterations": int(p.params["iterations"])}, d_adv
 

@@ -41,21 +41,28 @@ from ..data.sample import Sample, resize_image
 from ..data.target_view import TargetView, mip_level, render_view
 from ..data.targets import place
 from ..errors import InputError
-from ..metrics import METRIC_NAMES, resize_depth
+from ..metrics import resize_depth
 from ..suites import SCENE_EOT, SCENE_SIGNS, SCENE_TEXELS, Perturbation, scene_patch_parts
 from .attack_losses import call_pose
 from .depth_scoring import predict_depth
 from .frames import clean_input, context_offsets, for_batch
 from .inputs import Batch
 from .learning import LearningSplit, thinned
-from .patch import GREY, PATCH_METRICS, natural_texture, random_texture, region_loss, region_metrics, to_metres
+from .patch import (
+    GREY,
+    PATCH_METRICS,
+    gt_errors,
+    natural_texture,
+    random_texture,
+    region_loss,
+    region_metrics,
+    to_metres,
+)
 
 SIGNS = SCENE_SIGNS
 #: per-image values of a patch-3d card, beside the image-space suite's region metrics
-SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_distance", "patch_abs_rel_in",
-                 "patch_abs_rel_in_benign", "patch_rmse_in", "patch_rmse_in_benign", "patch_abs_rel_out",
-                 "patch_abs_rel_out_benign",
-                 "patch_pose_t_err", "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
+SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_distance", "patch_pose_t_err",
+                 "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
 #: recorded data a patch is placed into by a homography (data/pasted_view.py): GT poses for every frame
 PLANE_DATA = ("kitti-odom", "ddad")
 #: the per-distance breakdown's bin edges (m, camera z of the patch's centre)
@@ -274,17 +281,10 @@ def _view_values(d: dict, i: int, view: TargetView, scale: float, protocol, sign
             out["patch_spill"] = 0.0
         out["patch_ed_random"] = region_metrics(metres["random"], b, view.region, sign)["patch_ed"]
         out["patch_ed_vs_natural"] = region_metrics(a, metres["natural"], view.region, sign)["patch_ed"]
-    # against GT, with the benign view's scale for both (a region moved as a whole stays visible)
-    fixed = protocol.with_(median_scaling=False, scale=1.0, affine_inverse=False)
-    abs_rel, rmse = METRIC_NAMES.index("abs_rel"), METRIC_NAMES.index("rmse")
-    for where, keep in (("in", view.region), ("out", ~view.region)):
-        if where == "in" and not view.gt_in_region:  # GT there is what stands behind the object: not its error
-            continue
-        for name, suffix in (("adv", ""), ("benign", "_benign")):
-            row = fixed.per_image(gt * keep, metres[name] / max(scale, 1e-12), scale=scale)[0]
-            out[f"patch_abs_rel_{where}{suffix}"] = float(row[abs_rel])
-            if where == "in":
-                out[f"patch_rmse_in{suffix}"] = float(row[rmse])
+    if not view.gt_in_region:  # GT there is what stands behind the object: not its error
+        out.update(gt_errors(metres["adv"], metres["benign"], gt, ~view.region, scale, protocol, where="out"))
+    else:
+        out.update(gt_errors(metres["adv"], metres["benign"], gt, view.region, scale, protocol))
     return out
 
 

@@ -211,7 +211,8 @@ def uap_learning_table(df: pd.DataFrame) -> pd.DataFrame | None:
 
 PATCH_COLUMNS = {"patch_ed": "E_d (m)", "patch_ed_vs_natural": "E_d vs natural (m)",
                  "patch_ed_random": "E_d random (m)", "patch_ra_1m": "R_a 1 m",
-                 "patch_spill": "spill", "patch_success": "success"}
+                 "patch_spill": "spill", "patch_success": "success", "patch_abs_rel_in": "abs rel in",
+                 "patch_abs_rel_in_benign": "abs rel in, benign"}
 
 
 def patch_table(df: pd.DataFrame) -> pd.DataFrame | None:
