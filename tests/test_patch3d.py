@@ -184,6 +184,7 @@ def test_a_scene_patch_card_holds_its_texture_its_views_distances_and_pose_with_
     per = {k: decode(v) for k, v in card["per_image"]["metrics"].items()}
     assert ((per["patch_distance"] >= 4.0) & (per["patch_distance"] <= 31.0)).all()
     assert (per["patch_pixels"] > 0).all() and np.isfinite(per["patch_pose_t_err"]).all()
+    assert np.allclose(per["patch_camera_height"], W.CAMERA_HEIGHT)
     small_patch = cards[("patch3d_car_far_fast", 5.0)]
     # one placement per image and target, whatever the level: the same distances, a smaller patch
     assert np.array_equal(decode(small_patch["per_image"]["metrics"]["patch_distance"]), per["patch_distance"])
@@ -341,6 +342,7 @@ def test_on_recorded_frames_the_road_and_billboard_patches_are_pasted_and_learne
     assert m["patch_pixels"] > 10 and m["patch_ed"] < 0 and np.isfinite(m["patch_pose_t_err"])
     assert math.isnan(m.get("patch_abs_rel_in") or float("nan"))  # KITTI odometry has no depth GT
     assert card["attack"]["depth_units"].startswith("the model's own")  # so E_d is not in metres
+    assert m["patch_camera_height"] == pytest.approx(1.65)  # no GT depth to find the ground from: KITTI's rig
     from PIL import Image
 
     (tmp_path / "photos" / "images").mkdir(parents=True)

@@ -61,8 +61,8 @@ from .patch import (
 
 SIGNS = SCENE_SIGNS
 #: per-image values of a patch-3d card, beside the image-space suite's region metrics
-SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_distance", "patch_pose_t_err",
-                 "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
+SCENE_METRICS = (*PATCH_METRICS, "patch_ed_on_patch", "patch_pixels", "patch_distance", "patch_camera_height",
+                 "patch_pose_t_err", "patch_pose_t_err_benign", "patch_pose_r_err", "patch_pose_r_err_benign")
 #: recorded data a patch is placed into by a homography (data/pasted_view.py): GT poses for every frame
 PLANE_DATA = ("kitti-odom", "ddad")
 #: the per-distance breakdown's bin edges (m, camera z of the patch's centre)
@@ -90,6 +90,7 @@ class WorldScenes:
         K = street.K_at(size)
         views = {o: render_view(street.world, placed, pose.double().numpy(), float(street.arclength[s.frame + o]),
                                 K, size[0], size[1], street.texture_seed) for o, pose in _frames(s, offsets).items()}
+        draws["camera_height"] = float(-s.pose_gt[1, 3])  # above the world's ground, Y = 0 (Y points down)
         return views, views[0], draws, placed.size
 
 
@@ -109,7 +110,7 @@ class PlaneScenes:
         pose0 = s.pose_gt.double().numpy()
         placed, draws = place_on_ground(target, level, rng, height, pose0)
         frames = {0: s.image, **{o: s.context[o] for o in offsets}}
-        views = {o: pasted_view(Sample(s.id, frames[o], s.K).image_uint8(), None, placed, pose.double().numpy(), K)
+        views = {o: pasted_view(s.image_uint8(frames[o]), None, placed, pose.double().numpy(), K)
                  for o, pose in _frames(s, offsets).items()}
         metric = views[0] if gt is None else pasted_view(np.zeros((*gt.shape, 3), np.uint8), gt, placed, pose0, K_gt)
         return views, metric, draws, placed.size
@@ -220,13 +221,14 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
                 "random": random_texture(p, SCENE_TEXELS, seed), "natural": natural_texture(SCENE_TEXELS)}
     offsets = tuple(sorted(batch.samples[0].context))
     scenes = {name: [] for name in textures}
-    metric_views = []
+    metric_views, heights = [], []
     for s in batch.samples:
         h, w = s.size
         native = tuple(s.depth_gt.shape[-2:]) if s.depth_gt is not None else (h, w)  # rendered at GT size
-        views, metric, _, size_m = views_of(sources, s, target, p.level, _rng(seed, s.id, "patch3d-place", target),
-                                            offsets, native)
+        views, metric, draws, size_m = views_of(sources, s, target, p.level,
+                                                _rng(seed, s.id, "patch3d-place", target), offsets, native)
         metric_views.append(metric)
+        heights.append(draws["camera_height"])
         shot = {o: _view_tensors([v], [size_m], "cpu") for o, v in views.items()}
         # the scene's GT where the sample has GT: the rendered scene's (the object in it), or the recorded one's
         gt = None if s.depth_gt is None else torch.from_numpy(metric.depth)[None]
@@ -253,7 +255,7 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
     pose = _pose_errors(model, batches, offsets)
     for i, (pos, view) in enumerate(zip(batch.positions, metric_views, strict=True)):
         tally.values[int(pos)] = {**_view_values(d, i, view, float(scale[i]), protocol, sign),
-                                  **{k: v[i] for k, v in pose.items()}}
+                                  **{k: v[i] for k, v in pose.items()}, "patch_camera_height": heights[i]}
     source = None
     if offsets and "intrinsics" in model.capabilities:
         source = torch.stack([s.context[max(offsets)] for s in batches["adv"].samples])
