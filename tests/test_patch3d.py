@@ -389,3 +389,27 @@ def test_an_ensemble_of_other_models_learns_a_texture_the_model_under_test_never
     assert all(len(m["weights_sha256"]) == 64 for m in origin["ensemble"])
     assert moved["attack"]["scene_patch"]["texture"]["sha256"] != white["attack"]["scene_patch"]["texture"]["sha256"]
     assert white["metrics"]["patch_ed"] < moved["metrics"]["patch_ed"] - 0.3  # the white box beats the black box
+
+
+def test_on_ddad_the_ground_comes_from_the_lidar_and_the_numbers_are_in_metres(tmp_path):
+    from test_data_ddad_folder import write_scene
+
+    z, x = np.meshgrid(np.arange(3.5, 30.0, 0.05), np.arange(-2.0, 2.0, 0.05))
+    ground = np.stack([x.ravel(), np.full(x.size, 1.5), z.ravel(), np.ones(x.size)], axis=1)  # 1.5 m below
+    root = tmp_path / "ddad"
+    train = [write_scene(root, f"0001{k}", ground, n=4) for k in range(2)]
+    val = [write_scene(root, "000151", ground, n=4)]
+    (root / "ddad.json").write_text(json.dumps({"scene_splits": {"0": {"filenames": train},
+                                                                 "1": {"filenames": val}}}))
+    suite = small(("disc", "near", 100.0), ("billboard", "far", 100.0), iterations=2)
+    benchmark("monodepth2", suite, data=f"ddad:{root}", limit=4, batch_size=4, results=str(tmp_path / "r"),
+              progress=False, threads=2, checkpoint="demo")
+    cards = cards_of(tmp_path / "r")
+    disc, board = cards[("patch3d_disc_near_fast", 100.0)], cards[("patch3d_billboard_far_fast", 100.0)]
+    from robustbench_sfm.cards import decode
+
+    heights = decode(disc["per_image"]["metrics"]["patch_camera_height"])
+    assert np.allclose(heights, 1.5, atol=0.02)  # found in the GT (to its pixel grid), not KITTI's 1.65 m
+    assert disc["attack"]["depth_units"] == "metres (median-scaled to GT)"
+    assert np.isfinite(disc["metrics"]["patch_abs_rel_in"])  # a road patch: the GT under it is the road's
+    assert board["metrics"]["patch_abs_rel_in"] is None and board["metrics"]["patch_abs_rel_out"] is not None

@@ -283,10 +283,9 @@ def _view_values(d: dict, i: int, view: TargetView, scale: float, protocol, sign
             out["patch_spill"] = 0.0
         out["patch_ed_random"] = region_metrics(metres["random"], b, view.region, sign)["patch_ed"]
         out["patch_ed_vs_natural"] = region_metrics(a, metres["natural"], view.region, sign)["patch_ed"]
-    if not view.gt_in_region:  # GT there is what stands behind the object: not its error
-        out.update(gt_errors(metres["adv"], metres["benign"], gt, ~view.region, scale, protocol, where="out"))
-    else:
-        out.update(gt_errors(metres["adv"], metres["benign"], gt, view.region, scale, protocol))
+    # inside the region only where GT there is the object's (a pasted billboard's is what stands behind it)
+    out.update(gt_errors(metres["adv"], metres["benign"], gt, view.region, scale, protocol,
+                         where="both" if view.gt_in_region else "out"))
     return out
 
 
