@@ -413,3 +413,20 @@ def test_on_ddad_the_ground_comes_from_the_lidar_and_the_numbers_are_in_metres(t
     assert disc["attack"]["depth_units"] == "metres (median-scaled to GT)"
     assert np.isfinite(disc["metrics"]["patch_abs_rel_in"])  # a road patch: the GT under it is the road's
     assert board["metrics"]["patch_abs_rel_in"] is None and board["metrics"]["patch_abs_rel_out"] is not None
+
+
+def test_the_car_patchs_region_change_must_grow_with_its_share_of_the_face():
+    from robustbench_sfm.reporting.monotone import with_monotone_checks
+
+    def card(level, ed, name="patch3d_car_far_fast"):
+        return {"perturbation": {"kind": "attack", "name": name, "level": level, "params": {"scene_patch": True}},
+                "metrics": {"patch_ed": ed}, "checks": {}, "flags": [], "seed": 0,
+                "protocol": {"version": "kitti_eigen:1;suite:1;harness:1"},
+                "model": {"name": "m", "weights_sha256": "w"}, "dataset": {"name": "d", "split": "test"}}
+
+    grows = with_monotone_checks([card(5.0, 0.5), card(10.0, 1.0), card(11.11, 1.1), card(20.0, 2.0)])
+    assert all(c["checks"]["grows_with_area"]["ok"] for c in grows) and "monotone_in_eps" not in grows[0]["checks"]
+    falls = with_monotone_checks([card(5.0, 0.5), card(10.0, 1.0), card(11.11, 0.2), card(20.0, 2.0)])
+    assert falls[2]["flags"] == ["grows_with_area"]
+    near = with_monotone_checks([card(5.0, -0.5, "patch3d_car_near_fast"), card(20.0, -1.0, "patch3d_car_near_fast")])
+    assert near[1]["checks"]["grows_with_area"]["ok"]  # pulled in further as it grows: the near patch's direction
