@@ -372,6 +372,11 @@ def test_an_ensemble_of_other_models_learns_a_texture_the_model_under_test_never
     both = ensemble_adapter([a, b], (8, 16))
     assert torch.allclose(both.depth(torch.zeros(1, 3, 8, 16)), torch.full((1, 1, 8, 16), 4.0))
     assert both.name == "a+b" and members_of("a+b") == ["a", "b"] and members_of("a") is None
+    import pickle
+
+    net = rb.create_model("tc")
+    again = pickle.loads(pickle.dumps(ensemble_adapter([net, net], (96, 320))))  # a job carries it to a worker
+    assert again.name == "tc+tc" and len(again.modules()) == 2 * len(net.modules())
     with pytest.raises(InputError, match="distinct model names"):
         members_of("a+a")
     results = tmp_path / "results"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..adapter import ModelAdapter
 from ..errors import InputError
 
 SEPARATOR = "+"
@@ -28,26 +29,32 @@ def members_of(source: str) -> list[str] | None:
     return names
 
 
-def ensemble_adapter(members: list, input_size: tuple[int, int]):
-    """One adapter whose depth is the members' geometric mean, read at ``input_size``."""
-    from ..adapter import CallableAdapter
+class EnsembleAdapter(ModelAdapter):
+    """One adapter whose depth is the members' geometric mean, read at ``input_size`` (a class, not a closure: a
+    job carrying it to a worker process pickles it)."""
 
-    for m in members:
-        if getattr(m, "depth_context", ()):
-            raise InputError(f"--transfer-from: {m.name} reads several frames; an ensemble's members read one")
-
-    def depth(x: torch.Tensor) -> torch.Tensor:
-        size = tuple(x.shape[-2:])
-        logs = []
+    def __init__(self, members: list, input_size: tuple[int, int]):
         for m in members:
-            xi = x if tuple(m.input_size) == size else F.interpolate(x, size=tuple(m.input_size), mode="bilinear",
-                                                                     align_corners=False)
-            d = m.depth(xi.to(m.device))
+            if getattr(m, "depth_context", ()):
+                raise InputError(f"--transfer-from: {m.name} reads several frames; an ensemble's members read one")
+        self.members, self.input_size = list(members), tuple(input_size)
+        self.name = SEPARATOR.join(m.name for m in members)
+
+    def depth(self, images: torch.Tensor) -> torch.Tensor:
+        size = tuple(images.shape[-2:])
+        logs = []
+        for m in self.members:
+            x = images if tuple(m.input_size) == size else F.interpolate(images, size=tuple(m.input_size),
+                                                                         mode="bilinear", align_corners=False)
+            d = m.depth(x.to(m.device))
             if tuple(d.shape[-2:]) != size:
                 d = F.interpolate(d, size=size, mode="bilinear", align_corners=False)
-            logs.append(torch.log(d.clamp(min=1e-3)).to(x.device))
+            logs.append(torch.log(d.clamp(min=1e-3)).to(images.device))
         return torch.exp(torch.stack(logs).mean(0))
 
-    modules = [mod for m in members for mod in m.modules()]
-    return CallableAdapter(depth=depth, modules=modules, input_size=tuple(input_size),
-                           name=SEPARATOR.join(m.name for m in members))
+    def modules(self) -> list:
+        return [mod for m in self.members for mod in m.modules()]
+
+
+def ensemble_adapter(members: list, input_size: tuple[int, int]) -> EnsembleAdapter:
+    return EnsembleAdapter(members, input_size)
