@@ -142,7 +142,8 @@ def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protoco
 
 
 def printed(texture: torch.Tensor) -> torch.Tensor:
-    """The texture as an 8-bit image holds it (what is evaluated: the PNG beside the card)."""
+    """The texture (or a view) as an 8-bit image holds it (what is evaluated: the PNG beside the card; a rendered
+    view rounded as the renderer rounds)."""
     return (texture.clamp(0, 1) * 255).round() / 255
 
 

@@ -53,6 +53,7 @@ from .patch import (
     PATCH_METRICS,
     gt_errors,
     natural_texture,
+    printed,
     random_texture,
     region_loss,
     region_metrics,
@@ -158,10 +159,6 @@ def _view_tensors(views: list[TargetView], size_m, device) -> dict:
             "level": [mip_level(v.footprint, s, SCENE_TEXELS) for v, s in zip(views, size_m, strict=True)]}
 
 
-def eight_bit(x: torch.Tensor) -> torch.Tensor:
-    return (x.clamp(0, 1) * 255).round() / 255
-
-
 # ----------------------------------------------------------------- learning
 def learn(model, dataset, n: int, p: Perturbation, *, seed: int, device, protocol) -> tuple[torch.Tensor, dict]:
     """(the texture 3 x T x T, the learning record) of ``p`` on the first ``n`` samples of ``dataset``'s streets."""
@@ -233,7 +230,7 @@ def scene_images(model, batch: Batch, p: Perturbation, device, protocol, seed: i
         # the scene's GT where the sample has GT: the rendered scene's (the object in it), or the recorded one's
         gt = None if s.depth_gt is None else torch.from_numpy(metric.depth)[None]
         for name, tex in textures.items():
-            img = {o: resize_image(eight_bit(attacks.printed_on(tex, t["background"], t["mask"], t["uv"], t["shade"],
+            img = {o: resize_image(printed(attacks.printed_on(tex, t["background"], t["mask"], t["uv"], t["shade"],
                                                                 t["level"]))[0], (h, w)) for o, t in shot.items()}
             scenes[name].append(Sample(id=s.id, image=img[0], K=s.K, context={o: img[o] for o in offsets},
                                        depth_gt=gt, pose_gt=s.pose_gt, context_pose_gt=dict(s.context_pose_gt),
